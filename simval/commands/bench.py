@@ -1,0 +1,37 @@
+"""``simval bench NAME``: benchmarks that print tables (medians of repeated runs) and optionally write JSON.
+
+Each benchmark is a module of ``simval.bench`` exposing ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``main(args)``.
+Every benchmark accepts ``--json PATH``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+# Benchmarks in the order `simval bench --help` lists them. Add a module here to add a benchmark.
+BENCH_MODULES: tuple = ()
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("bench", help="run a benchmark and print its table", description=__doc__)
+    bench_sub = parser.add_subparsers(dest="bench", metavar="NAME")
+    for module in BENCH_MODULES:
+        p = bench_sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        p.add_argument("--json", type=Path, default=None, metavar="PATH", help="also write the results as JSON")
+        module.add_arguments(p)
+        p.set_defaults(func=module.main)
+    parser.set_defaults(func=lambda args: parser.print_help() or 0)
+
+
+def write_json(path: Path | None, payload: dict) -> None:
+    """Write a benchmark's results (creating parent folders) when --json was given."""
+    if path is None:
+        return
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    print(f"wrote {path}")
+
+
