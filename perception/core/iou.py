@@ -163,7 +163,7 @@ def iou_3d(boxes_a, boxes_b) -> torch.Tensor:
 def _convex_hull_area(points: torch.Tensor) -> torch.Tensor:
     """Area of the convex hull of (..., P, 2) points, P small (8 corners of two boxes).
 
-    Every ordered pair (i, j) with no point strictly to the right of i->j is a counter-clockwise hull edge. For each start
+    Every ordered pair (i, j) with no point strictly to the right of i->j is a counter-clockwise hull edge. For each
     point the farthest such j is kept (collinear points on a hull edge are skipped, as are duplicate points), and the
     shoelace terms of those edges sum to the hull area.
     """

@@ -1,12 +1,11 @@
 """``simval bench NAME``: benchmarks that print tables (medians of repeated runs) and optionally write JSON.
 
-Each benchmark is a module of ``simval.bench`` exposing ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``main(args)``.
+Each benchmark is a module of ``simval.bench`` exposing ``NAME``, ``HELP``, ``add_arguments(parser)``, ``main(args)``.
 Every benchmark accepts ``--json PATH``.
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 # Benchmarks in the order `simval bench --help` lists them. Add a module here to add a benchmark.
