@@ -63,9 +63,9 @@ def add_agent(spec, name, pos, size=(0.3, 0.3, 0.9), rgba=(0.8, 0.2, 0.2, 1.0), 
 def crowd_world() -> SceneWorld:
     """Ground, a wall, and four box agents around the origin (one partly behind another, one behind the wall)."""
     spec = ground_spec()
-    spec.worldbody.add_geom(name="wall", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[6.0, -4.0, 1.0], size=[0.1, 1.5, 1.0])
+    spec.worldbody.add_geom(name="wall", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[6.0, -4.0, 1.0], size=[0.1, 2.0, 1.0])
     add_agent(spec, "a1", (5.0, 0.0, 0.9))
-    add_agent(spec, "a2", (8.0, 0.4, 0.9), rgba=(0.2, 0.8, 0.2, 1))
+    add_agent(spec, "a2", (8.0, 0.55, 0.9), rgba=(0.2, 0.8, 0.2, 1))
     add_agent(spec, "a3", (9.0, -4.0, 0.9), rgba=(0.2, 0.2, 0.8, 1))
     add_agent(spec, "a4", (4.0, 3.0, 0.9), rgba=(0.8, 0.8, 0.2, 1))
     return SceneWorld(spec, {"a1": 1, "a2": 2, "a3": 3, "a4": 4})

@@ -1,0 +1,282 @@
+"""An off-screen pinhole camera rendered with ``mujoco.Renderer``, with exact OpenCV intrinsics.
+
+The camera needs no camera element in the model: after ``update_scene`` the OpenGL camera of the scene is placed at the
+mount pose and its frustum is set from ``fx, fy, cx, cy`` so that a point projects to the pixel OpenCV's
+``u = fx * X / Z + cx`` names (pixel centres at integer coordinates; OpenGL's pixel edges are at integers, hence the
+half-pixel terms in ``_set_frustum``).
+
+Frames: the mount pose is world-from-mount with the robot convention (x forward, y left, z up); the optical frame is
+OpenCV's (x right, y down, z forward). ``CameraCalib.lidar2cam`` maps LiDAR-frame points into the optical frame.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from perception.core.types import CameraCalib
+
+# optical-from-mount rotation: optical x = -mount y, optical y = -mount z, optical z = mount x
+OPTICAL_FROM_MOUNT = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics, pixels, OpenCV convention."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        if not (self.fx > 0 and self.fy > 0):
+            raise ValueError(f"Intrinsics: focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
+        if not (self.width > 0 and self.height > 0):
+            raise ValueError(f"Intrinsics: image size must be > 0, got {self.width}x{self.height}")
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) camera matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+# RealSense D435i colour stream at 640x480 as used on the paper's wheelchair (its ROS node).
+D435I_640 = Intrinsics(fx=586.78, fy=586.32, cx=330.95, cy=247.79, width=640, height=480)
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Scales applied to the scene's lights for one render (the model is not modified)."""
+
+    name: str
+    diffuse: float  # scale of every light's diffuse and specular term
+    ambient: tuple[float, float, float]  # ambient colour added by each light, RGB in [0, 1]
+    tint: tuple[float, float, float] = (1.0, 1.0, 1.0)  # colour of the light, RGB multipliers
+
+
+DAY = Lighting("day", diffuse=1.0, ambient=(0.25, 0.25, 0.25))
+OVERCAST = Lighting("overcast", diffuse=0.45, ambient=(0.42, 0.43, 0.46), tint=(0.92, 0.95, 1.0))
+NIGHT = Lighting("night", diffuse=0.12, ambient=(0.03, 0.03, 0.04), tint=(1.0, 0.78, 0.5))  # sodium street lamps
+LIGHTING_PRESETS = {p.name: p for p in (DAY, OVERCAST, NIGHT)}  # for scenario files (names map to presets)
+
+
+@dataclass(frozen=True)
+class ImageNoise:
+    """Photometric model applied to the rendered image."""
+
+    exposure: float = 1.0  # linear gain on pixel values
+    read_sigma: float = 0.0  # Gaussian noise, standard deviation in 8-bit levels
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.exposure) and self.exposure > 0):
+            raise ValueError(f"ImageNoise.exposure must be > 0, got {self.exposure}")
+        if not (np.isfinite(self.read_sigma) and self.read_sigma >= 0):
+            raise ValueError(f"ImageNoise.read_sigma must be >= 0, got {self.read_sigma}")
+
+
+@dataclass(frozen=True)
+class CalibrationError:
+    """Error of the reported extrinsics: reported lidar2cam = delta @ true lidar2cam (delta in the optical frame)."""
+
+    rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rotation vector about optical x, y, z, degrees
+    translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # metres, optical frame
+
+    def matrix(self) -> np.ndarray:
+        """(4, 4) the perturbation delta."""
+        delta = np.eye(4)
+        rv = np.deg2rad(np.asarray(self.rotation_deg, dtype=np.float64))
+        quat = np.zeros(4)
+        angle = float(np.linalg.norm(rv))
+        axis = rv / angle if angle > 0 else np.array([1.0, 0.0, 0.0])
+        mujoco.mju_axisAngle2Quat(quat, axis, angle)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, quat)
+        delta[:3, :3] = R.reshape(3, 3)
+        delta[:3, 3] = self.translation_m
+        return delta
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    intrinsics: Intrinsics = D435I_640
+    lighting: Lighting = DAY
+    noise: ImageNoise = field(default_factory=ImageNoise)
+    calibration_error: CalibrationError = field(default_factory=CalibrationError)
+    shadows: bool = False  # shadows cost ~2.5x render time on software GL (95-125 ms vs 37-47 ms at 640x480)
+    msaa_samples: int = 0  # multisample anti-aliasing; 4 (MuJoCo's default) doubles the render time on llvmpipe
+    max_geom: int = 10000  # capacity of the render scene
+
+
+class GLBackendError(RuntimeError):
+    """No usable OpenGL backend for off-screen rendering."""
+
+
+def _gl_help() -> str:
+    gl = os.environ.get("MUJOCO_GL", "<unset>")
+    return (
+        f"off-screen rendering needs an OpenGL backend (MUJOCO_GL={gl}). Set MUJOCO_GL=egl (needs libEGL, e.g. "
+        "`apt install libegl1`; software llvmpipe works without a GPU) or MUJOCO_GL=osmesa (`apt install libosmesa6`) "
+        "before mujoco is imported; `import simval` sets egl by default."
+    )
+
+
+def camera_pose_optical(mount_pose: np.ndarray) -> np.ndarray:
+    """(4, 4) world-from-mount -> world-from-optical."""
+    T = np.array(mount_pose, dtype=np.float64)
+    T[:3, :3] = T[:3, :3] @ OPTICAL_FROM_MOUNT.T
+    return T
+
+
+def make_calib(config: CameraConfig, lidar_pose: np.ndarray, camera_mount_pose: np.ndarray) -> CameraCalib:
+    """Calibration from the two mounting poses (both world-from-sensor, or both robot-from-sensor), with the
+    configured calibration error applied to the reported extrinsics."""
+    w_from_opt = camera_pose_optical(camera_mount_pose)
+    lidar2cam = np.linalg.inv(w_from_opt) @ np.asarray(lidar_pose, dtype=np.float64)
+    lidar2cam = config.calibration_error.matrix() @ lidar2cam
+    intr = config.intrinsics
+    return CameraCalib(intrinsics=intr.K, lidar2cam=lidar2cam, width=intr.width, height=intr.height)
+
+
+class Camera:
+    """One off-screen renderer. Use as a context manager or call ``close()``."""
+
+    def __init__(self, model: mujoco.MjModel, config: CameraConfig | None = None):
+        self.config = cfg = config or CameraConfig()
+        self.model = model
+        if cfg.msaa_samples < 0:
+            raise ValueError(f"CameraConfig.msaa_samples must be >= 0, got {cfg.msaa_samples}")
+        intr = cfg.intrinsics
+        # The context reads the off-screen buffer size and sample count from the model when it is created.
+        glob, quality = model.vis.global_, model.vis.quality
+        saved = (glob.offwidth, glob.offheight, quality.offsamples)
+        glob.offwidth, glob.offheight = max(glob.offwidth, intr.width), max(glob.offheight, intr.height)
+        quality.offsamples = cfg.msaa_samples
+        try:
+            self._renderer = mujoco.Renderer(model, intr.height, intr.width, max_geom=cfg.max_geom)
+        except mujoco.FatalError as exc:
+            if "OpenGL" in str(exc) or "GL" in str(exc):
+                raise GLBackendError(_gl_help()) from exc
+            raise
+        except (AttributeError, ImportError, RuntimeError) as exc:  # backend libraries missing or failing to load
+            raise GLBackendError(f"{_gl_help()} ({type(exc).__name__}: {exc})") from exc
+        finally:
+            glob.offwidth, glob.offheight, quality.offsamples = saved
+        self._seg_enabled = False
+
+    # -- lifecycle --------------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> Camera:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # -- rendering --------------------------------------------------------------------------------------------------
+    @property
+    def renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            raise RuntimeError("Camera is closed")
+        return self._renderer
+
+    def _set_frustum(self, mount_pose: np.ndarray) -> None:
+        intr = self.config.intrinsics
+        T = np.asarray(mount_pose, dtype=np.float64)
+        fwd, up = T[:3, 0], T[:3, 2]  # mount x forward, z up
+        for cam in self.renderer.scene.camera:
+            cam.pos[:] = T[:3, 3]
+            cam.forward[:] = fwd
+            cam.up[:] = up
+            cam.orthographic = 0
+            n = cam.frustum_near
+            left = n * (-0.5 - intr.cx) / intr.fx
+            right = n * (intr.width - 0.5 - intr.cx) / intr.fx
+            cam.frustum_center = 0.5 * (left + right)
+            cam.frustum_width = 0.5 * (right - left)
+            cam.frustum_top = n * (intr.cy + 0.5) / intr.fy
+            cam.frustum_bottom = -n * (intr.height - 0.5 - intr.cy) / intr.fy
+
+    def _set_lighting(self) -> None:
+        light = self.config.lighting
+        scene = self.renderer.scene
+        tint = np.asarray(light.tint, dtype=np.float32)
+        for i in range(scene.nlight):
+            lt = scene.lights[i]
+            lt.diffuse[:] = lt.diffuse * light.diffuse * tint
+            lt.specular[:] = lt.specular * light.diffuse * tint
+            lt.ambient[:] = np.asarray(light.ambient, dtype=np.float32) / max(scene.nlight, 1)
+
+    def update(self, data: mujoco.MjData, mount_pose: np.ndarray) -> None:
+        """Build the render scene of ``data`` seen from ``mount_pose`` (world-from-mount)."""
+        r = self.renderer
+        r.update_scene(data, camera=-1)
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.config.shadows)
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._set_frustum(mount_pose)
+        self._set_lighting()
+
+    def render_rgb(self, data: mujoco.MjData, mount_pose: np.ndarray, rng: np.random.Generator | None = None):
+        """(H, W, 3) uint8 RGB. ``rng`` draws the read noise (required when read_sigma > 0)."""
+        self.update(data, mount_pose)
+        self._segmentation(False)
+        img = self.renderer.render()
+        return self._photometric(img, rng)
+
+    def _photometric(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        noise = self.config.noise
+        if noise.exposure == 1.0 and noise.read_sigma == 0.0:
+            return img
+        out = img.astype(np.float32) * np.float32(noise.exposure)
+        if noise.read_sigma > 0:
+            if rng is None:
+                raise ValueError("Camera.render_rgb: ImageNoise.read_sigma > 0 needs an rng")
+            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(noise.read_sigma)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+    def _segmentation(self, on: bool) -> None:
+        if on and not self._seg_enabled:
+            self.renderer.enable_segmentation_rendering()
+        elif not on and self._seg_enabled:
+            self.renderer.disable_segmentation_rendering()
+        self._seg_enabled = on
+
+    def render_geom_ids(self, data: mujoco.MjData | None = None, mount_pose: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) int32 geom id per pixel, -1 where no geom. Without arguments renders the current scene again."""
+        if data is not None:
+            self.update(data, mount_pose)
+        self._segmentation(True)
+        seg = self.renderer.render()
+        ids = seg[..., 0].copy()
+        ids[seg[..., 1] != mujoco.mjtObj.mjOBJ_GEOM] = -1
+        return ids
+
+    def render_isolated(self, keep_geoms: np.ndarray) -> np.ndarray:
+        """(H, W) int32 geom ids of the current scene with every geom not in ``keep_geoms`` (bool (ngeom,)) hidden,
+        so nothing else can occlude the kept ones. The scene is restored afterwards."""
+        scene = self.renderer.scene
+        hidden = []
+        for i in range(scene.ngeom):
+            g = scene.geoms[i]
+            if g.objtype != mujoco.mjtObj.mjOBJ_GEOM or not keep_geoms[g.objid]:
+                hidden.append((g, g.type))
+                g.type = mujoco.mjtGeom.mjGEOM_NONE
+        try:
+            return self.render_geom_ids()
+        finally:
+            for g, t in hidden:
+                g.type = t

@@ -1,0 +1,124 @@
+"""Visibility ground truth: LiDAR points per agent (exact, from hit ids), camera visibility fraction (segmentation
+renders) and an occlusion level.
+
+Camera visibility of an agent = its pixels in the normal segmentation render / its pixels when nothing else is drawn.
+The unoccluded counts come from renders in which only a group of agents is drawn; agents whose screen rectangles
+(projected bounding spheres of their geoms) do not overlap share one render, so a crowd needs a few renders, not one
+per agent, and each count stays exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from simval.sensors.camera import Camera, camera_pose_optical
+
+
+@dataclass(frozen=True)
+class VisibilityConfig:
+    full: float = 0.8  # visible fraction at or above which an agent is unoccluded (level 0)
+    partial: float = 0.4  # visible fraction at or above which it is partly occluded (level 1); below: level 2
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.partial <= self.full <= 1.0:
+            raise ValueError(f"VisibilityConfig: need 0 < partial <= full <= 1, got {self.partial}, {self.full}")
+
+
+def lidar_point_counts(point_agent_ids: np.ndarray, track_ids: np.ndarray) -> np.ndarray:
+    """(P,) agent id of every LiDAR point, (N,) track ids -> (N,) int64 number of points on each agent."""
+    track_ids = np.asarray(track_ids, dtype=np.int64)
+    ids, counts = np.unique(np.asarray(point_agent_ids, dtype=np.int64), return_counts=True)
+    lut = dict(zip(ids.tolist(), counts.tolist(), strict=True))
+    return np.array([lut.get(int(t), 0) for t in track_ids], dtype=np.int64)
+
+
+def _pixel_counts(geom_ids: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray) -> np.ndarray:
+    """(H, W) geom ids -> (N,) pixels of each track id."""
+    g = geom_ids[geom_ids >= 0]
+    return lidar_point_counts(geom_agent_ids[g], track_ids)
+
+
+def screen_rects(
+    camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
+) -> np.ndarray:
+    """(N, 4) [u0, v0, u1, v1] conservative pixel rectangle of each agent (bounding spheres of its geoms), clipped to
+    the image; rows of agents entirely behind the camera or off the image are all -1."""
+    intr = camera.config.intrinsics
+    opt = np.linalg.inv(camera_pose_optical(mount_pose))  # optical-from-world
+    rects = np.full((len(track_ids), 4), -1.0)
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T  # (8, 3)
+    for i, tid in enumerate(np.asarray(track_ids)):
+        geoms = np.nonzero(geom_agent_ids == tid)[0]
+        if len(geoms) == 0:
+            continue
+        r = camera.model.geom_rbound[geoms]
+        corners = data.geom_xpos[geoms][:, None, :] + signs[None] * r[:, None, None]  # (G, 8, 3)
+        pc = corners.reshape(-1, 3) @ opt[:3, :3].T + opt[:3, 3]
+        z = pc[:, 2]
+        if np.all(z <= 1e-3):
+            continue
+        if np.any(z <= 1e-3):  # straddles the camera plane: anywhere on screen
+            u0, v0, u1, v1 = 0.0, 0.0, float(intr.width), float(intr.height)
+        else:
+            u = intr.fx * pc[:, 0] / z + intr.cx
+            v = intr.fy * pc[:, 1] / z + intr.cy
+            u0, u1 = max(u.min(), 0.0), min(u.max(), intr.width - 1.0)
+            v0, v1 = max(v.min(), 0.0), min(v.max(), intr.height - 1.0)
+            if u0 > u1 or v0 > v1:
+                continue
+        rects[i] = (u0, v0, u1, v1)
+    return rects
+
+
+def group_disjoint(rects: np.ndarray) -> list[list[int]]:
+    """Greedy grouping of on-screen rectangles (rows not -1) so that no two in a group overlap; largest first."""
+    on = [i for i in range(len(rects)) if rects[i, 0] >= 0]
+    area = [(rects[i, 2] - rects[i, 0]) * (rects[i, 3] - rects[i, 1]) for i in on]
+    groups: list[list[int]] = []
+    for i in [on[j] for j in np.argsort(area, kind="stable")[::-1]]:
+        a = rects[i]
+        for grp in groups:
+            if all(a[2] < rects[j, 0] or rects[j, 2] < a[0] or a[3] < rects[j, 1] or rects[j, 3] < a[1] for j in grp):
+                grp.append(i)
+                break
+        else:
+            groups.append([i])
+    return groups
+
+
+def camera_visibility(
+    camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per agent: (visible pixels (N,), unoccluded pixels (N,), visible fraction (N,) in [0, 1], 0 when off-screen).
+
+    Renders the scene from ``mount_pose`` (a segmentation render plus one per group of non-overlapping agents).
+    """
+    geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
+    track_ids = np.asarray(track_ids, dtype=np.int64)
+    full = camera.render_geom_ids(data, mount_pose)
+    visible = _pixel_counts(full, geom_agent_ids, track_ids)
+    unoccluded = np.zeros(len(track_ids), dtype=np.int64)
+    for grp in group_disjoint(screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)):
+        keep = np.isin(geom_agent_ids, track_ids[grp])
+        counts = _pixel_counts(camera.render_isolated(keep), geom_agent_ids, track_ids[grp])
+        unoccluded[grp] = counts
+    frac = np.where(unoccluded > 0, visible / np.maximum(unoccluded, 1), 0.0)
+    return visible, unoccluded, np.clip(frac, 0.0, 1.0)
+
+
+def occlusion_levels(
+    fraction: np.ndarray, in_view: np.ndarray, num_points: np.ndarray, config: VisibilityConfig | None = None
+) -> np.ndarray:
+    """(N,) int64 occlusion level 0 (visible) .. 2 (mostly hidden).
+
+    In the camera's view the level follows the visible fraction. Outside it only the LiDAR can tell: 0 with at least
+    one point on the agent, 2 without.
+    """
+    cfg = config or VisibilityConfig()
+    fraction = np.asarray(fraction, dtype=np.float64)
+    cam_level = np.where(fraction >= cfg.full, 0, np.where(fraction >= cfg.partial, 1, 2))
+    lidar_level = np.where(np.asarray(num_points) > 0, 0, 2)
+    return np.where(np.asarray(in_view, dtype=bool), cam_level, lidar_level).astype(np.int64)

@@ -1,0 +1,77 @@
+import numpy as np
+import pytest
+from conftest import pose
+
+from perception.core.boxes import points_in_boxes
+from perception.core.types import Truth
+from simval.sensors.camera import Camera
+from simval.sensors.lidar import NO_NOISE, Lidar, LidarConfig
+from simval.sensors.visibility import (
+    VisibilityConfig,
+    camera_visibility,
+    group_disjoint,
+    lidar_point_counts,
+    occlusion_levels,
+    screen_rects,
+)
+
+TRACKS = np.array([1, 2, 3, 4])
+
+
+def test_visibility_truth_of_a_crowd(crowd_world):
+    """a1 in full view, a2 partly behind a1, a3 behind the wall, a4 beside the robot outside the camera's view."""
+    w = crowd_world
+    lidar_pose, cam_mount = pose((0.0, 0.0, 1.2)), pose((0.0, 0.0, 1.0))
+    sweep = Lidar(LidarConfig(noise=NO_NOISE)).sweep(w.scene(), lambda: lidar_pose, np.random.default_rng(0))
+    truth = Truth(track_ids=TRACKS)
+    truth.num_points = lidar_point_counts(sweep.agent_ids, TRACKS)
+    with Camera(w.model) as cam:
+        visible_px, unoccluded_px, frac = camera_visibility(cam, w.data, cam_mount, w.geom_agent_ids, TRACKS)
+        full = cam.render_geom_ids(w.data, cam_mount)
+    truth.visible = frac
+    truth.occlusion = occlusion_levels(frac, unoccluded_px > 0, truth.num_points)
+
+    # exact LiDAR counts: the hit ids, which equal the points inside the (slightly grown) agent boxes
+    boxes = np.array([[5.0, 0.0, 0.9], [8.0, 0.55, 0.9], [9.0, -4.0, 0.9], [4.0, 3.0, 0.9]])
+    boxes_lidar = np.c_[boxes - lidar_pose[:3, 3], np.full((4, 3), [0.62, 0.62, 1.82]), np.zeros(4)]
+    inside = points_in_boxes(sweep.points, boxes_lidar).sum(axis=0)
+    np.testing.assert_array_equal(truth.num_points, inside)
+    assert truth.num_points[0] > 50 and truth.num_points[1] > 5 and truth.num_points[2] == 0
+
+    assert frac[0] > 0.99 and 0.45 < frac[1] < 0.75 and frac[2] == 0.0 and frac[3] == 0.0
+    assert visible_px[2] == 0 and unoccluded_px[2] > 50  # in view but hidden
+    assert unoccluded_px[3] == 0  # out of view
+    for i in range(4):  # visible pixels are those of the full segmentation render
+        assert visible_px[i] == np.isin(full, np.nonzero(w.geom_agent_ids == TRACKS[i])[0]).sum()
+    np.testing.assert_array_equal(truth.occlusion, [0, 1, 2, 0])
+    np.testing.assert_array_equal(truth.unseen, [False, False, True, False])  # flagged, still present
+
+
+def test_groups_never_hold_overlapping_rectangles(crowd_world):
+    w = crowd_world
+    with Camera(w.model) as cam:
+        rects = screen_rects(cam, w.data, pose((0, 0, 1.0)), w.geom_agent_ids, TRACKS)
+    assert np.all(rects[:3, 0] >= 0)  # a4's bounding spheres reach into the image edge: conservative is fine
+    behind = screen_rects(cam, w.data, pose((0, 0, 1.0), yaw=np.pi), w.geom_agent_ids, TRACKS)
+    assert np.all(behind[:3] == -1)  # looking backwards: agents ahead are off-screen
+    groups = group_disjoint(rects)
+    assert sorted(i for g in groups for i in g) == [i for i in range(4) if rects[i, 0] >= 0]
+    assert any(0 in g and 1 not in g for g in groups)  # a1 and a2 overlap on screen
+    rng = np.random.default_rng(0)
+    r = rng.uniform(0, 600, (40, 2))
+    rects = np.c_[r, r + rng.uniform(5, 120, (40, 2))]
+    for g in group_disjoint(rects):
+        for i in g:
+            for j in g:
+                if i < j:
+                    a, b = rects[i], rects[j]
+                    assert a[2] < b[0] or b[2] < a[0] or a[3] < b[1] or b[3] < a[1]
+
+
+def test_occlusion_levels_and_bad_config():
+    frac = np.array([1.0, 0.8, 0.79, 0.4, 0.39, 0.0, 0.0])
+    in_view = np.array([1, 1, 1, 1, 1, 0, 0], dtype=bool)
+    pts = np.array([0, 0, 0, 0, 0, 3, 0])
+    np.testing.assert_array_equal(occlusion_levels(frac, in_view, pts), [0, 0, 1, 1, 2, 0, 2])
+    with pytest.raises(ValueError, match="partial <= full"):
+        VisibilityConfig(full=0.3, partial=0.5)
