@@ -343,13 +343,15 @@ class Lidar:
         pose: Callable[[], np.ndarray],
         rng: np.random.Generator,
         advance: Callable[[float], object] | None = None,
+        cast: Callable = cast_rays,
     ) -> LidarSweep:
         """Cast one rotation.
 
         pose() -> (4, 4) world-from-LiDAR of the current world state. advance(dt) moves the world by dt seconds; with
         it the sweep is cast in ``config.slices`` + 1 azimuth slices and the world ends one period later; without it
         (or with slices = 1) every ray sees the current state (a snapshot, as peer simulators do).
-        Random draws come from ``rng`` in a fixed order, so one seed gives the same bytes.
+        Random draws come from ``rng`` in a fixed order, so one seed gives the same bytes. ``cast`` is the ray caster
+        (``cast_rays_loop`` gives the per-ray reference of the same sweep).
         """
         cfg, noise = self.config, self.config.noise
         n = self.num_rays
@@ -376,7 +378,7 @@ class Lidar:
             poses.append(T)
             a, b = bounds[k], bounds[k + 1]
             d_world[a:b] = true_dirs[a:b] @ T[:3, :3].T
-            dist[a:b], geom[a:b], normal[a:b] = cast_rays(scene, T[:3, 3], d_world[a:b], cfg.max_range)
+            dist[a:b], geom[a:b], normal[a:b] = cast(scene, T[:3, 3], d_world[a:b], cfg.max_range)
             slice_of[a:b] = k
             if slices > 1 and k < n_cast - 1:
                 advance(cfg.period / slices)

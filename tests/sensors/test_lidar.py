@@ -223,3 +223,12 @@ def test_bad_configs_rejected():
         RaycastScene(w.model, w.data, np.array([1.5]), np.array([-1]))
     with pytest.raises(ValueError, match="geom_agent_ids: expected shape"):
         RaycastScene(w.model, w.data, np.array([0.5]), np.array([-1, -1]))
+
+
+def test_sweep_with_per_ray_reference_caster_is_identical():
+    w = _moving_wall(1.0)
+    cfg = LidarConfig(slices=5)
+    fast = Lidar(cfg).sweep(w.scene(), lambda: pose((0, 0, H)), np.random.default_rng(9), advance=w.advance)
+    w = _moving_wall(1.0)
+    ref = Lidar(cfg).sweep(w.scene(), lambda: pose((0, 0, H)), np.random.default_rng(9), w.advance, cast_rays_loop)
+    assert fast.points.tobytes() == ref.points.tobytes() and np.array_equal(fast.geom_ids, ref.geom_ids)

@@ -1,0 +1,95 @@
+"""Pictures of sensor data: LiDAR points projected on the camera image, and a bird's-eye view of the point cloud.
+
+Pure numpy rasterisation (boxes drawn with OpenCV), so a preview of a frame costs a few milliseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.core.boxes import bev_corners
+from perception.core.types import CameraCalib
+
+BOX_COLOURS = ((255, 80, 80), (80, 160, 255), (80, 230, 120))  # by ObjectClass: pedestrian, car, cyclist
+
+
+def _colormap(values: np.ndarray) -> np.ndarray:
+    """(N,) in [0, 1] -> (N, 3) uint8 'turbo' colours."""
+    from matplotlib import colormaps
+
+    lut = (colormaps["turbo"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).astype(np.uint8)
+    return lut[np.clip((values * 255).astype(np.int64), 0, 255)]
+
+
+def project_points(points: np.ndarray, calib: CameraCalib, min_depth: float = 0.1):
+    """(N, >=3) LiDAR-frame points -> (pixel (M, 2) int [u, v], depth (M,), index (M,) into points) of those in front
+    of the camera and inside the image (nearest pixel, OpenCV convention)."""
+    pts = np.asarray(points, dtype=np.float64)[:, :3]
+    uvd = pts @ calib.lidar2img[:3, :3].T + calib.lidar2img[:3, 3]
+    d = uvd[:, 2]
+    front = d > min_depth
+    u = np.rint(uvd[front, 0] / d[front]).astype(np.int64)
+    v = np.rint(uvd[front, 1] / d[front]).astype(np.int64)
+    inside = (u >= 0) & (u < calib.width) & (v >= 0) & (v < calib.height)
+    index = np.nonzero(front)[0][inside]
+    return np.stack([u[inside], v[inside]], axis=1), d[index], index
+
+
+def overlay_points(image: np.ndarray, points: np.ndarray, calib: CameraCalib, max_depth: float = 30.0, radius: int = 1):
+    """Copy of ``image`` (H, W, 3) with the points drawn as (2 radius + 1)^2 dots coloured by depth (near = blue)."""
+    out = np.array(image, dtype=np.uint8, copy=True)
+    uv, depth, _ = project_points(points, calib)
+    order = np.argsort(-depth)  # far first, so near points stay on top
+    uv, colours = uv[order], _colormap(depth[order] / max_depth)
+    h, w = out.shape[:2]
+    for du in range(-radius, radius + 1):
+        for dv in range(-radius, radius + 1):
+            u, v = np.clip(uv[:, 0] + du, 0, w - 1), np.clip(uv[:, 1] + dv, 0, h - 1)
+            out[v, u] = colours
+    return out
+
+
+def bev_pixels(xy: np.ndarray, x_range: tuple[float, float], y_range: tuple[float, float], resolution: float):
+    """(N, 2) metres -> (N, 2) float pixel [col, row] of a BEV image with +x up and +y left."""
+    col = (y_range[1] - xy[:, 1]) / resolution
+    row = (x_range[1] - xy[:, 0]) / resolution
+    return np.stack([col, row], axis=1)
+
+
+def bev_image(
+    points: np.ndarray,
+    boxes: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
+    x_range: tuple[float, float] = (-20.0, 20.0),  # m, forward
+    y_range: tuple[float, float] = (-20.0, 20.0),  # m, left
+    resolution: float = 0.05,  # m per pixel
+) -> np.ndarray:
+    """(H, W, 3) uint8 bird's-eye view: points coloured by height, optional (N, 7) boxes outlined by class."""
+    import cv2
+
+    if not resolution > 0 or x_range[1] <= x_range[0] or y_range[1] <= y_range[0]:
+        raise ValueError(f"bev_image: bad extent x_range={x_range}, y_range={y_range}, resolution={resolution}")
+    h = int(round((x_range[1] - x_range[0]) / resolution))
+    w = int(round((y_range[1] - y_range[0]) / resolution))
+    img = np.zeros((h, w, 3), dtype=np.uint8)
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts):
+        pix = np.floor(bev_pixels(pts[:, :2], x_range, y_range, resolution)).astype(np.int64)
+        inside = (pix[:, 0] >= 0) & (pix[:, 0] < w) & (pix[:, 1] >= 0) & (pix[:, 1] < h)
+        z = pts[inside, 2]
+        order = np.argsort(z)  # highest drawn last
+        colour = _colormap((z[order] + 2.0) / 4.0)  # -2 .. +2 m about the sensor
+        img[pix[inside][order, 1], pix[inside][order, 0]] = colour
+    # the sensor at the origin
+    c0 = bev_pixels(np.zeros((1, 2)), x_range, y_range, resolution)[0]
+    cv2.circle(img, (int(c0[0]), int(c0[1])), 4, (255, 255, 255), -1)
+    if boxes is not None and len(boxes):
+        corners = bev_corners(np.asarray(boxes))  # (N, 4, 2)
+        for i, quad in enumerate(corners):
+            colour = BOX_COLOURS[int(labels[i]) % 3] if labels is not None else (255, 255, 255)
+            poly = np.rint(bev_pixels(quad, x_range, y_range, resolution)).astype(np.int32)
+            cv2.polylines(img, [poly.reshape(-1, 1, 2)], True, colour, 1)
+            front = np.rint(poly[[0, 3]].mean(axis=0)).astype(int)  # heading mark: front edge midpoint
+            centre = np.rint(poly.mean(axis=0)).astype(int)
+            cv2.line(img, (int(centre[0]), int(centre[1])), (int(front[0]), int(front[1])), colour, 1)
+    return img

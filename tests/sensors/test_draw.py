@@ -1,0 +1,29 @@
+import numpy as np
+import pytest
+from conftest import pose
+
+from simval.sensors.camera import CameraConfig, make_calib
+from simval.sensors.draw import bev_image, bev_pixels, overlay_points, project_points
+
+
+def test_overlay_draws_points_where_they_project():
+    calib = make_calib(CameraConfig(), pose((0, 0, 1.0)), pose((0, 0, 1.0)))  # camera at the LiDAR origin
+    pts = np.array([[5.0, 0.0, 0.0], [5.0, 1.0, -0.5], [-5.0, 0.0, 0.0], [5.0, 50.0, 0.0]])  # last two: unseen
+    uv, depth, index = project_points(pts, calib)
+    np.testing.assert_array_equal(index, [0, 1])
+    u1 = 586.78 * (-1.0) / 5.0 + 330.95
+    v1 = 586.32 * 0.5 / 5.0 + 247.79
+    np.testing.assert_array_equal(uv, [[331, 248], [round(u1), round(v1)]])
+    np.testing.assert_allclose(depth, [5.0, 5.0])
+    img = overlay_points(np.zeros((480, 640, 3), np.uint8), pts, calib, radius=0)
+    assert set(map(tuple, np.argwhere(img.any(axis=2)))) == {(248, 331), (round(v1), round(u1))}
+
+
+def test_bev_maps_forward_up_and_left_left():
+    pix = bev_pixels(np.array([[10.0, 0.0], [0.0, 10.0]]), (-20, 20), (-20, 20), 0.1)
+    np.testing.assert_allclose(pix, [[200.0, 100.0], [100.0, 200.0]])  # ahead: up; left: left
+    img = bev_image(np.array([[10.02, 0.02, 0.0, 0.5, 0.0]]), boxes=np.array([[5.0, 5.0, 0, 2, 1, 1, 0.3]]),
+                    labels=np.array([1]), resolution=0.1)  # fmt: skip
+    assert img.shape == (400, 400, 3) and img[99, 199].any()
+    with pytest.raises(ValueError, match="bad extent"):
+        bev_image(np.zeros((0, 5)), resolution=0.0)
