@@ -107,6 +107,35 @@ def iou_pairs(boxes_a, boxes_b, mode: str = "bev") -> torch.Tensor:
     return inter / union.clamp_min(_EPS)
 
 
+def giou_pairs(boxes_a, boxes_b, mode: str = "bev") -> torch.Tensor:
+    """Generalised IoU of aligned pairs (K, 7), (K, 7) -> (K,); mode 'bev' (as ``pairwise_giou_bev``) or '3d' (as
+    ``pairwise_giou_3d``: enclosing volume = BEV hull area x enclosing height)."""
+    a, b = _as_tensor(boxes_a), _as_tensor(boxes_b)
+    b = b.to(a)
+    if a.shape != b.shape:
+        raise ValueError(f"aligned pairs need equal shapes, got {tuple(a.shape)} and {tuple(b.shape)}")
+    if mode not in ("bev", "3d"):
+        raise ValueError(f"mode must be 'bev' or '3d', got {mode!r}")
+    if a.shape[0] == 0:
+        return a.new_zeros((0,))
+    ca, cb = bev_corners_torch(a), bev_corners_torch(b)  # (K, 4, 2)
+    inter = _polygon_intersection_area(ca, cb)
+    hull = _convex_hull_area(torch.cat([ca, cb], dim=-2))
+    if mode == "bev":
+        union = a[:, 3] * a[:, 4] + b[:, 3] * b[:, 4] - inter
+        return inter / union.clamp_min(_EPS) - (hull - union) / hull.clamp_min(_EPS)
+    top = torch.maximum(a[:, 2] + a[:, 5] / 2, b[:, 2] + b[:, 5] / 2)
+    bottom = torch.minimum(a[:, 2] - a[:, 5] / 2, b[:, 2] - b[:, 5] / 2)
+    overlap = (
+        torch.minimum(a[:, 2] + a[:, 5] / 2, b[:, 2] + b[:, 5] / 2)
+        - torch.maximum(a[:, 2] - a[:, 5] / 2, b[:, 2] - b[:, 5] / 2)
+    ).clamp_min(0.0)
+    inter = inter * overlap
+    union = a[:, 3:6].prod(-1) + b[:, 3:6].prod(-1) - inter
+    enclosing = hull * (top - bottom)
+    return inter / union.clamp_min(_EPS) - (enclosing - union) / enclosing.clamp_min(_EPS)
+
+
 def _polygon_intersection_area(ca: torch.Tensor, cb: torch.Tensor) -> torch.Tensor:
     """Area of the intersection of convex CCW quads ca, cb of shape (..., 4, 2) -> (...)."""
     a_in_b = _inside(ca, cb)  # (..., 4)

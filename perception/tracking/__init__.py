@@ -1,0 +1,30 @@
+"""SimpleTrack: batched 3D multi-object tracking by detection (motion model, association, life cycle).
+
+``Tracker`` is the batched tracker of the pipeline; ``ReferenceTracker`` the per-object version it is tested against.
+"""
+
+from perception.tracking.config import (
+    Affinity,
+    ClassConfig,
+    KalmanConfig,
+    Matching,
+    TrackerConfig,
+    kitti_config,
+    paper_diou_config,
+    simpletrack_config,
+)
+from perception.tracking.reference import ReferenceTracker
+from perception.tracking.tracker import Tracker
+
+__all__ = [
+    "Affinity",
+    "ClassConfig",
+    "KalmanConfig",
+    "Matching",
+    "ReferenceTracker",
+    "Tracker",
+    "TrackerConfig",
+    "kitti_config",
+    "paper_diou_config",
+    "simpletrack_config",
+]

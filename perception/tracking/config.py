@@ -1,0 +1,149 @@
+"""SimpleTrack configurations: one frozen ``ClassConfig`` per object class, gathered in a ``TrackerConfig``.
+
+Presets:
+- ``paper_diou_config``: the paper's tracker (3D DIoU, Hungarian, two stages at scores 0.5 / 0.1, max_age 4,
+  min_hits 2).
+- ``simpletrack_config``: the original SimpleTrack defaults (3D GIoU > -0.5, score 0.7, max_age 2, min_hits 3,
+  NMS 0.25).
+- ``kitti_config``: per-class settings for KITTI with PointRCNN detections (see ``simval.bench.tracking_kitti``).
+
+Affinities are "higher is better"; a detection-track pair may match only when its affinity is strictly above the
+class's threshold (centre distance enters as its negative, so ``match_threshold=-2.0`` means "closer than 2 m").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from enum import Enum
+
+from perception.core.classes import CLASS_NAMES, NUM_CLASSES, ObjectClass
+
+
+class Affinity(Enum):
+    """Detection-track similarity of the association step."""
+
+    IOU_BEV = "iou_bev"  # rotated IoU in x-y, in [0, 1]
+    IOU_3D = "iou_3d"  # rotated 3D IoU, in [0, 1]
+    GIOU_BEV = "giou_bev"  # generalised IoU in x-y, in [-1, 1]
+    GIOU_3D = "giou_3d"  # SimpleTrack's 3D GIoU (enclosing volume = BEV hull x enclosing height), in [-1, 1]
+    DIOU_3D = "diou_3d"  # 3D IoU - d^2 / c^2, centre distance in x, y, z, in [-1, 1]
+    CENTRE_DISTANCE = "centre_distance"  # minus the 3D centre distance, metres
+
+
+class Matching(Enum):
+    """How the detection x track affinity matrix becomes matches."""
+
+    HUNGARIAN = "hungarian"  # maximum total margin over the threshold (scipy linear_sum_assignment)
+    GREEDY = "greedy"  # best pair first, SimpleTrack's greedy matcher
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Constant-velocity Kalman filter on [x, y, z, l, w, h, yaw, vx, vy, vz] (velocities in m/s)."""
+
+    init_var: float = 10.0  # initial variance of the measured components (m^2, rad^2)
+    init_vel_var: float = 10_000.0  # initial variance of the velocities ((m/s)^2): unknown at birth
+    process_var: float = 1.0  # process noise of the measured components per prediction step
+    process_vel_var: float = 1.0  # process noise of the velocities per prediction step ((m/s)^2)
+    measurement_var: float = 1.0  # measurement noise of every measured component
+
+
+@dataclass(frozen=True)
+class ClassConfig:
+    """Tracking settings of one object class."""
+
+    affinity: Affinity = Affinity.DIOU_3D
+    match_threshold: float = -0.2  # stage 1: a pair matches only if affinity > this
+    matching: Matching = Matching.HUNGARIAN
+    score_threshold: float = 0.5  # stage 1 detections (that can also start tracks) have score >= this
+    second_stage_score: float | None = 0.1  # stage 2 detections have second_stage_score <= score < score_threshold;
+    # None switches the second stage off
+    second_stage_threshold: float = -0.2  # stage 2: affinity a low-score detection needs to extend a track
+    max_age: int = 4  # a track survives this many consecutive frames without a match; removed at the next miss
+    min_hits: int = 2  # matches (the birth included) before a track is confirmed and reported
+    score_decay: float = 0.01  # a track's score is multiplied by this at every frame without a stage-1 match
+    nms_threshold: float | None = None  # BEV IoU of same-class NMS before tracking; None switches NMS off
+    output_extended: bool = True  # report confirmed tracks kept alive by a stage-2 detection (at their prediction)
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+
+    def __post_init__(self) -> None:
+        if self.affinity in (Affinity.IOU_BEV, Affinity.IOU_3D) and self.match_threshold < 0:
+            raise ValueError(f"match_threshold: an IoU affinity needs a threshold >= 0, got {self.match_threshold}")
+        if self.max_age < 0:
+            raise ValueError(f"max_age: must be >= 0 frames, got {self.max_age}")
+        if self.min_hits < 1:
+            raise ValueError(f"min_hits: must be >= 1, got {self.min_hits}")
+        if self.second_stage_score is not None:
+            if self.second_stage_score > self.score_threshold:
+                raise ValueError(
+                    f"second_stage_score {self.second_stage_score} must not exceed "
+                    f"score_threshold {self.score_threshold}"
+                )
+            if self.affinity in (Affinity.IOU_BEV, Affinity.IOU_3D) and self.second_stage_threshold < 0:
+                raise ValueError(
+                    f"second_stage_threshold: an IoU affinity needs a threshold >= 0, got {self.second_stage_threshold}"
+                )
+        if self.nms_threshold is not None and not 0.0 < self.nms_threshold <= 1.0:
+            raise ValueError(f"nms_threshold: must be in (0, 1] or None, got {self.nms_threshold}")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Per-class settings, indexed by ``ObjectClass`` (Pedestrian, Car, Cyclist)."""
+
+    classes: tuple[ClassConfig, ...] = (ClassConfig(), ClassConfig(), ClassConfig())
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if len(self.classes) != NUM_CLASSES:
+            raise ValueError(f"classes: need one ClassConfig per class {CLASS_NAMES}, got {len(self.classes)}")
+
+    def for_class(self, label: int) -> ClassConfig:
+        return self.classes[int(label)]
+
+    def with_class(self, label: ObjectClass, cfg: ClassConfig) -> TrackerConfig:
+        classes = list(self.classes)
+        classes[int(label)] = cfg
+        return replace(self, classes=tuple(classes))
+
+
+def paper_diou_config() -> TrackerConfig:
+    """The paper's tracker (released code's DIoU configuration), one setting for every class."""
+    return TrackerConfig(classes=(ClassConfig(),) * NUM_CLASSES, name="paper-diou")
+
+
+def simpletrack_config() -> TrackerConfig:
+    """The original SimpleTrack defaults (its Waymo vehicle configuration), for every class."""
+    cfg = ClassConfig(
+        affinity=Affinity.GIOU_3D,
+        match_threshold=-0.5,
+        matching=Matching.HUNGARIAN,
+        score_threshold=0.7,
+        second_stage_score=0.1,
+        second_stage_threshold=-0.5,
+        max_age=2,
+        min_hits=3,
+        nms_threshold=0.25,
+    )
+    return TrackerConfig(classes=(cfg,) * NUM_CLASSES, name="simpletrack")
+
+
+def kitti_config() -> TrackerConfig:
+    """Per-class settings for KITTI with PointRCNN detections (scores as probabilities, sigmoid of the logits).
+
+    Chosen on the KITTI tracking *training* sequences (the ten not in the val split); see
+    ``simval.bench.tracking_kitti`` for the search and the figures.
+    """
+    car = ClassConfig(
+        affinity=Affinity.DIOU_3D,
+        match_threshold=-0.2,
+        score_threshold=0.5,
+        second_stage_score=0.1,
+        second_stage_threshold=-0.2,
+        max_age=4,
+        min_hits=2,
+    )
+    ped = replace(car)
+    cyc = replace(car)
+    by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
+    return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="kitti")

@@ -1,0 +1,295 @@
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from perception.core.boxes import pose_matrix, transform_boxes
+from perception.core.types import Detections
+from perception.tracking import (
+    Affinity,
+    ClassConfig,
+    Matching,
+    ReferenceTracker,
+    Tracker,
+    TrackerConfig,
+    paper_diou_config,
+    simpletrack_config,
+)
+from perception.tracking.motion import kf_init, kf_predict, kf_update, noise_tables
+from perception.tracking.reference import ReferenceKalman
+from perception.tracking.tracker import empty_detections
+
+SIZES = np.array([[0.8, 0.6, 1.7], [4.5, 1.8, 1.5], [1.8, 0.6, 1.7]])  # per class (l, w, h), metres
+SPEED = np.array([1.4, 8.0, 4.0])  # m/s per class
+DT = 0.1
+
+
+def random_sequence(seed: int, frames: int = 40, agents: int = 30, moving_ego: bool = True):
+    """Agents on straight lines, some crossing; births, deaths, low-score gaps, missed frames, yaw flips, clutter.
+
+    Yields (Detections in the ego frame, ego_pose, timestamp).
+    """
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 3, agents)
+    start = rng.integers(0, frames // 2, agents)
+    life = rng.integers(frames // 4, frames, agents)
+    heading = rng.uniform(-np.pi, np.pi, agents)
+    pos0 = rng.uniform(-20, 20, (agents, 2))
+    # a few pairs cross: aim agent k+1 through agent k's mid-life position
+    for k in range(0, 6, 2):
+        mid = pos0[k] + SPEED[labels[k]] * DT * (life[k] / 2) * np.array([np.cos(heading[k]), np.sin(heading[k])])
+        pos0[k + 1] = mid - SPEED[labels[k + 1]] * DT * (life[k] / 2) * np.array([1.0, 0.0])
+        heading[k + 1], start[k + 1], labels[k + 1] = 0.0, start[k], labels[k]
+    size = SIZES[labels] * rng.uniform(0.9, 1.1, (agents, 3))
+    for f in range(frames):
+        ego = pose_matrix(0.8 * f if moving_ego else 0.0, 0.1 * f if moving_ego else 0.0, 0.0, 0.02 * f * moving_ego)
+        boxes, scores, labs = [], [], []
+        for a in range(agents):
+            age = f - start[a]
+            if not 0 <= age < life[a]:
+                continue
+            r = rng.uniform()
+            if r < 0.08:
+                continue  # missed
+            score = rng.uniform(0.1, 0.45) if r < 0.2 else rng.uniform(0.5, 1.0)  # low-score gap
+            p = pos0[a] + SPEED[labels[a]] * DT * age * np.array([np.cos(heading[a]), np.sin(heading[a])])
+            yaw = heading[a] + (np.pi if rng.uniform() < 0.1 else 0.0) + rng.normal(0, 0.05)  # front/back confusion
+            box = np.array([*(p + rng.normal(0, 0.1, 2)), rng.normal(0, 0.05), *size[a], yaw])
+            boxes.append(box)
+            scores.append(score)
+            labs.append(labels[a])
+        for _ in range(rng.integers(0, 3)):  # clutter
+            c = rng.integers(0, 3)
+            boxes.append(np.array([*rng.uniform(-25, 25, 2), 0.0, *SIZES[c], rng.uniform(-3, 3)]))
+            scores.append(rng.uniform(0.1, 0.7))
+            labs.append(c)
+        world = np.array(boxes).reshape(-1, 7)
+        ego_boxes = transform_boxes(world, np.linalg.inv(ego)) if len(world) else world
+        dets = Detections(boxes=ego_boxes, scores=np.array(scores), labels=np.array(labs, dtype=np.int64))
+        yield dets, ego, f * DT
+
+
+CONFIGS = {
+    "paper-diou": paper_diou_config(),
+    "simpletrack-giou-nms": simpletrack_config(),
+    "mixed": TrackerConfig(
+        classes=(
+            ClassConfig(
+                affinity=Affinity.CENTRE_DISTANCE,
+                match_threshold=-1.5,
+                second_stage_threshold=-1.0,
+                matching=Matching.GREEDY,
+                max_age=2,
+                min_hits=3,
+            ),
+            ClassConfig(
+                affinity=Affinity.IOU_BEV,
+                match_threshold=0.05,
+                second_stage_threshold=0.1,
+                nms_threshold=0.3,
+                output_extended=False,
+            ),
+            ClassConfig(
+                affinity=Affinity.GIOU_BEV,
+                match_threshold=-0.6,
+                matching=Matching.GREEDY,
+                second_stage_score=None,
+                min_hits=1,
+                max_age=0,
+            ),
+        ),
+    ),
+}
+
+
+def assert_same_tracks(a, b, context):
+    assert np.array_equal(a.track_ids, b.track_ids), context
+    assert np.array_equal(a.labels, b.labels), context
+    np.testing.assert_allclose(a.boxes, b.boxes, atol=1e-5, rtol=0, err_msg=context)
+    np.testing.assert_allclose(a.velocities, b.velocities, atol=1e-5, rtol=0, err_msg=context)
+    np.testing.assert_allclose(a.scores, b.scores, atol=1e-9, rtol=1e-9, err_msg=context)
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+@pytest.mark.parametrize("seed", [0, 1])
+def test_batched_equals_reference_on_random_sequences(name, seed):
+    torch.set_num_threads(1)
+    cfg = CONFIGS[name]
+    batched, ref = Tracker(cfg), ReferenceTracker(cfg)
+    ids_seen, reported = set(), 0
+    for f, (dets, pose, t) in enumerate(random_sequence(seed)):
+        a, b = batched.update(dets, pose, t), ref.update(dets, pose, t)
+        assert_same_tracks(a, b, f"{name} seed {seed} frame {f}")
+        # full internal state too, not only what is reported
+        assert len(batched) == len(ref.tracks)
+        np.testing.assert_allclose(batched.x.numpy(), np.array([k.kf.x for k in ref.tracks]).reshape(-1, 10), atol=1e-5)
+        ids_seen |= set(a.track_ids.tolist())
+        reported += len(a)
+    assert reported > 200 and len(ids_seen) > 20  # the sequence exercised births, matches and reports
+
+
+def test_float32_state_gives_the_same_ids():
+    cfg = paper_diou_config()
+    t64, t32 = Tracker(cfg), Tracker(cfg, dtype=torch.float32)
+    for dets, pose, t in random_sequence(2, frames=25):
+        a, b = t64.update(dets, pose, t), t32.update(dets, pose, t)
+        assert np.array_equal(a.track_ids, b.track_ids)
+        np.testing.assert_allclose(a.boxes, b.boxes, atol=1e-3)
+
+
+def test_kalman_batched_equals_per_object():
+    rng = np.random.default_rng(8)
+    cfg = ClassConfig()
+    boxes = np.concatenate([rng.normal(0, 5, (6, 3)), rng.uniform(0.5, 4, (6, 3)), rng.uniform(-3, 3, (6, 1))], 1)
+    noise = noise_tables([cfg.kalman])
+    x, P = kf_init(torch.as_tensor(boxes), noise["p0"][[0] * 6])
+    refs = [ReferenceKalman(b, cfg) for b in boxes]
+    for step in range(10):
+        x, P = kf_predict(x, P, noise["q"][[0] * 6], 0.1)
+        z = boxes.copy()
+        z[:, :2] += 0.5 * step
+        z[:, 6] += np.where(rng.uniform(size=6) < 0.3, np.pi, 0.0)  # flips
+        x, P = kf_update(x, P, torch.as_tensor(z), noise["r"][[0] * 6])
+        for k, r in enumerate(refs):
+            r.predict(0.1)
+            r.update(z[k])
+        np.testing.assert_allclose(x.numpy(), np.array([r.x for r in refs]), atol=1e-10)
+        np.testing.assert_allclose(P.numpy(), np.array([r.P for r in refs]), atol=1e-8)
+    # the velocity converges to the true 0.5 m / 0.1 s = 5 m/s in x and y
+    np.testing.assert_allclose(x[:, 7:9].numpy(), 5.0, atol=0.5)
+
+
+def one_box(x=0.0, y=0.0, yaw=0.0, score=0.9, label=1):
+    return Detections(
+        boxes=np.array([[x, y, 0.0, 4.5, 1.8, 1.5, yaw]]), scores=np.array([score]), labels=np.array([label])
+    )
+
+
+def test_yaw_flip_keeps_identity_and_a_consistent_heading():
+    tracker = Tracker()
+    for f in range(30):
+        yaw = 0.3 + (math.pi if f % 3 == 1 else 0.0)  # every third detection points backwards
+        out = tracker.update(one_box(x=1.0 * f, y=0.0, yaw=yaw), np.eye(4), f * DT)
+    assert out.track_ids.tolist() == [0]
+    heading = out.boxes[0, 6]
+    assert min(abs(heading - 0.3), abs(abs(heading - 0.3) - math.pi)) < 0.05  # 0.3 or 0.3 + pi, not in between
+    assert out.velocities[0, 0] == pytest.approx(10.0, abs=0.5)
+
+
+def test_world_frame_static_object_under_ego_motion():
+    tracker = Tracker()
+    world_box = np.array([[10.0, 5.0, 0.0, 4.5, 1.8, 1.5, 0.4]])
+    for f in range(20):
+        ego = pose_matrix(1.0 * f, 0.2 * f, 0.0, 0.05 * f)
+        ego_box = transform_boxes(world_box, np.linalg.inv(ego))
+        out = tracker.update(Detections(ego_box, np.array([0.9]), np.array([1])), ego, f * DT)
+    assert out.track_ids.tolist() == [0]
+    np.testing.assert_allclose(out.boxes[0], world_box[0], atol=1e-6)
+    np.testing.assert_allclose(out.velocities[0], 0.0, atol=1e-6)
+
+
+def test_empty_frames_and_frames_without_tracks():
+    for tracker in (Tracker(), ReferenceTracker()):
+        out = tracker.update(empty_detections(), np.eye(4), 0.0)
+        assert len(out) == 0 and out.boxes.shape == (0, 7) and out.velocities.shape == (0, 3)
+        tracker.update(one_box(), np.eye(4), 0.1)
+        out = tracker.update(one_box(x=0.5), np.eye(4), 0.2)
+        assert out.track_ids.tolist() == [0]
+        for k in range(5):  # max_age 4: survives 4 empty frames, gone at the 5th
+            assert len(tracker.update(empty_detections(), np.eye(4), 0.3 + 0.1 * k)) == 0
+        out = tracker.update(one_box(x=0.5 + 0.5 * 6), np.eye(4), 0.8)
+        assert len(out) == 0  # a new birth, not yet confirmed (min_hits 2)
+        out = tracker.update(one_box(x=0.5 + 0.5 * 7), np.eye(4), 0.9)
+        assert out.track_ids.tolist() == [1]
+
+
+def test_life_cycle_max_age_and_min_hits():
+    cfg = paper_diou_config()
+    tracker = Tracker(cfg)
+    assert len(tracker.update(one_box(), np.eye(4), 0.0)) == 1  # warm-up frame: reported at once
+    assert tracker.update(one_box(), np.eye(4), 0.1).track_ids.tolist() == [0]
+    for k in range(4):  # 4 misses: still alive
+        tracker.update(empty_detections(), np.eye(4), 0.2 + 0.1 * k)
+    assert tracker.update(one_box(), np.eye(4), 0.6).track_ids.tolist() == [0]
+    # after the warm-up, a birth needs min_hits = 2 matches before it is reported
+    assert (
+        len(
+            tracker.update(
+                Detections(
+                    np.array([[0, 0, 0, 4.5, 1.8, 1.5, 0], [30, 0, 0, 4.5, 1.8, 1.5, 0]]),
+                    np.array([0.9, 0.9]),
+                    np.array([1, 1]),
+                ),
+                np.eye(4),
+                0.7,
+            )
+        )
+        == 1
+    )
+
+
+def test_low_score_detections_extend_but_never_start_tracks():
+    tracker = Tracker()
+    for f in range(12):
+        out = tracker.update(one_box(x=20.0, score=0.3), np.eye(4), f * DT)  # low score only
+        assert len(out) == 0 and len(tracker) == 0
+    tracker.reset()
+    tracker.update(one_box(x=0.5 * 0), np.eye(4), 0.0)
+    tracker.update(one_box(x=0.5 * 1), np.eye(4), 0.1)
+    for f in range(2, 12):  # 10 frames of low-score detections: far beyond max_age, the track stays
+        out = tracker.update(one_box(x=0.5 * f, score=0.2), np.eye(4), f * DT)
+        assert out.track_ids.tolist() == [0]
+        assert out.scores[0] < 0.01  # its score decays: it was only extended
+    assert 3.0 < out.boxes[0, 0] < 6.0  # carried forward by its prediction from x = 0.5 (truth 5.5)
+    tracker2 = Tracker(paper_diou_config().with_class(1, replace(ClassConfig(), second_stage_score=None)))
+    tracker2.update(one_box(), np.eye(4), 0.0)
+    for f in range(1, 8):
+        tracker2.update(one_box(score=0.2), np.eye(4), f * DT)
+    assert len(tracker2) == 0  # without the second stage the track died
+
+
+@pytest.mark.parametrize("tracker_cls", [Tracker, ReferenceTracker])
+def test_bad_input_is_rejected_clearly(tracker_cls):
+    tracker = tracker_cls()
+    good = one_box()
+    nan_box = one_box()
+    nan_box.boxes[0, 2] = np.nan
+    with pytest.raises(ValueError, match=r"detections.boxes: row 0 is not finite"):
+        tracker.update(nan_box, np.eye(4), 0.0)
+    with pytest.raises(ValueError, match=r"detections.boxes: expected shape \(N, 7\)"):
+        tracker.update(Detections(np.zeros((2, 6)), np.zeros(2), np.zeros(2, dtype=np.int64)), np.eye(4), 0.0)
+    with pytest.raises(ValueError, match="non-positive size"):
+        tracker.update(
+            Detections(np.array([[0, 0, 0, 0, 1, 1, 0.0]]), np.ones(1), np.ones(1, dtype=np.int64)), np.eye(4), 0.0
+        )
+    with pytest.raises(ValueError, match=r"detections.scores: expected shape \(1,\)"):
+        tracker.update(Detections(good.boxes, np.ones(2), good.labels), np.eye(4), 0.0)
+    with pytest.raises(ValueError, match="detections.scores: entry 0 is not finite"):
+        tracker.update(Detections(good.boxes, np.array([np.inf]), good.labels), np.eye(4), 0.0)
+    with pytest.raises(ValueError, match=r"detections.labels: entry 0 = 7"):
+        tracker.update(Detections(good.boxes, good.scores, np.array([7])), np.eye(4), 0.0)
+    with pytest.raises(ValueError, match="integer class ids"):
+        tracker.update(Detections(good.boxes, good.scores, np.array([1.0])), np.eye(4), 0.0)
+    with pytest.raises(ValueError, match=r"ego_pose: expected a \(4, 4\)"):
+        tracker.update(good, np.eye(3), 0.0)
+    bad_pose = np.eye(4)
+    bad_pose[0, 3] = np.nan
+    with pytest.raises(ValueError, match="ego_pose: not a finite"):
+        tracker.update(good, bad_pose, 0.0)
+    tracker.update(good, np.eye(4), 1.0)
+    with pytest.raises(ValueError, match="timestamp: 1.0 s does not follow"):
+        tracker.update(good, np.eye(4), 1.0)
+    assert len(tracker.update(good, np.eye(4), 1.1)) == 1  # a rejected frame leaves the tracker usable
+
+
+def test_bad_config_is_rejected_clearly():
+    with pytest.raises(ValueError, match="IoU affinity needs a threshold >= 0"):
+        ClassConfig(affinity=Affinity.IOU_3D, match_threshold=-0.1)
+    with pytest.raises(ValueError, match="min_hits"):
+        ClassConfig(min_hits=0)
+    with pytest.raises(ValueError, match="second_stage_score 0.6 must not exceed"):
+        ClassConfig(second_stage_score=0.6)
+    with pytest.raises(ValueError, match="one ClassConfig per class"):
+        TrackerConfig(classes=(ClassConfig(),))
