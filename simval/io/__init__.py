@@ -1,0 +1,1 @@
+"""Readers and writers of external data formats (KITTI)."""

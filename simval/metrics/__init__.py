@@ -1,0 +1,1 @@
+"""Scoring of detection, tracking, prediction and navigation against truth (arrays in, dataclass results out)."""

@@ -1,0 +1,131 @@
+"""KITTI tracking evaluation: AB3DMOT's class filtering and ignore rules applied to KITTI files, then the metrics.
+
+``kitti_mot_sequence`` turns one sequence of truth (``label_02``) and tracker output (18-column KITTI tracking
+files) into a ``MotSequence`` for one class, with the rules of AB3DMOT's ``scripts/KITTI/evaluate.py``:
+
+- a line belongs to the evaluated class when its lower-case type *contains* one of the class names: Car loads
+  'car' and 'van', Pedestrian loads 'pedestrian' and 'person_sitting', Cyclist loads 'cyclist'; DontCare areas
+  are kept apart; truth lines with track id -1 are dropped;
+- truth boxes of the neighbouring class (Van, Person_sitting), truncated (> 0) or occluded beyond level 2 are
+  ignored; unmatched tracker boxes of the neighbouring class, with a 2D height <= 25 px, or covered more than half by
+  a DontCare 2D box are ignored;
+- IoU in 3D on the camera boxes (``cam_to_upright_boxes``, exact), gating at the given threshold.
+
+``evaluate_kitti_tracking`` runs it over a sequence map (``evaluate_tracking.seqmap.val``) for the three classes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simval.io.kitti import KittiLabels, cam_to_upright_boxes, read_seqmap, read_tracking_labels
+from simval.metrics.tracking import AmotaResult, MotSequence, evaluate_amota
+
+KITTI_MOT_CLASSES = ("car", "pedestrian", "cyclist")
+_LOADED = {"car": ("car", "van"), "pedestrian": ("pedestrian", "person_sitting"), "cyclist": ("cyclist",)}
+_NEIGHBOUR = {"car": "van", "pedestrian": "person_sitting", "cyclist": None}
+MIN_HEIGHT = 25.0  # px: tracker boxes of at most this 2D height are ignored when unmatched
+MAX_OCCLUSION = 2  # truth occluded beyond this level is ignored
+MAX_TRUNCATION = 0  # truth truncated beyond this level is ignored
+
+
+def _class_mask(labels: KittiLabels, cls: str) -> np.ndarray:
+    names = [t.lower() for t in labels.type_name]
+    wanted = _LOADED[cls]
+    return np.array([any(w in n for w in wanted) for n in names], dtype=bool)
+
+
+def _dontcare_coverage(boxes: np.ndarray, dontcare: np.ndarray) -> np.ndarray:
+    """(N, 4), (D, 4) 2D boxes -> (N,) largest fraction of each box's area covered by one DontCare box."""
+    if len(boxes) == 0 or len(dontcare) == 0:
+        return np.zeros(len(boxes))
+    w = np.clip(
+        np.minimum(boxes[:, None, 2], dontcare[None, :, 2]) - np.maximum(boxes[:, None, 0], dontcare[None, :, 0]),
+        0,
+        None,
+    )
+    h = np.clip(
+        np.minimum(boxes[:, None, 3], dontcare[None, :, 3]) - np.maximum(boxes[:, None, 1], dontcare[None, :, 1]),
+        0,
+        None,
+    )
+    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    return ((w * h) / np.where(area > 0, area, np.inf)[:, None]).max(axis=1)
+
+
+def kitti_mot_sequence(gt: KittiLabels, trk: KittiLabels, cls: str, num_frames: int) -> MotSequence:
+    """One sequence of KITTI truth and tracker output, filtered for ``cls`` ('car', 'pedestrian' or 'cyclist')."""
+    if cls not in _LOADED:
+        raise ValueError(f"cls must be one of {KITTI_MOT_CLASSES}, got {cls!r}")
+    dc = gt.select(gt.is_dontcare)
+    g = gt.select(_class_mask(gt, cls) & ~gt.is_dontcare & (gt.track_id != -1))
+    t = trk.select(_class_mask(trk, cls) & ~trk.is_dontcare & (trk.track_id != -1))
+    if len(t) and np.isnan(t.score).any():
+        raise ValueError(f"{trk.source}: tracker output needs a score column (18 columns)")
+    nb = _NEIGHBOUR[cls]
+    g_type = np.array([n.lower() for n in g.type_name])
+    t_type = np.array([n.lower() for n in t.type_name])
+    gt_ignored = (g.occlusion > MAX_OCCLUSION) | (g.truncation > MAX_TRUNCATION) | (g_type == nb if nb else False)
+    height = np.abs(t.bbox2d[:, 1] - t.bbox2d[:, 3])
+    ignorable = (height <= MIN_HEIGHT) | (t_type == nb if nb else np.zeros(len(t), bool))
+    for f in np.unique(t.frame):
+        sel = np.flatnonzero(t.frame == f)
+        cover = _dontcare_coverage(t.bbox2d[sel], dc.bbox2d[dc.frame == f])
+        ignorable[sel] |= cover > 0.5
+    return MotSequence(
+        num_frames=num_frames,
+        gt_frame=g.frame,
+        gt_id=g.track_id,
+        gt_boxes=cam_to_upright_boxes(g.boxes_cam).reshape(-1, 7),
+        gt_ignored=np.asarray(gt_ignored, dtype=bool),
+        trk_frame=t.frame,
+        trk_id=t.track_id,
+        trk_boxes=cam_to_upright_boxes(t.boxes_cam).reshape(-1, 7),
+        trk_score=t.score,
+        trk_ignorable=np.asarray(ignorable, dtype=bool),
+    )
+
+
+@dataclass(frozen=True)
+class KittiTrackingReport:
+    per_class: dict[str, AmotaResult]  # 'car', 'pedestrian', 'cyclist'
+
+    @property
+    def overall(self) -> dict:
+        """Means over the classes for sAMOTA / AMOTA / AMOTP / MOTA / MOTP, sums for the counts (AB3DMOT's table)."""
+        rs = list(self.per_class.values())
+        out = {k: float(np.mean([getattr(r, k) for r in rs])) for k in ("samota", "amota", "amotp")}
+        out["mota"] = float(np.mean([r.best.mota for r in rs]))
+        out["motp"] = float(np.mean([r.best.motp for r in rs]))
+        for k in ("id_switches", "fragmentations", "fp", "fn"):
+            out[k] = int(sum(getattr(r.best, k) for r in rs))
+        return out
+
+    def as_dict(self) -> dict:
+        return {"per_class": {c: r.as_dict() for c, r in self.per_class.items()}, "overall": self.overall}
+
+
+def evaluate_kitti_tracking(
+    gt_dir: Path,
+    result_dir: Path,
+    seqmap: Path,
+    iou_threshold: float = 0.25,
+    classes: tuple[str, ...] = KITTI_MOT_CLASSES,
+) -> KittiTrackingReport:
+    """AB3DMOT's KITTI 3D MOT evaluation of ``result_dir/{seq}.txt`` against ``gt_dir/{seq}.txt``."""
+    seqs = read_seqmap(seqmap)
+    gts, trks = {}, {}
+    for name, _ in seqs:
+        for d, store in ((Path(gt_dir), gts), (Path(result_dir), trks)):
+            path = d / f"{name}.txt"
+            if not path.is_file():
+                raise FileNotFoundError(f"{path}: sequence {name} of {seqmap} is missing")
+            store[name] = read_tracking_labels(path)
+    per_class = {}
+    for cls in classes:
+        sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
+        per_class[cls] = evaluate_amota(sequences, iou_threshold=iou_threshold, mode="3d")
+    return KittiTrackingReport(per_class)

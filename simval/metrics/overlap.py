@@ -1,0 +1,82 @@
+"""Overlaps of boxes grouped by frame, computed only for pairs that can overlap.
+
+Scoring compares every truth box with every prediction *of the same frame*. Over thousands of frames that is a
+ragged set of small N x M blocks; here all blocks are enumerated at once as aligned pairs (``same_frame_pairs``),
+pairs whose BEV centre distance exceeds the sum of the half-diagonals are dropped (they cannot overlap), and the
+IoU of the rest comes from ``perception.core.iou.iou_pairs`` in float64, in chunks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from perception.core.iou import iou_pairs
+
+CHUNK = 200_000  # pairs per iou_pairs call (bounds the temporary memory to ~100 MB)
+
+
+def same_frame_pairs(frame_a: np.ndarray, frame_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All index pairs (i, j) with ``frame_a[i] == frame_b[j]``. (A,), (B,) int keys -> (K,), (K,) indices."""
+    frame_a = np.asarray(frame_a, dtype=np.int64)
+    frame_b = np.asarray(frame_b, dtype=np.int64)
+    if len(frame_a) == 0 or len(frame_b) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    order_b = np.argsort(frame_b, kind="stable")
+    sorted_b = frame_b[order_b]
+    start = np.searchsorted(sorted_b, frame_a, side="left")  # (A,)
+    count = np.searchsorted(sorted_b, frame_a, side="right") - start
+    ia = np.repeat(np.arange(len(frame_a)), count)
+    within = np.arange(len(ia)) - np.repeat(np.cumsum(count) - count, count)
+    ib = order_b[np.repeat(start, count) + within]
+    return ia, ib
+
+
+def reference_same_frame_pairs(frame_a: np.ndarray, frame_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Readable double loop defining ``same_frame_pairs`` (for tests)."""
+    pairs = [(i, j) for i in range(len(frame_a)) for j in range(len(frame_b)) if frame_a[i] == frame_b[j]]
+    if not pairs:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    arr = np.asarray(pairs, dtype=np.int64)
+    return arr[:, 0], arr[:, 1]
+
+
+def pair_iou(boxes_a: np.ndarray, boxes_b: np.ndarray, mode: str = "3d") -> np.ndarray:
+    """IoU of aligned pairs (K, 7), (K, 7) -> (K,) float64; pairs that cannot overlap get 0 without clipping."""
+    boxes_a = np.asarray(boxes_a, dtype=np.float64)
+    boxes_b = np.asarray(boxes_b, dtype=np.float64)
+    out = np.zeros(len(boxes_a))
+    if len(boxes_a) == 0:
+        return out
+    half_diag_a = 0.5 * np.hypot(boxes_a[:, 3], boxes_a[:, 4])
+    half_diag_b = 0.5 * np.hypot(boxes_b[:, 3], boxes_b[:, 4])
+    dist = np.hypot(boxes_a[:, 0] - boxes_b[:, 0], boxes_a[:, 1] - boxes_b[:, 1])
+    near = np.flatnonzero(dist < half_diag_a + half_diag_b)
+    for s in range(0, len(near), CHUNK):
+        idx = near[s : s + CHUNK]
+        with torch.no_grad():
+            out[idx] = iou_pairs(torch.from_numpy(boxes_a[idx]), torch.from_numpy(boxes_b[idx]), mode=mode).numpy()
+    return out
+
+
+def frame_pair_iou(
+    frame_a: np.ndarray, boxes_a: np.ndarray, frame_b: np.ndarray, boxes_b: np.ndarray, mode: str = "3d"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Same-frame pairs with their IoU: (ia, ib, iou), each (K,). Pairs with zero overlap are dropped."""
+    ia, ib = same_frame_pairs(frame_a, frame_b)
+    iou = pair_iou(np.asarray(boxes_a)[ia].reshape(-1, 7), np.asarray(boxes_b)[ib].reshape(-1, 7), mode)
+    keep = iou > 0
+    return ia[keep], ib[keep], iou[keep]
+
+
+def box_iou_2d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 4), (M, 4) axis-aligned ``[x1, y1, x2, y2]`` boxes -> (N, M) IoU (no +1 pixel convention)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+    h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+    inter = w * h
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
