@@ -1,0 +1,305 @@
+"""The perception pipeline of one frame: detector -> tracker -> predictor, with per-stage timing.
+
+Modes (``PerceptionMode``):
+- ``full``: the detector runs on the frame (UniMT or any ``Frame -> Detections`` callable);
+- ``oracle``: the caller's truth boxes (as ``Detections``, ego frame) go into the tracker and predictor unchanged;
+- ``noisy-oracle``: the truth boxes with seeded position / size / yaw noise, misses and false positives.
+
+The pipeline never sees ground truth types from a simulator: the oracle modes take the truth already converted to
+``Detections`` by the caller. Track histories (world xy) are kept here, per track id, and resampled to the
+predictor's step ``dt`` before each prediction. Tracks with fewer observed positions than the predictor needs (new
+tracks) get a constant-velocity prediction from the tracker's velocity, so every reported track has a future.
+
+Any object with ``cfg`` (obs_len, pred_len, dt, min_obs) and ``predict(histories, labels, track_ids, robot_history,
+top_k) -> Predictions`` is a predictor (``perception.prediction.predictor.Predictor`` for RTMCT;
+``ConstantVelocityPredictor`` when no weights are shipped).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from perception.core.boxes import wrap_angle
+from perception.core.classes import NUM_CLASSES, ObjectClass
+from perception.core.types import Detections, Frame, Predictions, Tracks
+
+
+class PerceptionMode(Enum):
+    FULL = "full"  # detector on the sensor frame
+    ORACLE = "oracle"  # truth boxes as detections
+    NOISY_ORACLE = "noisy-oracle"  # truth boxes with noise, misses and false positives
+
+    @classmethod
+    def parse(cls, value: str | PerceptionMode) -> PerceptionMode:
+        if isinstance(value, PerceptionMode):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(
+                f"unknown perception mode {value!r}; expected one of {', '.join(m.value for m in cls)}"
+            ) from None
+
+
+# (l, w, h) m of false-positive boxes per class
+TYPICAL_SIZE: dict[ObjectClass, tuple[float, float, float]] = {
+    ObjectClass.PEDESTRIAN: (0.6, 0.6, 1.7),
+    ObjectClass.CAR: (4.4, 1.8, 1.5),
+    ObjectClass.CYCLIST: (1.8, 0.6, 1.7),
+}
+
+
+@dataclass(frozen=True)
+class OracleNoise:
+    """Corruption of truth boxes in the ``noisy-oracle`` mode."""
+
+    position_sigma: float = 0.15  # m, std of the centre error in x, y and z
+    size_sigma: float = 0.05  # relative std of l, w, h (multiplicative, clipped to +-3 sigma)
+    yaw_sigma: float = 0.05  # rad, std of the heading error
+    miss_prob: float = 0.1  # probability that a truth box is not detected
+    false_positives: float = 0.5  # mean number of false positives per frame (Poisson)
+    fp_range: tuple[float, float, float, float] = (0.0, 15.0, -10.0, 10.0)  # x min/max, y min/max (m, ego frame)
+    score_range: tuple[float, float] = (0.5, 1.0)  # uniform scores of true detections
+    fp_score_range: tuple[float, float] = (0.3, 0.7)  # uniform scores of false positives
+
+    def __post_init__(self):
+        for name in ("position_sigma", "size_sigma", "yaw_sigma", "false_positives"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"OracleNoise.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.miss_prob <= 1.0:
+            raise ValueError(f"OracleNoise.miss_prob must be in [0, 1], got {self.miss_prob}")
+        for name in ("score_range", "fp_score_range"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo <= hi <= 1.0:
+                raise ValueError(f"OracleNoise.{name} must satisfy 0 <= lo <= hi <= 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    mode: PerceptionMode = PerceptionMode.ORACLE
+    noise: OracleNoise = field(default_factory=OracleNoise)
+    seed: int = 0  # noisy-oracle: frame i draws from Generator([seed, i])
+    top_k: int = 5  # predicted modes per agent
+    history_seconds: float = 3.0  # s of track history kept per track
+    predict_classes: tuple[ObjectClass, ...] = (ObjectClass.PEDESTRIAN, ObjectClass.CAR, ObjectClass.CYCLIST)
+
+
+@dataclass
+class StageTimes:
+    """Wall time of each stage of one frame, ms."""
+
+    detect: float = 0.0
+    track: float = 0.0
+    predict: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.detect + self.track + self.predict
+
+    def as_dict(self) -> dict[str, float]:
+        return {"detect": self.detect, "track": self.track, "predict": self.predict, "total": self.total}
+
+
+@dataclass
+class PipelineOutput:
+    detections: Detections
+    tracks: Tracks  # world frame
+    predictions: Predictions  # world xy, one entry per track (same order as tracks)
+    times: StageTimes
+
+
+def perturb_detections(dets: Detections, noise: OracleNoise, rng: np.random.Generator, ego_height: float = 0.0
+                       ) -> Detections:
+    """Truth boxes (ego frame) -> noisy detections: misses, box noise, scores, false positives (appended).
+
+    ``ego_height`` (m): height of the ego frame above the ground, for the z of false-positive boxes.
+    """
+    n = len(dets)
+    keep = rng.random(n) >= noise.miss_prob
+    boxes = np.asarray(dets.boxes, dtype=np.float64)[keep].copy()
+    labels = np.asarray(dets.labels, dtype=np.int64)[keep]
+    m = len(boxes)
+    boxes[:, :3] += rng.normal(0.0, noise.position_sigma, size=(m, 3))
+    scale = np.clip(rng.normal(0.0, noise.size_sigma, size=(m, 3)), -3 * noise.size_sigma, 3 * noise.size_sigma)
+    boxes[:, 3:6] *= np.maximum(1.0 + scale, 0.05)
+    boxes[:, 6] = wrap_angle(boxes[:, 6] + rng.normal(0.0, noise.yaw_sigma, size=m))
+    scores = rng.uniform(*noise.score_range, size=m)
+
+    n_fp = int(rng.poisson(noise.false_positives))
+    x0, x1, y0, y1 = noise.fp_range
+    fp_labels = rng.integers(0, NUM_CLASSES, size=n_fp)
+    sizes = np.array([TYPICAL_SIZE[ObjectClass(int(c))] for c in fp_labels]).reshape(n_fp, 3)
+    fp = np.zeros((n_fp, 7))
+    fp[:, 0] = rng.uniform(x0, x1, size=n_fp)
+    fp[:, 1] = rng.uniform(y0, y1, size=n_fp)
+    fp[:, 2] = sizes[:, 2] / 2.0 - ego_height
+    fp[:, 3:6] = sizes
+    fp[:, 6] = rng.uniform(-np.pi, np.pi, size=n_fp)
+    fp_scores = rng.uniform(*noise.fp_score_range, size=n_fp)
+    return Detections(
+        boxes=np.concatenate([boxes, fp]),
+        scores=np.concatenate([scores, fp_scores]),
+        labels=np.concatenate([labels, fp_labels]).astype(np.int64),
+    )
+
+
+@dataclass(frozen=True)
+class HorizonConfig:
+    """The horizon of a predictor, as the pipeline needs it (``RTMCTConfig`` has the same fields)."""
+
+    obs_len: int = 8  # observed frames, the current one included
+    pred_len: int = 12  # predicted frames
+    dt: float = 0.1  # s between frames
+    min_obs: int = 2  # observed frames a history needs
+
+
+class ConstantVelocityPredictor:
+    """Constant velocity from a least-squares fit to the last ``fit_frames`` observed positions; ``num_modes`` modes
+    fan the heading by ``+-spread`` rad (scores from a normal density over the offset, the straight mode first)."""
+
+    def __init__(self, obs_len: int = 8, pred_len: int = 12, dt: float = 0.1, num_modes: int = 1,
+                 spread: float = 0.3, fit_frames: int = 4):
+        self.cfg = HorizonConfig(obs_len, pred_len, dt)
+        self.obs_len, self.pred_len, self.dt = obs_len, pred_len, dt
+        self.num_modes, self.spread, self.fit_frames = num_modes, spread, fit_frames
+
+    def predict(self, histories, labels, track_ids=None, robot_history=None, top_k: int | None = None) -> Predictions:
+        hist = np.asarray(histories, dtype=np.float64).reshape(-1, self.obs_len, 2)  # (M, T, 2), NaN = unobserved
+        M = len(hist)
+        k = top_k or self.num_modes
+        vel = np.zeros((M, 2))
+        t = np.arange(self.obs_len, dtype=np.float64) * self.dt
+        for i in range(M):
+            ok = np.isfinite(hist[i]).all(-1)
+            idx = np.nonzero(ok)[0][-self.fit_frames :]
+            if len(idx) >= 2:
+                tt = t[idx] - t[idx].mean()
+                vel[i] = (tt[:, None] * (hist[i, idx] - hist[i, idx].mean(0))).sum(0) / (tt**2).sum()
+        offsets = np.concatenate([[0.0], np.repeat(np.linspace(self.spread / max(k // 2, 1), self.spread, k // 2), 2)
+                                  * np.tile([1.0, -1.0], k // 2)])[:k]
+        c, s = np.cos(offsets), np.sin(offsets)
+        vk = np.stack([c * vel[:, None, 0] - s * vel[:, None, 1], s * vel[:, None, 0] + c * vel[:, None, 1]], -1)
+        steps = (np.arange(1, self.pred_len + 1) * self.dt)[None, None, :, None]
+        trajs = hist[:, -1][:, None, None] + steps * vk[:, :, None]  # (M, k, T, 2)
+        w = np.exp(-0.5 * (offsets / max(self.spread, 1e-6)) ** 2)
+        scores = np.broadcast_to(w / w.sum(), (M, k)).copy()
+        ids = np.arange(M) if track_ids is None else np.asarray(track_ids, dtype=np.int64)
+        return Predictions(track_ids=ids, labels=np.asarray(labels, dtype=np.int64), trajs=trajs, scores=scores,
+                           dt=self.dt)
+
+
+class Pipeline:
+    """detector -> tracker -> predictor on a stream of frames. Call ``reset()`` between sequences."""
+
+    def __init__(
+        self,
+        config: PipelineConfig | None = None,
+        tracker=None,
+        predictor=None,
+        detector: Callable[[Frame], Detections] | None = None,
+    ):
+        from perception.tracking import Tracker
+
+        self.config = cfg = config or PipelineConfig()
+        if cfg.mode is PerceptionMode.FULL and detector is None:
+            raise ValueError("perception mode 'full' needs a detector (Frame -> Detections); none was given")
+        self.detector = detector
+        self.tracker = tracker if tracker is not None else Tracker()
+        self.predictor = predictor if predictor is not None else ConstantVelocityPredictor(num_modes=cfg.top_k)
+        h = self.predictor.cfg  # RTMCTConfig or HorizonConfig
+        self.obs_len, self.pred_len, self.dt, self.min_obs = int(h.obs_len), int(h.pred_len), float(h.dt), h.min_obs
+        self.reset()
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        self.histories: dict[int, list[tuple[float, float, float]]] = {}  # track id -> [(t, x, y)]
+        self.robot_history: list[tuple[float, float, float]] = []
+        self.frame_count = 0
+
+    def step(self, frame: Frame, oracle: Detections | None = None) -> PipelineOutput:
+        """One frame. ``oracle``: truth boxes (ego frame) for the oracle modes (required there, ignored in full)."""
+        cfg = self.config
+        times = StageTimes()
+        t0 = time.perf_counter()
+        if cfg.mode is PerceptionMode.FULL:
+            dets = self.detector(frame)
+        else:
+            if oracle is None:
+                raise ValueError(f"perception mode {cfg.mode.value!r} needs the truth boxes as Detections (oracle=)")
+            if cfg.mode is PerceptionMode.NOISY_ORACLE:
+                rng = np.random.default_rng([cfg.seed, self.frame_count])
+                dets = perturb_detections(oracle, cfg.noise, rng, ego_height=float(frame.ego_pose[2, 3]))
+            else:
+                dets = oracle
+        t1 = time.perf_counter()
+        tracks = self.tracker.update(dets, frame.ego_pose, frame.timestamp)
+        t2 = time.perf_counter()
+        self._remember(tracks, frame)
+        preds = self._predict(tracks, frame.timestamp)
+        t3 = time.perf_counter()
+        times.detect, times.track, times.predict = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
+        self.frame_count += 1
+        return PipelineOutput(dets, tracks, preds, times)
+
+    def _remember(self, tracks: Tracks, frame: Frame) -> None:
+        t = float(frame.timestamp)
+        keep_after = t - self.config.history_seconds
+        live = set()
+        for tid, box in zip(tracks.track_ids.tolist(), tracks.boxes, strict=True):
+            h = self.histories.setdefault(tid, [])
+            h.append((t, float(box[0]), float(box[1])))
+            live.add(tid)
+        for tid in list(self.histories):
+            h = self.histories[tid]
+            while h and h[0][0] < keep_after:
+                h.pop(0)
+            if not h:
+                del self.histories[tid]
+        self.robot_history.append((t, float(frame.ego_pose[0, 3]), float(frame.ego_pose[1, 3])))
+        while self.robot_history[0][0] < keep_after:
+            self.robot_history.pop(0)
+
+    def resampled_history(self, samples: list[tuple[float, float, float]], now: float) -> np.ndarray:
+        """(obs_len, 2) positions at now - (obs_len - 1 - j) * dt, linearly interpolated; NaN outside the samples or
+        across a gap longer than 2.5 dt (one missed frame is bridged)."""
+        arr = np.asarray(samples, dtype=np.float64)  # (S, 3) t x y
+        want = now - (self.obs_len - 1 - np.arange(self.obs_len)) * self.dt
+        out = np.full((self.obs_len, 2), np.nan)
+        ts = arr[:, 0]
+        j = np.searchsorted(ts, want - 1e-6)  # first sample at or after each wanted time
+        for i, (w, jj) in enumerate(zip(want, j, strict=True)):
+            if jj < len(ts) and abs(ts[jj] - w) < 1e-6:
+                out[i] = arr[jj, 1:]
+            elif 0 < jj < len(ts) and ts[jj] - ts[jj - 1] <= 2.5 * self.dt:
+                a = (w - ts[jj - 1]) / (ts[jj] - ts[jj - 1])
+                out[i] = arr[jj - 1, 1:] * (1 - a) + arr[jj, 1:] * a
+        return out
+
+    def _predict(self, tracks: Tracks, now: float) -> Predictions:
+        M, K, T = len(tracks), self.config.top_k, self.pred_len
+        trajs = np.zeros((M, K, T, 2))
+        scores = np.zeros((M, K))
+        if M == 0:
+            return Predictions(tracks.track_ids.copy(), tracks.labels.copy(), trajs, scores, self.dt)
+        hist = np.stack([self.resampled_history(self.histories[int(t)], now) for t in tracks.track_ids])  # (M, T, 2)
+        observed = np.isfinite(hist).all(-1).sum(-1)
+        model_ok = (observed >= self.min_obs) & np.isin(tracks.labels, [int(c) for c in self.config.predict_classes])
+        idx = np.nonzero(model_ok)[0]
+        if len(idx):
+            robot = self.resampled_history(self.robot_history, now)
+            robot = robot[np.isfinite(robot).all(-1)]
+            p = self.predictor.predict(hist[idx], tracks.labels[idx], tracks.track_ids[idx],
+                                       robot_history=robot if len(robot) else None, top_k=K)
+            trajs[idx], scores[idx] = p.trajs, p.scores
+        rest = np.nonzero(~model_ok)[0]
+        if len(rest):  # too new for the model (or a class it does not predict): the tracker's velocity, one mode
+            steps = (np.arange(1, T + 1) * self.dt)[None, :, None]
+            trajs[rest, 0] = tracks.boxes[rest, None, :2] + steps * tracks.velocities[rest, None, :2]
+            trajs[rest, 1:] = trajs[rest, :1]
+            scores[rest, 0] = 1.0
+        return Predictions(tracks.track_ids.copy(), tracks.labels.copy(), trajs, scores, self.dt)

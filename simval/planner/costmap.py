@@ -1,0 +1,95 @@
+"""Cost-to-go of the static map: shortest path length (m) to the goal on an 8-connected grid around inflated obstacles.
+
+A local sampling planner alone stalls in front of a wall between it and the goal; measuring progress with this
+navigation function (as grid-based local planners do with their goal-distance map) removes such local minima.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from simval.planner.obstacles import StaticObstacles
+
+UNREACHABLE = 1e6  # m, cost-to-go of blocked or unreachable cells
+
+
+@dataclass(frozen=True)
+class CostToGo:
+    origin: np.ndarray  # (2,) world xy of cell (0, 0) centre, m
+    resolution: float  # m per cell
+    cost: np.ndarray  # (H, W) m to the goal; UNREACHABLE where blocked
+    direction: np.ndarray  # (H, W) rad, heading of steepest descent
+    goal: np.ndarray  # (2,)
+
+    @classmethod
+    def build(cls, obstacles: StaticObstacles, goal, bounds, resolution: float = 0.25, inflation: float = 0.6
+              ) -> CostToGo:
+        """bounds (x_min, x_max, y_min, y_max) m; cells within ``inflation`` of an obstacle are blocked."""
+        goal = np.asarray(goal, dtype=np.float64)
+        x0, x1, y0, y1 = bounds
+        xs = np.arange(x0, x1 + resolution / 2, resolution)
+        ys = np.arange(y0, y1 + resolution / 2, resolution)
+        H, W = len(ys), len(xs)
+        gx, gy = np.meshgrid(xs, ys)  # (H, W)
+        free = obstacles.distance(np.stack([gx, gy], -1)) > inflation  # (H, W)
+        gi = int(np.clip(np.round((goal[1] - y0) / resolution), 0, H - 1))
+        gj = int(np.clip(np.round((goal[0] - x0) / resolution), 0, W - 1))
+        free[gi, gj] = True  # the goal is always a node
+        idx = np.arange(H * W).reshape(H, W)
+        rows, cols, wts = [], [], []
+        for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+            a = idx[max(0, -di) : H - max(0, di), max(0, -dj) : W - max(0, dj)]
+            b = idx[max(0, di) : H + min(0, di) or None, max(0, dj) : W + min(0, dj) or None]
+            ok = free.ravel()[a.ravel()] & free.ravel()[b.ravel()]
+            rows.append(a.ravel()[ok])
+            cols.append(b.ravel()[ok])
+            wts.append(np.full(ok.sum(), resolution * np.hypot(di, dj)))
+        rows, cols, wts = np.concatenate(rows), np.concatenate(cols), np.concatenate(wts)
+        graph = coo_matrix((wts, (rows, cols)), shape=(H * W, H * W)).tocsr()
+        dist = dijkstra(graph, directed=False, indices=idx[gi, gj]).reshape(H, W)
+        dist = np.where(np.isfinite(dist), dist, UNREACHABLE)
+        direction = descent_direction(dist)
+        return cls(np.array([x0, y0]), resolution, dist, direction, goal)
+
+    def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        H, W = self.cost.shape
+        u = (xy[..., 0] - self.origin[0]) / self.resolution
+        v = (xy[..., 1] - self.origin[1]) / self.resolution
+        inside = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
+        j = np.clip(np.round(u).astype(np.int64), 0, W - 1)
+        i = np.clip(np.round(v).astype(np.int64), 0, H - 1)
+        return i, j, inside
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) world xy -> (...,) cost-to-go (m). Outside the grid: straight-line distance plus the edge's cost."""
+        xy = np.asarray(xy, dtype=np.float64)
+        i, j, inside = self._cells(xy)
+        c = self.cost[i, j]
+        edge = np.stack([self.origin[0] + j * self.resolution, self.origin[1] + i * self.resolution], -1)
+        return np.where(inside, c, c + np.linalg.norm(xy - edge, axis=-1))
+
+    def heading(self, xy: np.ndarray) -> np.ndarray:
+        """(..., 2) -> (...,) rad, direction of steepest descent of the cost-to-go."""
+        i, j, _ = self._cells(np.asarray(xy, dtype=np.float64))
+        return self.direction[i, j]
+
+
+def descent_direction(cost: np.ndarray) -> np.ndarray:
+    """(H, W) cost -> (H, W) heading (rad) towards the cheapest of the 8 neighbours (rows are +y, columns +x)."""
+    H, W = cost.shape
+    pad = np.pad(cost, 1, constant_values=np.inf)
+    best = np.full((H, W), np.inf)
+    direction = np.zeros((H, W))
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di == 0 and dj == 0:
+                continue
+            nb = pad[1 + di : 1 + di + H, 1 + dj : 1 + dj + W]
+            better = nb < best
+            best = np.where(better, nb, best)
+            direction = np.where(better, np.arctan2(di, dj), direction)
+    return direction
