@@ -1,0 +1,119 @@
+"""RTMCT: Reference Trajectory-based Multi-Class Transformer (paper, section Trajectory Prediction).
+
+Per agent: the normalised history is concatenated with each of the 49 learned reference trajectories of its class and
+encoded by a class-specific linear layer into 49 mode tokens ``(B, 49, d)``. Neighbours (reciprocal-transformed) are
+encoded by a linear layer of their own class ``(B, K, d)``. A shared 2-layer post-LN transformer decoder runs
+self-attention over the mode tokens and masked cross-attention to the neighbours; class-specific heads give one
+trajectory (absolute positions in the normalised frame) and one score per mode, softmax over modes.
+
+One deviation: a learned "no neighbour" memory token is always appended to the neighbours, so that an agent alone in
+the scene attends to something (a fully masked attention row would be NaN). It carries no position information.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from perception.prediction.config import RTMCTConfig
+from perception.prediction.preprocess import reciprocal
+from perception.prediction.references import reference_trajectories
+
+
+class ClassLinear(nn.Module):
+    """One linear layer per class, applied to a batch of mixed classes by gathering the weights.
+
+    x (B, ..., in), cls (B,) or (B, ...) matching x's leading dims -> (B, ..., out).
+    """
+
+    def __init__(self, num_classes: int, in_dim: int, out_dim: int):
+        super().__init__()
+        layers = [nn.Linear(in_dim, out_dim) for _ in range(num_classes)]  # nn.Linear's initialisation
+        self.weight = nn.Parameter(torch.stack([lin.weight.detach().t() for lin in layers]))  # (C, in, out)
+        self.bias = nn.Parameter(torch.stack([lin.bias.detach() for lin in layers]))  # (C, out)
+
+    def forward(self, x: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        if self.weight.shape[0] == 1:
+            return x @ self.weight[0] + self.bias[0]
+        lead = cls.shape
+        xf = x.reshape(lead.numel(), -1, x.shape[-1])  # (N, R, in): N class-labelled rows of R vectors each
+        cf = cls.reshape(-1)
+        out = torch.bmm(xf, self.weight[cf]) + self.bias[cf][:, None, :]  # (N, R, out)
+        return out.reshape(*x.shape[:-1], -1)
+
+    def forward_reference(self, x: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """Readable per-class loop, equal to :meth:`forward`."""
+        out = x.new_zeros(*x.shape[:-1], self.weight.shape[-1])
+        for c in range(self.weight.shape[0]):
+            sel = cls == c
+            out[sel] = x[sel] @ self.weight[c] + self.bias[c]
+        return out
+
+
+class RTMCT(nn.Module):
+    def __init__(self, cfg: RTMCTConfig):
+        super().__init__()
+        self.cfg = cfg
+        C, n, d = cfg.num_classes, cfg.num_modes, cfg.d_model
+        self.references = nn.Parameter(torch.from_numpy(reference_trajectories(cfg)))  # (C, n, T_pred, 2)
+        self.self_encoder = ClassLinear(C, 2 * (cfg.obs_len + cfg.pred_len), d)
+        self.neighbor_encoder = ClassLinear(C + 1, 2 * cfg.obs_len, d)  # + the robot
+        self.null_neighbor = nn.Parameter(torch.zeros(1, 1, d))
+        layer = nn.TransformerDecoderLayer(
+            d, cfg.num_heads, cfg.ffn_dim, cfg.dropout, batch_first=True, norm_first=False
+        )
+        self.decoder = nn.TransformerDecoder(layer, cfg.num_layers)
+        self.traj_head = ClassLinear(C, d, 2 * cfg.pred_len)
+        self.score_head = ClassLinear(C, d, 1)
+        self.num_modes = n
+
+    def forward(
+        self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs (B, T_obs, 2), cls (B,), nbr (B, K, T_obs, 2), nbr_cls (B, K), nbr_mask (B, K) bool.
+
+        Returns trajs (B, n, T_pred, 2) in the normalised frame and scores (B, n) summing to 1.
+        """
+        B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
+        refs = self.references[cls]  # (B, n, T_pred, 2)
+        x = torch.cat([obs.reshape(B, 1, -1).expand(B, n, -1), refs.reshape(B, n, -1)], dim=-1)  # (B, n, 2(To+Tp))
+        queries = self.self_encoder(x, cls)  # (B, n, d)
+        K = nbr.shape[1]
+        memory = self.neighbor_encoder(reciprocal(nbr).reshape(B, K, 1, -1), nbr_cls).reshape(B, K, -1)  # (B, K, d)
+        memory = torch.cat([self.null_neighbor.expand(B, 1, -1), memory], dim=1)  # (B, 1 + K, d)
+        pad = torch.cat([nbr_mask.new_zeros(B, 1), ~nbr_mask], dim=1)  # (B, 1 + K) True = ignore
+        out = self.decoder(queries, memory, memory_key_padding_mask=pad)  # (B, n, d)
+        trajs = self.traj_head(out, cls).reshape(B, n, T, 2)
+        if self.cfg.residual:
+            trajs = trajs + refs
+        scores = self.score_head(out, cls).squeeze(-1).softmax(dim=-1)  # (B, n)
+        return trajs, scores
+
+
+def winner_modes(references: torch.Tensor, cls: torch.Tensor, fut: torch.Tensor) -> torch.Tensor:
+    """Index of the reference (of each sample's class) with the lowest ADE to the ground truth. fut (B, T_pred, 2)."""
+    refs = references.detach()[cls]  # (B, n, T, 2)
+    ade = (refs - fut[:, None]).norm(dim=-1).mean(dim=-1)  # (B, n)
+    return ade.argmin(dim=-1)
+
+
+def rtmct_loss(
+    model: RTMCT, trajs: torch.Tensor, scores: torch.Tensor, cls: torch.Tensor, fut: torch.Tensor
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Winner-take-all loss: SmoothL1(pred_winner, GT) + BCE(score_winner, 1), averaged per class, summed over classes.
+
+    The winner is chosen by the *reference* ADE (paper Eq. 1), not by the prediction.
+    """
+    win = winner_modes(model.references, cls, fut)  # (B,)
+    idx = torch.arange(len(cls), device=cls.device)
+    reg = F.smooth_l1_loss(trajs[idx, win], fut, reduction="none").mean(dim=(1, 2))  # (B,)
+    score = F.binary_cross_entropy(scores[idx, win].clamp(1e-6, 1.0), torch.ones_like(reg), reduction="none")
+    total = trajs.new_zeros(())
+    parts: dict[str, float] = {}
+    for c in torch.unique(cls).tolist():
+        sel = cls == c
+        total = total + reg[sel].mean() + score[sel].mean()
+    parts["reg"] = float(reg.detach().mean())
+    parts["score"] = float(score.detach().mean())
+    return total, parts

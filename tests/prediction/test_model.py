@@ -1,0 +1,106 @@
+import numpy as np
+import torch
+
+from perception.prediction.config import CODA, ETH_UCY
+from perception.prediction.data import TrajectorySamples, class_balanced_indices
+from perception.prediction.model import RTMCT, ClassLinear, rtmct_loss, winner_modes
+from perception.prediction.preprocess import build_agent_batch, to_local
+from perception.prediction.train import train_step
+
+
+def _random_inputs(cfg, B, K, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(B, cfg.obs_len, 2, generator=g)
+    cls = torch.randint(0, cfg.num_classes, (B,), generator=g)
+    nbr = torch.randn(B, K, cfg.obs_len, 2, generator=g) * 3
+    nbr_cls = torch.randint(0, cfg.num_classes + 1, (B, K), generator=g)
+    mask = torch.rand(B, K, generator=g) > 0.5
+    mask[0] = False  # an agent without neighbours
+    return obs, cls, nbr, nbr_cls, mask
+
+
+def test_class_linear_equals_per_class_loop():
+    torch.manual_seed(0)
+    lin = ClassLinear(4, 6, 5)
+    x = torch.randn(7, 3, 6)
+    cls = torch.randint(0, 4, (7,))
+    torch.testing.assert_close(lin(x, cls), lin.forward_reference(x, cls))
+    x2 = torch.randn(7, 5, 1, 6)
+    cls2 = torch.randint(0, 4, (7, 5))
+    torch.testing.assert_close(lin(x2, cls2), lin.forward_reference(x2, cls2))
+
+
+def test_forward_shapes_and_scores_sum_to_one():
+    torch.manual_seed(0)
+    model = RTMCT(CODA).eval()
+    trajs, scores = model(*_random_inputs(CODA, 9, 5))
+    assert trajs.shape == (9, 49, CODA.pred_len, 2)
+    assert torch.isfinite(trajs).all() and torch.isfinite(scores).all()  # the agent with no neighbour too
+    torch.testing.assert_close(scores.sum(-1), torch.ones(9))
+
+
+def test_masked_neighbours_have_no_effect():
+    torch.manual_seed(0)
+    model = RTMCT(CODA).eval()
+    obs, cls, nbr, nbr_cls, mask = _random_inputs(CODA, 6, 4)
+    t1, s1 = model(obs, cls, nbr, nbr_cls, mask)
+    nbr2 = torch.where(mask[..., None, None], nbr, torch.full_like(nbr, 123.0))
+    t2, s2 = model(obs, cls, nbr2, nbr_cls, mask)
+    torch.testing.assert_close(t1, t2)
+    torch.testing.assert_close(s1, s2)
+
+
+def test_winner_is_reference_with_lowest_ade():
+    model = RTMCT(CODA)
+    cls = torch.tensor([0, 1, 2])
+    fut = model.references.detach()[cls, torch.tensor([10, 20, 30])] + 0.01
+    assert winner_modes(model.references, cls, fut).tolist() == [10, 20, 30]
+
+
+def _straight_line_samples(cfg, n, rng):
+    """Agents walking straight at random speeds, in the normalised frame, with a random neighbour."""
+    T = cfg.obs_len + cfg.pred_len
+    speed = rng.uniform(0.1, 0.8, size=(n, 1, 1)) * np.array(cfg.speed_scale)[0] / 0.4
+    t = np.arange(T)[None, :, None]
+    heading = rng.uniform(-np.pi, np.pi, size=(n, 1))
+    d = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # (n, 1, 2)
+    world = t * speed * d + rng.uniform(-5, 5, size=(n, 1, 2))
+    parts = []
+    for i in range(n):
+        win = np.stack([world[i], world[i] + [1.0, 0.0]])  # a companion 1 m away
+        b = build_agent_batch(cfg, win[:1, : cfg.obs_len], np.zeros(1, dtype=np.int64), win[1:, : cfg.obs_len], [0])
+        fut = to_local(win[:1, cfg.obs_len :], b.origin, b.angle).astype(np.float32)
+        parts.append(TrajectorySamples(b.obs, fut, b.cls, b.nbr, b.nbr_cls, b.nbr_mask, b.origin, b.angle, b.cls * 0))
+    return TrajectorySamples.concat(parts)
+
+
+def test_a_few_training_steps_lower_the_loss():
+    rng = np.random.default_rng(0)
+    samples = _straight_line_samples(ETH_UCY, 64, rng)
+    torch.manual_seed(0)
+    model = RTMCT(ETH_UCY)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    batch = samples.tensors()
+
+    def eval_loss():
+        model.eval()
+        with torch.no_grad():
+            trajs, scores = model(*batch[:5])
+            return float(rtmct_loss(model, trajs, scores, batch[1], batch[5])[0])
+
+    before = eval_loss()
+    for _ in range(25):
+        train_step(model, opt, batch, augment=True, gen=gen)
+    after = eval_loss()
+    assert after < 0.7 * before, (before, after)
+
+
+def test_class_balanced_sampling():
+    rng = np.random.default_rng(0)
+    cls = np.array([0] * 100 + [1] * 7 + [2] * 30)
+    idx = class_balanced_indices(cls, rng)
+    counts = np.bincount(cls[idx])
+    np.testing.assert_array_equal(counts, [100, 100, 100])
+    assert set(idx[cls[idx] == 0]) == set(range(100))  # the largest class: each sample once
+    assert set(idx[cls[idx] == 1]) == set(range(100, 107))  # every minority sample appears
