@@ -110,7 +110,8 @@ class CameraConfig:
     calibration_error: CalibrationError = field(default_factory=CalibrationError)
     shadows: bool = False  # shadows cost ~2.5x render time on software GL (95-125 ms vs 37-47 ms at 640x480)
     msaa_samples: int = 0  # multisample anti-aliasing; 4 (MuJoCo's default) doubles the render time on llvmpipe
-    max_geom: int = 10000  # capacity of the render scene
+    max_geom: int | None = None  # capacity of the render scene; None: the model's geoms + 500. Keep it small: the
+    # segmentation readout walks every slot (mujoco.Renderer's default of 10000 makes it ~0.5 s per render)
 
 
 class GLBackendError(RuntimeError):
@@ -119,10 +120,13 @@ class GLBackendError(RuntimeError):
 
 def _gl_help() -> str:
     gl = os.environ.get("MUJOCO_GL", "<unset>")
+    from mujoco.rendering.classic import gl_context
+
+    loaded = gl_context.GLContext.__module__.rsplit(".", 1)[-1]  # the backend mujoco chose when it was imported
     return (
-        f"off-screen rendering needs an OpenGL backend (MUJOCO_GL={gl}). Set MUJOCO_GL=egl (needs libEGL, e.g. "
-        "`apt install libegl1`; software llvmpipe works without a GPU) or MUJOCO_GL=osmesa (`apt install libosmesa6`) "
-        "before mujoco is imported; `import simval` sets egl by default."
+        f"off-screen rendering needs an OpenGL backend (MUJOCO_GL={gl}, mujoco loaded {loaded!r}). Set MUJOCO_GL=egl "
+        "(needs libEGL, e.g. `apt install libegl1`; software llvmpipe works without a GPU) or MUJOCO_GL=osmesa "
+        "(`apt install libosmesa6`) before mujoco is first imported; `import simval` before `import mujoco` sets egl."
     )
 
 
@@ -158,7 +162,8 @@ class Camera:
         glob.offwidth, glob.offheight = max(glob.offwidth, intr.width), max(glob.offheight, intr.height)
         quality.offsamples = cfg.msaa_samples
         try:
-            self._renderer = mujoco.Renderer(model, intr.height, intr.width, max_geom=cfg.max_geom)
+            max_geom = cfg.max_geom if cfg.max_geom is not None else model.ngeom + 500  # + decor (sites, frames)
+            self._renderer = mujoco.Renderer(model, intr.height, intr.width, max_geom=max_geom)
         except mujoco.FatalError as exc:
             if "OpenGL" in str(exc) or "GL" in str(exc):
                 raise GLBackendError(_gl_help()) from exc
@@ -262,7 +267,7 @@ class Camera:
         self._segmentation(True)
         seg = self.renderer.render()
         ids = seg[..., 0].copy()
-        ids[seg[..., 1] != mujoco.mjtObj.mjOBJ_GEOM] = -1
+        ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1  # (an enum operand would compare per element)
         return ids
 
     def render_isolated(self, keep_geoms: np.ndarray) -> np.ndarray:
@@ -270,8 +275,7 @@ class Camera:
         so nothing else can occlude the kept ones. The scene is restored afterwards."""
         scene = self.renderer.scene
         hidden = []
-        for i in range(scene.ngeom):
-            g = scene.geoms[i]
+        for g in scene.geoms[: scene.ngeom]:  # (scene.geoms builds a tuple of every slot: read it once)
             if g.objtype != mujoco.mjtObj.mjOBJ_GEOM or not keep_geoms[g.objid]:
                 hidden.append((g, g.type))
                 g.type = mujoco.mjtGeom.mjGEOM_NONE

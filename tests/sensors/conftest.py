@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-import simval  # noqa: F401  (MUJOCO_GL before mujoco renders)
+import simval  # noqa: F401, I001  (sets MUJOCO_GL before mujoco is imported)
 from simval.sensors.lidar import RaycastScene
 
 

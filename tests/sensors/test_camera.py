@@ -145,5 +145,7 @@ def test_missing_gl_backend_gives_clear_error():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["MUJOCO_GL"] = "glfw"  # an on-screen backend without a display
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
-    assert "ERR off-screen rendering needs an OpenGL backend (MUJOCO_GL=glfw)" in out.stdout, out.stderr
+    assert "ERR off-screen rendering needs an OpenGL backend (MUJOCO_GL=glfw, mujoco loaded 'glfw')" in out.stdout, (
+        out.stderr
+    )
     assert "MUJOCO_GL=egl" in out.stdout
