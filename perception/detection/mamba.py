@@ -1,0 +1,80 @@
+"""Bidirectional Mamba (LION variant) and the post-norm residual layer used by the MM-Blocks.
+
+BiMamba: ``in_proj`` and ``out_proj`` are shared by both directions; the backward direction has its own depthwise
+conv1d, ``x_proj``, ``dt_proj``, ``A`` and ``D``; the two outputs are summed before ``out_proj``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from perception.detection.image_encoder import DropPath
+from perception.ops.selective_scan import selective_scan
+
+
+class SSMDirection(nn.Module):
+    """One scan direction: causal depthwise conv1d, input-dependent (dt, B, C), selective scan, D skip, z gate."""
+
+    def __init__(self, d_inner: int, d_state: int, d_conv: int, dt_rank: int, dt_min=1e-3, dt_max=0.1):
+        super().__init__()
+        self.d_state, self.dt_rank = d_state, dt_rank
+        self.conv1d = nn.Conv1d(d_inner, d_inner, d_conv, groups=d_inner, padding=d_conv - 1)
+        self.x_proj = nn.Linear(d_inner, dt_rank + 2 * d_state, bias=False)
+        self.dt_proj = nn.Linear(dt_rank, d_inner, bias=True)
+        nn.init.uniform_(self.dt_proj.weight, -(dt_rank**-0.5), dt_rank**-0.5)
+        dt = torch.exp(torch.rand(d_inner) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min)).clamp(min=1e-4)
+        with torch.no_grad():
+            self.dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))  # inverse softplus
+        a = torch.arange(1, d_state + 1, dtype=torch.float32).repeat(d_inner, 1)  # (D, N) S4D-real init
+        self.A_log = nn.Parameter(torch.log(a))
+        self.D = nn.Parameter(torch.ones(d_inner))
+
+    def forward(self, x: torch.Tensor, z: torch.Tensor, scan: Callable) -> torch.Tensor:
+        # x, z (K, D, L)
+        length = x.shape[-1]
+        x = F.silu(self.conv1d(x)[..., :length])
+        dbc = self.x_proj(x.transpose(1, 2))  # (K, L, R + 2N)
+        dt, b, c = torch.split(dbc, [self.dt_rank, self.d_state, self.d_state], dim=-1)
+        dt = (dt @ self.dt_proj.weight.T).transpose(1, 2)  # (K, D, L)
+        a = -torch.exp(self.A_log.float())  # (D, N)
+        return scan(x, dt, a, b.transpose(1, 2), c.transpose(1, 2), self.D.float(), z, self.dt_proj.bias.float(), True)
+
+
+class BiMamba(nn.Module):
+    """(K, L, C) -> (K, L, C): forward and reversed scans over each group."""
+
+    def __init__(
+        self, d_model: int, d_state: int, d_conv: int, expand: int, dt_rank: int, scan: Callable = selective_scan
+    ):
+        super().__init__()
+        d_inner = expand * d_model
+        self.in_proj = nn.Linear(d_model, 2 * d_inner, bias=False)
+        self.forward_ssm = SSMDirection(d_inner, d_state, d_conv, dt_rank)
+        self.backward_ssm = SSMDirection(d_inner, d_state, d_conv, dt_rank)
+        self.out_proj = nn.Linear(d_inner, d_model, bias=False)
+        self.scan = scan
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        xz = self.in_proj(x).transpose(1, 2)  # (K, 2D, L)
+        xi, z = xz.chunk(2, dim=1)
+        y = self.forward_ssm(xi, z, self.scan)
+        y = y + self.backward_ssm(xi.flip(-1), z.flip(-1), self.scan).flip(-1)
+        return self.out_proj(y.transpose(1, 2))  # (K, L, C)
+
+
+class MambaLayer(nn.Module):
+    """Post-norm residual: x + DropPath(LayerNorm(BiMamba(x)))."""
+
+    def __init__(self, d_model: int, d_state: int, d_conv: int, expand: int, dt_rank: int, drop_path: float):
+        super().__init__()
+        self.mixer = BiMamba(d_model, d_state, d_conv, expand, dt_rank)
+        self.norm = nn.LayerNorm(d_model)
+        self.drop_path = DropPath(drop_path)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (K, L, C)
+        return x + self.drop_path(self.norm(self.mixer(x)))

@@ -1,0 +1,1 @@
+"""Compute kernels shared by the perception models: selective scan, spconv CPU patch."""
