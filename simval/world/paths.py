@@ -1,0 +1,156 @@
+"""Paths for cyclists and cars: smoothed polylines with arc-length lookup, a curve speed limit and car-following.
+
+Waypoints from the scenario are rounded with Chaikin's corner cutting and resampled every 0.25 m, so headings turn
+smoothly through corners. Each follower keeps an arc position ``s`` and a speed; its target speed is the lowest of its
+cruise speed, the curve limit ``sqrt(a_lat / curvature)`` over the stopping distance ahead, and the speed from which it
+can still stop before anything in its corridor ahead (pedestrians, other vehicles, the robot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DrivingConfig:
+    accel: float  # m/s^2, comfortable acceleration
+    decel: float  # m/s^2, braking
+    lateral_accel: float  # m/s^2, sets the curve speed limit
+    min_gap: float  # m, standstill gap to what is ahead (front bumper to its centre minus its radius)
+    corridor_margin: float  # m, added to the half width when looking for what is ahead
+    look_ahead: float  # m, farthest distance checked for things to yield to
+
+
+CYCLIST_DRIVING = DrivingConfig(
+    accel=1.0, decel=2.5, lateral_accel=1.5, min_gap=1.5, corridor_margin=0.6, look_ahead=15.0
+)
+CAR_DRIVING = DrivingConfig(accel=1.5, decel=3.5, lateral_accel=2.0, min_gap=2.5, corridor_margin=0.7, look_ahead=25.0)
+
+
+class Path:
+    """A smoothed, resampled polyline with arc-length parametrisation."""
+
+    def __init__(self, waypoints, loop: bool, spacing: float = 0.25, smoothing: int = 3):
+        pts = np.asarray(waypoints, dtype=np.float64)
+        for _ in range(smoothing):
+            pts = _chaikin(pts, loop)
+        if loop:
+            pts = np.concatenate([pts, pts[:1]])
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        self.length = float(s[-1])  # m
+        self.loop = loop
+        n = max(int(np.ceil(self.length / spacing)), 2)
+        self.s = np.linspace(0.0, self.length, n + 1)  # (P,)
+        self.xy = np.stack([np.interp(self.s, s, pts[:, 0]), np.interp(self.s, s, pts[:, 1])], axis=1)  # (P, 2)
+        d = np.gradient(self.xy, axis=0)
+        if loop:  # central differences across the seam
+            d[0] = d[-1] = self.xy[1] - self.xy[-2]
+        self.heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))  # (P,) unwrapped, so it interpolates
+        dh = np.diff(self.heading)
+        curvature = np.abs(np.concatenate([dh, dh[-1:]])) / (self.length / n)
+        self.curvature = np.maximum(curvature, 1e-6)  # (P,) 1/m
+
+    def wrap(self, s: np.ndarray) -> np.ndarray:
+        return np.mod(s, self.length) if self.loop else np.clip(s, 0.0, self.length)
+
+    def pose(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) arc positions -> (K, 2) positions and (K,) headings."""
+        s = self.wrap(s)
+        x = np.interp(s, self.s, self.xy[:, 0])
+        y = np.interp(s, self.s, self.xy[:, 1])
+        heading = np.interp(s, self.s, self.heading)
+        return np.stack([x, y], axis=1), (heading + np.pi) % (2 * np.pi) - np.pi
+
+    def curve_speed(self, s: np.ndarray, distance: np.ndarray, lateral_accel: float) -> np.ndarray:
+        """Lowest curve speed limit over [s, s + distance] (sampled at 9 points). (K,)."""
+        probes = s[:, None] + distance[:, None] * np.linspace(0.0, 1.0, 9)[None, :]  # (K, 9)
+        kappa = np.interp(self.wrap(probes), self.s, self.curvature)
+        return np.sqrt(lateral_accel / kappa).min(axis=1)
+
+    def remaining(self, s: np.ndarray) -> np.ndarray:
+        """Distance to the end of an open path (infinite on loops). (K,)."""
+        return np.full(s.shape, np.inf) if self.loop else self.length - s
+
+
+class PathSet:
+    """Several paths concatenated, so that the poses of all followers come from one interpolation per coordinate."""
+
+    GAP = 1.0  # m between consecutive paths on the common arc axis
+
+    def __init__(self, paths: list[Path]):
+        self.paths = paths
+        self.offset = np.zeros(len(paths))  # (P,) start of each path on the common axis
+        s, x, y, h = [], [], [], []
+        start = 0.0
+        for i, p in enumerate(paths):
+            self.offset[i] = start
+            s.append(p.s + start)
+            x.append(p.xy[:, 0])
+            y.append(p.xy[:, 1])
+            h.append(p.heading)
+            start += p.length + self.GAP
+        cat = (lambda a: np.concatenate(a)) if paths else (lambda a: np.zeros(0))
+        self.s, self.x, self.y, self.h = cat(s), cat(x), cat(y), cat(h)
+        self.length = np.array([p.length for p in paths])
+        self.loop = np.array([p.loop for p in paths], dtype=bool)
+
+    def wrap(self, path_index: np.ndarray, s: np.ndarray) -> np.ndarray:
+        length = self.length[path_index]
+        return np.where(self.loop[path_index], np.mod(s, length), np.clip(s, 0.0, length))
+
+    def pose(self, path_index: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) path indices and wrapped arc positions -> (K, 2) positions and (K,) headings in (-pi, pi]."""
+        g = self.offset[path_index] + s
+        xy = np.stack([np.interp(g, self.s, self.x), np.interp(g, self.s, self.y)], axis=1)
+        heading = np.interp(g, self.s, self.h)
+        return xy, np.pi - np.mod(np.pi - heading, 2 * np.pi)
+
+
+def _chaikin(pts: np.ndarray, loop: bool) -> np.ndarray:
+    nxt = np.roll(pts, -1, axis=0)
+    q = 0.75 * pts + 0.25 * nxt
+    r = 0.25 * pts + 0.75 * nxt
+    out = np.stack([q, r], axis=1).reshape(-1, 2)
+    if loop:
+        return out
+    return np.concatenate([pts[:1], out[:-2], pts[-1:]])  # keep the end points of an open path
+
+
+def yield_speed(
+    cfg: DrivingConfig,
+    pos: np.ndarray,  # (K, 2) followers
+    heading: np.ndarray,  # (K,)
+    half_length: np.ndarray,  # (K,) m
+    half_width: np.ndarray,  # (K,) m
+    others_pos: np.ndarray,  # (A, 2) everything to yield to (followers included: the diagonal is ignored)
+    others_radius: np.ndarray,  # (A,) m
+    self_index: np.ndarray,  # (K,) index of each follower among the others, or -1
+) -> np.ndarray:
+    """Largest speed from which each follower still stops ``min_gap`` before the nearest thing ahead. (K,).
+
+    Two followers that see each other ahead (at a crossing) would both stop forever; the one with the lower index
+    keeps going and the other waits.
+    """
+    k = len(pos)
+    d = others_pos[None, :, :] - pos[:, None, :]  # (K, A, 2)
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    fwd = d[..., 0] * c + d[..., 1] * s
+    lat = -d[..., 0] * s + d[..., 1] * c
+    gap = fwd - half_length[:, None] - others_radius[None, :]
+    ahead = (fwd > 0) & (np.abs(lat) < half_width[:, None] + others_radius[None, :] + cfg.corridor_margin)
+    ahead &= gap < cfg.look_ahead
+    valid = self_index >= 0
+    ahead[np.arange(k)[valid], self_index[valid]] = False
+    # break mutual yields between followers: the lower index goes first
+    if valid.any():
+        fi = np.arange(k)[valid]
+        sub = ahead[np.ix_(fi, self_index[valid])]  # (Kv, Kv): follower a sees follower b ahead
+        mutual = sub & sub.T
+        keep_going = np.triu(mutual, 1)  # a < b: a ignores b
+        sub = sub & ~keep_going
+        ahead[np.ix_(fi, self_index[valid])] = sub
+    gap = np.where(ahead, gap, np.inf).min(axis=1)
+    return np.sqrt(2.0 * cfg.decel * np.maximum(gap - cfg.min_gap, 0.0))

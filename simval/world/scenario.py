@@ -1,0 +1,392 @@
+"""Scenario files: TOML mapped onto frozen dataclasses, with errors that name the file, the field and the value.
+
+A scenario is a map, a duration, the sensor and physics rates, the robot's start / goal / initial command and groups of
+agents (counts with spawn and goal regions, or explicit positions). Example (``scenes/scenarios/default.toml``)::
+
+    map = "campus"
+    duration = 40.0          # s
+    seed = 0
+
+    [robot]
+    start = [-16.0, 1.0, 0.0]   # x, y (m), yaw (rad)
+    goal = [16.0, 1.0]          # x, y (m)
+
+    [[agents]]
+    class = "pedestrian"
+    behaviour = "walk"
+    count = 10
+    spawn = { center = [0.0, 0.0], size = [30.0, 16.0] }
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+from perception.core.classes import ObjectClass, class_from_name
+from simval.paths import SCENES_DIR
+
+MAPS_DIR = SCENES_DIR / "maps"
+
+
+class Behaviour(Enum):
+    WALK = "walk"  # pedestrian with the social-force model, walking between goals
+    STAND = "stand"  # pedestrian standing still (talking, waiting)
+    PATH = "path"  # cyclist or car following a path with a speed profile, yielding to what is ahead
+    PARKED = "parked"  # parked car
+
+
+# which behaviours each class may have
+ALLOWED_BEHAVIOURS: dict[ObjectClass, tuple[Behaviour, ...]] = {
+    ObjectClass.PEDESTRIAN: (Behaviour.WALK, Behaviour.STAND),
+    ObjectClass.CYCLIST: (Behaviour.PATH,),
+    ObjectClass.CAR: (Behaviour.PATH, Behaviour.PARKED),
+}
+# default cruise speed range and the largest plausible speed (m/s) per class
+DEFAULT_SPEED: dict[ObjectClass, tuple[float, float]] = {
+    ObjectClass.PEDESTRIAN: (1.0, 1.5),
+    ObjectClass.CYCLIST: (2.0, 6.0),
+    ObjectClass.CAR: (4.0, 8.0),
+}
+MAX_SPEED: dict[ObjectClass, float] = {
+    ObjectClass.PEDESTRIAN: 2.5,
+    ObjectClass.CYCLIST: 10.0,
+    ObjectClass.CAR: 20.0,
+}
+
+
+@dataclass(frozen=True)
+class Region:
+    """Axis-aligned rectangle in the world xy plane."""
+
+    center: tuple[float, float]  # m
+    size: tuple[float, float]  # m, full extents along x and y
+
+    def contains(self, x: float, y: float) -> bool:
+        return abs(x - self.center[0]) <= self.size[0] / 2 and abs(y - self.center[1]) <= self.size[1] / 2
+
+
+@dataclass(frozen=True)
+class AgentGroup:
+    """Agents of one class and behaviour: ``count`` spawned in ``spawn`` (and walking to goals in ``goal``), or
+    explicit ``positions`` (x, y, yaw; yaw NaN = random) with optional explicit ``goals``."""
+
+    cls: ObjectClass
+    behaviour: Behaviour
+    count: int
+    spawn: Region | None = None
+    goal: Region | None = None  # WALK: new goals are drawn here (defaults to spawn)
+    positions: tuple[tuple[float, float, float], ...] = ()  # m, m, rad
+    goals: tuple[tuple[float, float], ...] = ()  # WALK with explicit positions: one goal each; they stop there
+    path: tuple[tuple[float, float], ...] = ()  # PATH: waypoints (m); agents are spread along it
+    loop: bool = True  # PATH: closed loop (else they stop at the end)
+    speed: tuple[float, float] = (1.0, 1.5)  # m/s, preferred / cruise speed range, drawn uniformly per agent
+    group_size: int = 1  # WALK: largest group walking together (1 = everyone alone)
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x, y (m), yaw (rad)
+    goal: tuple[float, float] = (10.0, 0.0)  # x, y (m)
+    command: tuple[float, float] = (0.0, 0.0)  # initial (v m/s, omega rad/s)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    map: str  # name of scenes/maps/NAME.xml
+    duration: float = 40.0  # s
+    sensor_rate: float = 10.0  # Hz, sensor frames (and ground-truth history samples)
+    physics_dt: float = 0.01  # s, MuJoCo step (kinematics, contacts) and robot integration
+    behaviour_dt: float = 0.1  # s, update period of the agents' behaviour models
+    seed: int = 0
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    agents: tuple[AgentGroup, ...] = ()
+    name: str = "scenario"
+    source: str = ""  # file it was loaded from, for messages
+
+    @property
+    def frame_period(self) -> float:
+        """s between sensor frames."""
+        return 1.0 / self.sensor_rate
+
+    @property
+    def num_frames(self) -> int:
+        return int(round(self.duration * self.sensor_rate))
+
+    @property
+    def map_path(self) -> Path:
+        return MAPS_DIR / f"{self.map}.xml"
+
+    @property
+    def num_agents(self) -> int:
+        return sum(g.count for g in self.agents)
+
+
+class _Table:
+    """Reads one TOML table, checking types and ranges, and rejects keys nobody read."""
+
+    def __init__(self, file: str, path: str, table: object):
+        self.file, self.path = file, path
+        if not isinstance(table, dict):
+            raise self.error("", f"expected a table, got {table!r}")
+        self.table = table
+        self.read: set[str] = set()
+
+    def error(self, key: str, problem: str) -> ValueError:
+        where = f"{self.path}.{key}" if self.path and key else (self.path or key or "<top level>")
+        return ValueError(f"{self.file}: {where}: {problem}")
+
+    def _take(self, key: str):
+        self.read.add(key)
+        return self.table.get(key)
+
+    def has(self, key: str) -> bool:
+        return key in self.table
+
+    def number(
+        self,
+        key: str,
+        default: float | None = None,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+    ) -> float:
+        value = self._take(key)
+        if value is None:
+            if default is None:
+                raise self.error(key, "missing (a number is required)")
+            return float(default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value!r}")
+        if lo is not None and (value < lo or (lo_open and value == lo)):
+            raise self.error(key, f"must be {'>' if lo_open else '>='} {lo}, got {value!r}")
+        if hi is not None and value > hi:
+            raise self.error(key, f"must be <= {hi}, got {value!r}")
+        return value
+
+    def integer(self, key: str, default: int | None = None, lo: int | None = None, hi: int | None = None) -> int:
+        value = self._take(key)
+        if value is None:
+            if default is None:
+                raise self.error(key, "missing (an integer is required)")
+            return default
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {value!r}")
+        if lo is not None and value < lo:
+            raise self.error(key, f"must be >= {lo}, got {value!r}")
+        if hi is not None and value > hi:
+            raise self.error(key, f"must be <= {hi}, got {value!r}")
+        return value
+
+    def string(self, key: str, default: str | None = None) -> str:
+        value = self._take(key)
+        if value is None:
+            if default is None:
+                raise self.error(key, "missing (a string is required)")
+            return default
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: bool) -> bool:
+        value = self._take(key)
+        if value is None:
+            return default
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {value!r}")
+        return value
+
+    def vector(self, key: str, n: int, default: tuple[float, ...] | None = None, value=None) -> tuple[float, ...]:
+        if value is None:
+            value = self._take(key)
+        if value is None:
+            if default is None:
+                raise self.error(key, f"missing (a list of {n} numbers is required)")
+            return tuple(default)
+        ok = isinstance(value, list) and len(value) == n
+        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        if not ok:
+            raise self.error(key, f"expected a list of {n} finite numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+
+    def vectors(self, key: str, sizes: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
+        """A list of points, each with one of the allowed ``sizes`` of numbers."""
+        value = self._take(key)
+        if value is None:
+            return ()
+        if not isinstance(value, list):
+            raise self.error(key, f"expected a list of points, got {value!r}")
+        out = []
+        for i, item in enumerate(value):
+            n = len(item) if isinstance(item, list) and len(item) in sizes else sizes[0]
+            out.append(self.vector(f"{key}[{i}]", n, value=item if isinstance(item, list) else [item]))
+        return tuple(out)
+
+    def sub(self, key: str) -> _Table | None:
+        value = self._take(key)
+        if value is None:
+            return None
+        return _Table(self.file, f"{self.path}.{key}" if self.path else key, value)
+
+    def subs(self, key: str) -> list[_Table]:
+        value = self._take(key)
+        if value is None:
+            return []
+        if not isinstance(value, list):
+            raise self.error(key, f"expected an array of tables ([[{key}]]), got {value!r}")
+        prefix = f"{self.path}.{key}" if self.path else key
+        return [_Table(self.file, f"{prefix}[{i}]", v) for i, v in enumerate(value)]
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.table) - self.read)
+        if unknown:
+            raise self.error(
+                unknown[0],
+                f"unknown key (value {self.table[unknown[0]]!r}); known keys: {', '.join(sorted(self.read))}",
+            )
+
+
+def _region(t: _Table | None) -> Region | None:
+    if t is None:
+        return None
+    center = t.vector("center", 2)
+    size = t.vector("size", 2)
+    if min(size) <= 0:
+        raise t.error("size", f"extents must be > 0 m, got {list(size)!r}")
+    t.finish()
+    return Region(center, size)
+
+
+def _agent_group(t: _Table) -> AgentGroup:
+    cls_name = t.string("class")
+    try:
+        cls = class_from_name(cls_name)
+    except ValueError as exc:
+        raise t.error("class", str(exc)) from None
+    allowed = ALLOWED_BEHAVIOURS[cls]
+    beh_name = t.string("behaviour", allowed[0].value)
+    try:
+        behaviour = Behaviour(beh_name)
+    except ValueError:
+        raise t.error(
+            "behaviour", f"unknown behaviour {beh_name!r}; expected one of {', '.join(b.value for b in Behaviour)}"
+        ) from None
+    if behaviour not in allowed:
+        raise t.error(
+            "behaviour",
+            f"{beh_name!r} is not possible for class {cls_name!r}; allowed: {', '.join(b.value for b in allowed)}",
+        )
+
+    spawn = _region(t.sub("spawn"))
+    goal = _region(t.sub("goal"))
+    positions = tuple((p[0], p[1], p[2] if len(p) == 3 else math.nan) for p in t.vectors("positions", (2, 3)))
+    goals = tuple((g[0], g[1]) for g in t.vectors("goals", (2,)))
+    path = tuple((p[0], p[1]) for p in t.vectors("path", (2,)))
+    loop = t.boolean("loop", True)
+    lo_default, hi_default = DEFAULT_SPEED[cls]
+    speed = t.vector("speed", 2, (lo_default, hi_default))
+    group_size = t.integer("group_size", 1, lo=1, hi=8)
+
+    if positions:
+        count = t.integer("count", len(positions), lo=0)
+        if count != len(positions):
+            raise t.error("count", f"is {count} but {len(positions)} positions are listed")
+    else:
+        count = t.integer("count", lo=0, hi=5000)
+    t.finish()
+
+    if speed[0] < 0 or speed[0] > speed[1] or speed[1] > MAX_SPEED[cls]:
+        raise t.error(
+            "speed",
+            f"expected [min, max] with 0 <= min <= max <= {MAX_SPEED[cls]} m/s for {cls_name}, got {list(speed)!r}",
+        )
+    if behaviour in (Behaviour.WALK, Behaviour.STAND, Behaviour.PARKED) and not positions and count > 0:
+        if spawn is None:
+            raise t.error("spawn", f"missing: {count} agents need a spawn region or explicit positions")
+    if behaviour is Behaviour.PATH:
+        if len(path) < 2:
+            raise t.error("path", f"a path needs at least 2 waypoints, got {len(path)}")
+        seg = [math.dist(a, b) for a, b in zip(path, path[1:] + (path[:1] if loop else ()), strict=False)]
+        if min(seg) <= 1e-6:
+            raise t.error("path", "has two equal consecutive waypoints")
+    elif path:
+        raise t.error("path", f"only behaviour 'path' follows a path, this group is {behaviour.value!r}")
+    if goals:
+        if behaviour is not Behaviour.WALK or not positions:
+            raise t.error("goals", "explicit goals need behaviour 'walk' and explicit positions")
+        if len(goals) != len(positions):
+            raise t.error("goals", f"{len(goals)} goals for {len(positions)} positions")
+    if goal is not None and behaviour is not Behaviour.WALK:
+        raise t.error("goal", f"a goal region only applies to behaviour 'walk', not {behaviour.value!r}")
+    if group_size > 1 and behaviour is not Behaviour.WALK:
+        raise t.error("group_size", "groups only apply to behaviour 'walk'")
+    if behaviour is Behaviour.WALK and goal is None and not goals:
+        goal = spawn
+    return AgentGroup(cls, behaviour, count, spawn, goal, positions, goals, path, loop, speed, group_size)
+
+
+def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario") -> Scenario:
+    """Build a Scenario from a parsed TOML document (a dict). Raises ValueError naming source, field and value."""
+    t = _Table(source, "", data)
+    map_name = t.string("map")
+    if not (MAPS_DIR / f"{map_name}.xml").is_file():
+        known = sorted(p.stem for p in MAPS_DIR.glob("*.xml"))
+        raise t.error("map", f"unknown map {map_name!r}; available: {', '.join(known)}")
+    name = t.string("name", name)
+    duration = t.number("duration", 40.0, lo=0.0, hi=3600.0, lo_open=True)
+    sensor_rate = t.number("sensor_rate", 10.0, lo=0.0, hi=100.0, lo_open=True)
+    physics_dt = t.number("physics_dt", 0.01, lo=0.0, hi=0.1, lo_open=True)
+    behaviour_dt = t.number("behaviour_dt", 0.1, lo=0.0, hi=1.0, lo_open=True)
+    seed = t.integer("seed", 0, lo=0)
+    period = 1.0 / sensor_rate
+    if abs(period / physics_dt - round(period / physics_dt)) > 1e-6:
+        raise t.error(
+            "physics_dt",
+            f"the frame period {period} s must be a whole number of physics steps, got physics_dt = {physics_dt}",
+        )
+    if abs(behaviour_dt / physics_dt - round(behaviour_dt / physics_dt)) > 1e-6:
+        raise t.error("behaviour_dt", f"must be a whole number of physics steps ({physics_dt} s), got {behaviour_dt}")
+
+    robot = RobotSpec()
+    rt = t.sub("robot")
+    if rt is not None:
+        robot = RobotSpec(
+            start=rt.vector("start", 3, robot.start),
+            goal=rt.vector("goal", 2, robot.goal),
+            command=rt.vector("command", 2, robot.command),
+        )
+        rt.finish()
+    agents = tuple(_agent_group(a) for a in t.subs("agents"))
+    t.finish()
+    return Scenario(
+        map=map_name,
+        duration=duration,
+        sensor_rate=sensor_rate,
+        physics_dt=physics_dt,
+        behaviour_dt=behaviour_dt,
+        seed=seed,
+        robot=robot,
+        agents=agents,
+        name=name,
+        source=source,
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a scenario TOML file. A bare name (``default``) is looked up in ``scenes/scenarios/``."""
+    p = Path(path)
+    if not p.suffix and not p.exists():
+        p = SCENES_DIR / "scenarios" / f"{p.name}.toml"
+    if not p.is_file():
+        raise FileNotFoundError(f"scenario file {p} not found")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p}: not valid TOML: {exc}") from None
+    return parse_scenario(data, source=str(p), name=p.stem)

@@ -1,0 +1,571 @@
+"""The World: a MuJoCo model assembled from a scenario, agents driven kinematically by their behaviour models, the
+wheelchair driven by differential-drive kinematics, contacts of the robot reported, and ground truth per frame.
+
+Stepping: ``step(dt)`` accepts any ``dt > 0`` and advances in substeps of at most ``physics_dt``. Behaviour models
+(social force, path following) update every ``behaviour_dt``; between updates agents move at constant velocity (path
+followers at constant speed along their path), so the trajectory does not depend on how a caller slices time.
+
+Nothing in the scene is dynamic, so MuJoCo's part is kinematics and contact detection (``mj_kinematics`` +
+``mj_collision``; no constraint solve). Contacts are only possible when something is within reach of the robot: at a
+substep where no agent and no solid static geom is within reach, both calls are skipped, and only the agents within
+reach take part in collision detection (their geoms' conaffinity is switched on; the rest stay off). This is exact,
+because reach is measured conservatively, and it keeps 200 agents far faster than real time. Kinematics are always
+current when ``step`` returns (sensors read poses and cast rays then).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from perception.core.boxes import transform_boxes, wrap_angle
+from perception.core.classes import ObjectClass
+from perception.core.types import Truth
+from simval.world.agents import AgentState, sample_agents, sample_look
+from simval.world.materials import reflectivity_of
+from simval.world.paths import CAR_DRIVING, CYCLIST_DRIVING, PathSet, yield_speed
+from simval.world.robot import DiffDrive, WheelchairConfig
+from simval.world.scenario import Behaviour, Scenario
+from simval.world.scene import COLLISION_BIT, ROBOT_PREFIX, agent_prefix, build_scene
+from simval.world.social_force import Obstacles, SocialForceConfig, social_force_step
+
+STATIC_ID, ROBOT_ID = -1, -2  # values of geom_agent_ids for static geometry and for the robot
+PED_TURN_RATE = 4.0  # rad/s, fastest heading change of a walking pedestrian
+GAIT_AMPLITUDE = 0.35  # rad, largest hip swing (arms swing 0.7 of it)
+GAIT_STRIDE = 1.5  # m per gait cycle at the nominal height of 1.75 m
+LIMB_JOINTS = ("hip_left", "hip_right", "shoulder_left", "shoulder_right")
+LIMB_PHASE_SIGN = np.array([1.0, -1.0, -0.7, 0.7])  # (4,) opposite legs, arms against legs
+REACH_MARGIN = 0.3  # m, added to the conservative radii when deciding what could touch the robot
+
+
+@dataclass(frozen=True)
+class AgentInfo:
+    track_id: int
+    cls: ObjectClass
+    size: tuple[float, float, float]  # m (l, w, h) of the ground-truth box
+    body: str  # name of the mocap root body, "agent_{track_id}/root"
+    behaviour: Behaviour
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    time: float  # s, when the contact began
+    other: int | str  # track id of the agent hit, or the name of the static geom
+    robot_geom: str  # the robot's geom in contact
+    depth: float  # m, penetration at the first contact substep
+
+
+class World:
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int | None = None,
+        wheelchair: WheelchairConfig | None = None,
+        social: SocialForceConfig | None = None,
+    ):
+        self.scenario = scenario
+        self.seed = scenario.seed if seed is None else int(seed)
+        self.wheelchair = wheelchair or WheelchairConfig()
+        self.social = social or SocialForceConfig()
+        self.rng = np.random.default_rng(self.seed)
+
+        classes = [g.cls for g in scenario.agents for _ in range(g.count)]
+        looks = [sample_look(self.rng, tid, cls) for tid, cls in enumerate(classes, start=1)]
+        self.spec = build_scene(scenario.map_path, looks, self.wheelchair, scenario.physics_dt)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._index_model(looks)
+        mujoco.mj_kinematics(self.model, self.data)
+        self.static_obstacles = self._static_obstacles()
+
+        self.state: AgentState = sample_agents(scenario, self.rng, looks, self.static_obstacles)
+        self._measure_boxes()
+        beh = self.state.behaviour
+        self._walk = np.array([b is Behaviour.WALK for b in beh], dtype=bool)
+        self._path = np.array([b is Behaviour.PATH for b in beh], dtype=bool)
+        self._parked = np.array([b is Behaviour.PARKED for b in beh], dtype=bool)
+        self._walk_idx, self._path_idx = np.flatnonzero(self._walk), np.flatnonzero(self._path)
+        self._moving_idx = np.flatnonzero(self._walk | self._path)
+        self._limb_idx = np.flatnonzero(self._walk & (self._limb_qpos[:, 0] >= 0))
+        self._paths = PathSet(self.state.paths)
+        self._yaw_rate = np.zeros(len(beh))
+        self._path_speed = np.where(self._path, self.state.speed_pref, 0.0)
+        self._gait_phase = self.rng.uniform(0, 2 * np.pi, len(beh))
+        self.obstacles = self._with_parked_cars(self.static_obstacles)
+        self._setup_reach()
+
+        sx, sy, syaw = scenario.robot.start
+        self.robot = DiffDrive(self.wheelchair, x=sx, y=sy, yaw=syaw)
+        self.robot.set_command(*scenario.robot.command)
+
+        self.time = 0.0
+        self._tick = 0  # physics substeps taken
+        self._next_behaviour = 0.0
+        self._next_sample = 0.0
+        self._contacts: set = set()
+        self.collisions: list[CollisionEvent] = []
+        self._hist_t: list[float] = []
+        self._hist: list[np.ndarray] = []
+        self._hist_cache: dict[int, np.ndarray] | None = None
+        self._robot_hist: list[tuple[float, float, float, float]] = []
+        self._write_state(self._mocap, np.arange(len(self.state.pos)))
+        self._collide()
+        self._sample_history()
+        self._refresh_kinematics()
+
+    # ---------------------------------------------------------------- model indexing (all by name)
+    def _index_model(self, looks) -> None:
+        m = self.model
+        self.agents_by_id: dict[int, int] = {}  # track id -> agent index
+        self._mocap = np.zeros(len(looks), dtype=np.int64)
+        body_agent = np.full(m.nbody, STATIC_ID, dtype=np.int64)
+        for a, look in enumerate(looks):
+            body = m.body(agent_prefix(look.track_id) + "root")
+            self._mocap[a] = body.mocapid[0]
+            self.agents_by_id[look.track_id] = a
+        root_of = m.body_rootid
+        root_to_tid = {m.body(agent_prefix(lk.track_id) + "root").id: lk.track_id for lk in looks}
+        robot_root = m.body(ROBOT_PREFIX + "base").id
+        for b in range(1, m.nbody):
+            r = int(root_of[b])
+            if r in root_to_tid:
+                body_agent[b] = root_to_tid[r]
+            elif r == robot_root:
+                body_agent[b] = ROBOT_ID
+        self.geom_agent_ids = body_agent[m.geom_bodyid]  # (ngeom,)
+        self.robot_body_ids = np.flatnonzero(body_agent == ROBOT_ID)
+        self.geom_reflectivity = np.zeros(m.ngeom)
+        for g in range(m.ngeom):
+            mat = int(m.geom_matid[g])
+            if mat < 0:
+                raise ValueError(f"geom {m.geom(g).name!r} has no material, so no LiDAR reflectivity")
+            self.geom_reflectivity[g] = reflectivity_of(m.material(mat).name)
+        self._robot_qpos = np.array([m.joint(ROBOT_PREFIX + j).qposadr[0] for j in ("x", "y", "yaw")])
+        self._limb_qpos = np.full((len(looks), 4), -1, dtype=np.int64)
+        for a, look in enumerate(looks):
+            if look.cls is ObjectClass.PEDESTRIAN:
+                pre = agent_prefix(look.track_id)
+                self._limb_qpos[a] = [m.joint(pre + j).qposadr[0] for j in LIMB_JOINTS]
+
+    def _static_obstacles(self) -> Obstacles:
+        """Footprints of the solid static geoms (boxes, or circles for vertical round geoms)."""
+        m, d = self.model, self.data
+        boxes, circles = [], []
+        for g in np.flatnonzero((self.geom_agent_ids == STATIC_ID) & (m.geom_conaffinity & COLLISION_BIT > 0)):
+            pos, R, size, gtype = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3), m.geom_size[g], m.geom_type[g]
+            vertical = abs(R[2, 2]) > 0.999
+            if gtype in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE) and vertical:
+                circles.append([pos[0], pos[1], size[0]])
+            elif gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+                circles.append([pos[0], pos[1], size[0]])
+            elif gtype == mujoco.mjtGeom.mjGEOM_BOX and vertical:
+                boxes.append([pos[0], pos[1], size[0], size[1], math.atan2(R[1, 0], R[0, 0])])
+            else:  # anything else: its axis-aligned bounding box
+                c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+                corners = pos + (c + h * np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T) @ R.T
+                lo, hi = corners.min(axis=0), corners.max(axis=0)
+                boxes.append([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.0])
+        return Obstacles(np.array(boxes).reshape(-1, 5), np.array(circles).reshape(-1, 3))
+
+    def _measure_boxes(self) -> None:
+        """Ground-truth box of every proxy, measured from its geoms in its root frame (walkers at full stride)."""
+        m, d = self.model, self.data
+        st = self.state
+        n = len(st.track_id)
+        d.mocap_pos[:] = 0.0
+        d.mocap_quat[:] = [1.0, 0.0, 0.0, 0.0]
+        walk = np.array([b is Behaviour.WALK for b in st.behaviour], dtype=bool)
+        limbs = self._limb_qpos[walk & (self._limb_qpos[:, 0] >= 0)]  # (W, 4) qpos addresses
+        signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T  # (8, 3)
+        local = m.geom_aabb[:, None, :3] + m.geom_aabb[:, None, 3:] * signs[None]  # (G, 8, 3)
+        lo, hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+        owner = self.geom_agent_ids
+        agent_of_geom = np.array([self.agents_by_id.get(int(t), -1) for t in owner])  # (G,) agent index or -1
+        for phase in np.linspace(-1.0, 1.0, 17):  # walkers through their whole stride, the others as they stand
+            d.qpos[limbs] = phase * GAIT_AMPLITUDE * LIMB_PHASE_SIGN
+            mujoco.mj_kinematics(m, d)
+            world = np.einsum("gij,gkj->gki", d.geom_xmat.reshape(-1, 3, 3), local) + d.geom_xpos[:, None, :]
+            sel = agent_of_geom >= 0
+            np.minimum.at(lo, agent_of_geom[sel], world[sel].min(axis=1))
+            np.maximum.at(hi, agent_of_geom[sel], world[sel].max(axis=1))
+        robot_pts = world[self.geom_agent_ids == ROBOT_ID].reshape(-1, 3)  # the base is at the origin too
+        self._robot_extent = float(np.hypot(robot_pts[:, 0], robot_pts[:, 1]).max())  # m, farthest geom point
+        self._box_offset = (lo + hi) / 2  # (N, 3) box centre in the root frame
+        self._box_size = hi - lo  # (N, 3) l, w, h
+        d.qpos[:] = 0.0
+        self.agents = [
+            AgentInfo(
+                int(tid),
+                ObjectClass(int(c)),
+                tuple(float(v) for v in self._box_size[a]),
+                agent_prefix(int(tid)) + "root",
+                st.behaviour[a],
+            )
+            for a, (tid, c) in enumerate(zip(st.track_id, st.cls, strict=True))
+        ]
+
+    def _with_parked_cars(self, obstacles: Obstacles) -> Obstacles:
+        if not self._parked.any():
+            return obstacles
+        boxes = self._boxes_world()[self._parked]
+        extra = np.stack([boxes[:, 0], boxes[:, 1], boxes[:, 3] / 2, boxes[:, 4] / 2, boxes[:, 6]], axis=1)
+        return Obstacles(np.concatenate([obstacles.boxes, extra]), obstacles.circles)
+
+    # ---------------------------------------------------------------- public API
+    def set_robot_command(self, v: float, omega: float) -> None:
+        """Command the wheelchair (m/s, rad/s); clipped to the WheelchairConfig limits."""
+        self.robot.set_command(v, omega)
+
+    def step(self, dt: float, command: tuple[float, float] | None = None) -> None:
+        """Advance the world by ``dt`` seconds (any dt > 0)."""
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"World.step: dt must be a positive number of seconds, got {dt!r}")
+        if command is not None:
+            self.set_robot_command(*command)
+        end = self.time + dt
+        eps = 1e-9
+        while self.time < end - eps:
+            if self.time >= self._next_behaviour - eps:
+                self._update_behaviours()
+                self._next_behaviour += self.scenario.behaviour_dt
+                self._quiet = self._nothing_within_reach(self.scenario.behaviour_dt)
+            seg_end = min(end, self._next_behaviour, self._next_sample)
+            if self._quiet:  # no contact possible before the next behaviour update: one stride for the agents
+                h = seg_end - self.time
+                self._integrate_agents(h)
+                pieces = max(1, math.ceil(h / self.scenario.physics_dt - 1e-6))
+                for _ in range(pieces):
+                    self.robot.step(h / pieces)
+                self._tick += pieces
+                self.time = seg_end
+                self._contacts = set()
+                self._write_state(self._mocap[self._moving_idx], self._moving_idx)
+            else:
+                h = min(self.scenario.physics_dt, seg_end - self.time)
+                self._integrate_agents(h)
+                self.robot.step(h)
+                self._tick += 1
+                self.time = seg_end if seg_end - self.time - h < eps else self.time + h
+                self._write_state(self._mocap[self._moving_idx], self._moving_idx)
+                self._collide()
+            self.data.time = self.time
+            if self.time >= self._next_sample - eps:
+                self._sample_history()
+        self._refresh_kinematics()
+
+    def robot_pose(self) -> np.ndarray:
+        """(4, 4) world-from-base of the wheelchair."""
+        return self._body_pose(ROBOT_PREFIX + "base")
+
+    def _body_pose(self, name: str) -> np.ndarray:
+        body = self.model.body(name)
+        T = np.eye(4)
+        T[:3, :3] = self.data.xmat[body.id].reshape(3, 3)
+        T[:3, 3] = self.data.xpos[body.id]
+        return T
+
+    def site_pose(self, name: str) -> np.ndarray:
+        """(4, 4) world-from-site, e.g. ``site_pose("robot/lidar")``."""
+        try:
+            site = self.model.site(name)
+        except KeyError:
+            raise ValueError(f"no site named {name!r}") from None
+        T = np.eye(4)
+        T[:3, :3] = self.data.site_xmat[site.id].reshape(3, 3)
+        T[:3, 3] = self.data.site_xpos[site.id]
+        return T
+
+    def truth(self, ego_pose: np.ndarray | None = None) -> Truth:
+        """Ground truth now. Boxes in the ego (LiDAR) frame of ``ego_pose`` (default: the LiDAR site now)."""
+        ego = self.site_pose(ROBOT_PREFIX + "lidar") if ego_pose is None else np.asarray(ego_pose, dtype=np.float64)
+        boxes_world = self._boxes_world()
+        n = len(boxes_world)
+        vel = np.zeros((n, 3))
+        vel[:, :2] = self.state.vel
+        return Truth(
+            boxes=transform_boxes(boxes_world, np.linalg.inv(ego)),
+            labels=self.state.cls.astype(np.int64),
+            track_ids=self.state.track_id.copy(),
+            boxes_world=boxes_world,
+            velocities=vel,
+            num_points=np.zeros(n, dtype=np.int64),
+            visible=np.zeros(n),
+            occlusion=np.zeros(n, dtype=np.int64),
+            ego_pose=ego,
+            timestamp=self.time,
+        )
+
+    @property
+    def history(self) -> dict[int, np.ndarray]:
+        """Per track id, (T, 4) arrays of (time, x, y, yaw) of the box centre, sampled at every sensor frame so far."""
+        if self._hist_cache is None:
+            t = np.asarray(self._hist_t)[:, None]  # (T, 1)
+            h = np.stack(self._hist)  # (T, N, 3)
+            self._hist_cache = {
+                int(tid): np.concatenate([t, h[:, a]], axis=1) for a, tid in enumerate(self.state.track_id)
+            }
+        return self._hist_cache
+
+    @property
+    def robot_history(self) -> np.ndarray:
+        """(T, 4) (time, x, y, yaw) of the wheelchair base at every sensor frame so far."""
+        return np.array(self._robot_hist)
+
+    def state_hash(self) -> str:
+        """SHA-256 of the agents' and the robot's state (for determinism checks)."""
+        h = hashlib.sha256()
+        for arr in (
+            self.data.mocap_pos,
+            self.data.mocap_quat,
+            self.data.qpos,
+            self.state.vel,
+            np.array([self.time, self.robot.x, self.robot.y, self.robot.yaw, self.robot.v]),
+        ):
+            h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+        return h.hexdigest()
+
+    # ---------------------------------------------------------------- internals
+    def _boxes_world(self) -> np.ndarray:
+        st = self.state
+        c, s = np.cos(st.yaw), np.sin(st.yaw)
+        off = self._box_offset
+        boxes = np.empty((len(st.yaw), 7))
+        boxes[:, 0] = st.pos[:, 0] + c * off[:, 0] - s * off[:, 1]
+        boxes[:, 1] = st.pos[:, 1] + s * off[:, 0] + c * off[:, 1]
+        boxes[:, 2] = off[:, 2]
+        boxes[:, 3:6] = self._box_size
+        boxes[:, 6] = wrap_angle(st.yaw)
+        return boxes
+
+    def _update_behaviours(self) -> None:
+        st, dt = self.state, self.scenario.behaviour_dt
+        walk, path = self._walk, self._path
+        robot_xy = np.array([self.robot.x, self.robot.y])
+        if walk.any():
+            self._new_goals()
+            src_pos, src_vel = self._force_sources(~walk, robot_xy)
+            st.vel[walk] = social_force_step(
+                self.social,
+                st.pos[walk],
+                st.vel[walk],
+                st.goal[walk],
+                st.speed_pref[walk],
+                st.group[walk],
+                src_pos,
+                src_vel,
+                self.obstacles,
+                dt,
+            )
+            speed = np.hypot(st.vel[walk, 0], st.vel[walk, 1])
+            target = np.where(speed > 0.2, np.arctan2(st.vel[walk, 1], st.vel[walk, 0]), st.yaw[walk])
+            turn = np.clip(wrap_angle(target - st.yaw[walk]), -PED_TURN_RATE * dt, PED_TURN_RATE * dt)
+            self._yaw_rate[walk] = turn / dt
+        if path.any():
+            self._update_path_speeds(robot_xy, dt)
+
+    def _new_goals(self) -> None:
+        """Walkers at their goal get a new one from their goal region (a group moves on together)."""
+        st = self.state
+        reached = self._walk & (np.hypot(*(st.goal - st.pos).T) < max(1.0, 2 * self.social.goal_threshold))
+        done: set[int] = set()
+        for a in np.flatnonzero(reached):
+            region = st.goal_region[a]
+            if region is None:
+                continue
+            members = np.flatnonzero(st.group == st.group[a]) if st.group[a] >= 0 else np.array([a])
+            key = int(members[0])
+            if key in done:
+                continue
+            done.add(key)
+            placer_goal = self._draw_goal(region, st.pos[a])
+            st.goal[members] = placer_goal
+
+    def _draw_goal(self, region, start) -> np.ndarray:
+        for _ in range(200):
+            g = np.array(region.center) + (self.rng.uniform(-0.5, 0.5, 2) * np.array(region.size))
+            far = np.hypot(*(g - start)) >= min(5.0, 0.4 * max(region.size))
+            if far and self.obstacles.clearance(g[None])[0] >= 0.5:
+                return g
+        return np.array(start, dtype=np.float64)
+
+    def _force_sources(self, mask: np.ndarray, robot_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Agents that push walkers without being moved by the social force: standing pedestrians, cyclists and
+        cars (as points along their length; parked cars are obstacles instead) and the robot (two points)."""
+        st = self.state
+        pos, vel = [st.pos[mask & ~self._parked]], [st.vel[mask & ~self._parked]]
+        p = self._path_idx
+        if len(p):
+            axis = np.stack([np.cos(st.yaw[p]), np.sin(st.yaw[p])], axis=1) * (0.66 * 0.5 * self._box_size[p, :1])
+            pos += [st.pos[p] - axis, st.pos[p] + axis]
+            vel += [st.vel[p], st.vel[p]]
+        axis = 0.3 * np.array([math.cos(self.robot.yaw), math.sin(self.robot.yaw)])
+        pos.append(np.stack([robot_xy - axis, robot_xy + axis]))
+        vel.append(np.stack([self.robot.velocity] * 2))
+        return np.concatenate(pos), np.concatenate(vel)
+
+    def _update_path_speeds(self, robot_xy: np.ndarray, dt: float) -> None:
+        st = self.state
+        movers = np.flatnonzero(~self._parked)
+        others_pos = np.concatenate([st.pos[movers], robot_xy[None]])
+        radius = np.where(self._path, 0.5 * self._box_size[:, 0], 0.35)[movers]
+        others_radius = np.concatenate([radius, [0.6]])
+        where_in_others = np.full(len(st.pos), -1)
+        where_in_others[movers] = np.arange(len(movers))
+        for cls, cfg in ((ObjectClass.CYCLIST, CYCLIST_DRIVING), (ObjectClass.CAR, CAR_DRIVING)):
+            idx = np.flatnonzero(self._path & (st.cls == int(cls)))
+            if len(idx) == 0:
+                continue
+            v = self._path_speed[idx]
+            target = st.speed_pref[idx].copy()
+            stop_dist = v * v / (2 * cfg.decel) + 2.0
+            for pi in np.unique(st.path_index[idx]):
+                on = st.path_index[idx] == pi
+                path = st.paths[pi]
+                target[on] = np.minimum(target[on], path.curve_speed(st.s[idx[on]], stop_dist[on], cfg.lateral_accel))
+                target[on] = np.minimum(
+                    target[on], np.sqrt(2 * cfg.decel * np.maximum(path.remaining(st.s[idx[on]]), 0))
+                )
+            target = np.minimum(
+                target,
+                yield_speed(
+                    cfg,
+                    st.pos[idx],
+                    st.yaw[idx],
+                    0.5 * self._box_size[idx, 0],
+                    0.5 * self._box_size[idx, 1],
+                    others_pos,
+                    others_radius,
+                    where_in_others[idx],
+                ),
+            )
+            self._path_speed[idx] = v + np.clip(target - v, -cfg.decel * dt, cfg.accel * dt)
+
+    def _integrate_agents(self, h: float) -> None:
+        """Advance every agent by h seconds at its current velocity (path followers at their current speed)."""
+        st = self.state
+        walk = self._walk_idx
+        st.pos[walk] += st.vel[walk] * h
+        st.yaw[walk] = wrap_angle(st.yaw[walk] + self._yaw_rate[walk] * h)
+        if len(self._path_idx):
+            idx = self._path_idx
+            pidx = st.path_index[idx]
+            st.s[idx] = self._paths.wrap(pidx, st.s[idx] + self._path_speed[idx] * h)
+            st.pos[idx], st.yaw[idx] = self._paths.pose(pidx, st.s[idx])
+            st.vel[idx, 0] = self._path_speed[idx] * np.cos(st.yaw[idx])
+            st.vel[idx, 1] = self._path_speed[idx] * np.sin(st.yaw[idx])
+        limbs = self._limb_idx
+        speed = np.hypot(st.vel[limbs, 0], st.vel[limbs, 1])
+        self._gait_phase[limbs] += 2 * np.pi * speed / (GAIT_STRIDE * self._box_size[limbs, 2] / 1.75) * h
+
+    def _write_state(self, mocap: np.ndarray, agents: np.ndarray) -> None:
+        """Write agent poses (mocap), limb angles and the robot's joints into MjData (kinematics not yet run)."""
+        st, d = self.state, self.data
+        d.mocap_pos[mocap, :2] = st.pos[agents]
+        half = 0.5 * st.yaw[agents]
+        d.mocap_quat[mocap, 0] = np.cos(half)
+        d.mocap_quat[mocap, 3] = np.sin(half)
+        limbs = self._limb_idx
+        if len(limbs):
+            speed = np.hypot(st.vel[limbs, 0], st.vel[limbs, 1])
+            amp = np.minimum(GAIT_AMPLITUDE, 0.3 * speed)  # (W,) rad
+            d.qpos[self._limb_qpos[limbs]] = (amp * np.sin(self._gait_phase[limbs]))[:, None] * LIMB_PHASE_SIGN
+        d.qpos[self._robot_qpos] = (self.robot.x, self.robot.y, self.robot.yaw)
+        self._kinematics_stale = True
+
+    def _refresh_kinematics(self) -> None:
+        """Poses of bodies, geoms, sites and cameras for the current state (what sensors read)."""
+        if self._kinematics_stale:
+            mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        self._kinematics_stale = False
+
+    def _setup_reach(self) -> None:
+        """Radii for the reach test, and collision detection switched off for every agent until one comes near."""
+        m = self.model
+        off = np.hypot(self._box_offset[:, 0], self._box_offset[:, 1])
+        self._agent_reach = off + 0.5 * np.hypot(self._box_size[:, 0], self._box_size[:, 1])  # (N,) m
+        self._robot_reach = self._robot_extent + REACH_MARGIN  # m
+        self._agent_geoms = [np.flatnonzero(self.geom_agent_ids == tid) for tid in self.state.track_id]
+        self._agent_bodies = [np.unique(m.geom_bodyid[g]) for g in self._agent_geoms]
+        self._enabled = np.zeros(len(self._agent_geoms), dtype=bool)
+        for a in range(len(self._agent_geoms)):
+            self._enable_agent(a, False)
+        self._static_check_xy = np.array([np.inf, np.inf])
+        self._static_clearance = 0.0
+        self._quiet = False
+
+    def _nothing_within_reach(self, horizon: float) -> bool:
+        """True when no agent and no solid static geom can come within reach of the robot in ``horizon`` seconds
+        (agents keep their velocity until the next behaviour update; the robot is bounded by its top speed)."""
+        st = self.state
+        robot_xy = np.array([self.robot.x, self.robot.y])
+        v_robot = max(self.wheelchair.max_speed, self.wheelchair.max_reverse, abs(self.robot.v))
+        speed = np.hypot(st.vel[:, 0], st.vel[:, 1])
+        dist = np.hypot(st.pos[:, 0] - robot_xy[0], st.pos[:, 1] - robot_xy[1])
+        travel = (speed + v_robot) * horizon
+        if np.any(dist - travel < self._agent_reach + self._robot_reach):
+            return False
+        self._static_near(robot_xy)  # refresh the clearance
+        moved = float(np.hypot(*(robot_xy - self._static_check_xy)))
+        return self._static_clearance - moved - v_robot * horizon >= self._robot_reach
+
+    def _enable_agent(self, a: int, on: bool) -> None:
+        value = COLLISION_BIT if on else 0
+        self.model.geom_conaffinity[self._agent_geoms[a]] = value
+        self.model.body_conaffinity[self._agent_bodies[a]] = value
+        self._enabled[a] = on
+
+    def _static_near(self, robot_xy: np.ndarray) -> bool:
+        """Whether a solid static geom may be within reach. The clearance is recomputed only after the robot has
+        moved half of it (it can only shrink by the distance moved)."""
+        moved = float(np.hypot(*(robot_xy - self._static_check_xy)))
+        if moved > 0.5 * self._static_clearance:
+            self._static_clearance = float(self.static_obstacles.clearance(robot_xy[None])[0])
+            self._static_check_xy = robot_xy.copy()
+            moved = 0.0
+        return self._static_clearance - moved < self._robot_reach
+
+    def _collide(self) -> None:
+        """Contact detection for the robot against whatever is within reach; records new collisions."""
+        st = self.state
+        robot_xy = np.array([self.robot.x, self.robot.y])
+        near = np.hypot(st.pos[:, 0] - robot_xy[0], st.pos[:, 1] - robot_xy[1]) < self._agent_reach + self._robot_reach
+        for a in np.flatnonzero(near != self._enabled):
+            self._enable_agent(int(a), bool(near[a]))
+        if near.any() or self._static_near(robot_xy):
+            mujoco.mj_kinematics(self.model, self.data)
+            self._kinematics_stale = False
+            self._update_contacts()
+        else:
+            self._contacts = set()
+
+    def _update_contacts(self) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_collision(m, d)  # only the robot and the agents within reach can touch
+        now: dict = {}
+        for g1, g2, dist in zip(
+            d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon], d.contact.dist[: d.ncon], strict=True
+        ):
+            a1, a2 = self.geom_agent_ids[g1], self.geom_agent_ids[g2]
+            if (a1 == ROBOT_ID) == (a2 == ROBOT_ID):
+                continue
+            robot_geom, other_geom, other_id = (g1, g2, a2) if a1 == ROBOT_ID else (g2, g1, a1)
+            other = int(other_id) if other_id >= 0 else m.geom(int(other_geom)).name
+            if other not in now or -dist > now[other][1]:
+                now[other] = (int(robot_geom), float(-dist))
+        for other, (robot_geom, depth) in now.items():
+            if other not in self._contacts:
+                self.collisions.append(CollisionEvent(self.time, other, m.geom(robot_geom).name, depth))
+        self._contacts = set(now)
+
+    def _sample_history(self) -> None:
+        boxes = self._boxes_world()
+        self._hist_t.append(self.time)
+        self._hist.append(np.stack([boxes[:, 0], boxes[:, 1], boxes[:, 6]], axis=1))
+        self._robot_hist.append((self.time, self.robot.x, self.robot.y, self.robot.yaw))
+        self._hist_cache = None
+        self._next_sample += self.scenario.frame_period
