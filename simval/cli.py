@@ -7,10 +7,10 @@ import argparse
 import sys
 
 from simval import __version__
-from simval.commands import bench
+from simval.commands import bench, generate
 
 # Commands in the order `simval --help` lists them. Add a module here to add a command.
-COMMAND_MODULES = (bench,)
+COMMAND_MODULES = (generate, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

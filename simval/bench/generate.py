@@ -1,0 +1,137 @@
+"""``simval bench generate``: generation throughput (frames/s) with 1 and 2 workers, bytes per frame, and the
+PNG-versus-JPEG measurement behind the native format's image encoding."""
+
+from __future__ import annotations
+
+import itertools
+import tempfile
+import time
+from pathlib import Path
+
+NAME = "generate"
+HELP = "dataset generation: frames/s with 1 and 2 workers, bytes per frame, image encodings"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--suite", default="default", help="suite to generate (default: default)")
+    p.add_argument("--sequences", type=int, default=2, help="sequences per run (default 2: one per worker)")
+    p.add_argument("--frames", type=int, default=10, help="frames per sequence (default 10)")
+    p.add_argument("--repeats", type=int, default=3, help="timed runs per worker count (median reported)")
+    p.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to measure")
+
+
+def _bytes_per_frame(root: Path, frames: int) -> dict:
+    sizes: dict[str, int] = {}
+    for f in root.rglob("*"):
+        if f.is_file():
+            key = f.parent.name if f.parent.name in ("lidar", "image_0") else "metadata"
+            sizes[key] = sizes.get(key, 0) + f.stat().st_size
+    return {k: v / frames for k, v in sorted(sizes.items())} | {"total": sum(sizes.values()) / frames}
+
+
+def _encodings(root: Path, repeats: int = 5) -> list[list]:
+    """Encode and decode the generated images as PNG (levels 1, 3) and JPEG (q 90, 95): size and time."""
+    import cv2
+    import numpy as np
+
+    from perception.data.native import read_image
+
+    images = [read_image(p) for p in sorted(root.rglob("image_0/*.*"))[:8]]
+    rows = []
+    for label, ext, params in (
+        ("png level 1", ".png", [cv2.IMWRITE_PNG_COMPRESSION, 1]),
+        ("png level 3", ".png", [cv2.IMWRITE_PNG_COMPRESSION, 3]),
+        ("jpeg q90", ".jpg", [cv2.IMWRITE_JPEG_QUALITY, 90]),
+        ("jpeg q95", ".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95]),
+    ):
+        enc, dec, size, err = [], [], [], []
+        for img in images:
+            bgr = np.ascontiguousarray(img[:, :, ::-1])
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                buf = cv2.imencode(ext, bgr, params)[1]
+                t1 = time.perf_counter()
+                back = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+                t2 = time.perf_counter()
+                enc.append(t1 - t0)
+                dec.append(t2 - t1)
+            size.append(len(buf))
+            err.append(float(np.abs(back.astype(np.int16) - bgr).mean()))
+        rows.append(
+            [
+                label,
+                float(np.median(size)) / 1e3,
+                float(np.median(enc)) * 1e3,
+                float(np.median(dec)) * 1e3,
+                float(np.mean(err)),
+            ]
+        )
+    return rows
+
+
+def main(args) -> int:
+    import statistics
+
+    from simval.bench.common import machine_info, print_table
+    from simval.commands.bench import write_json
+    from simval.datasets.generate import GenerateConfig, generate
+
+    frames_total = args.sequences * args.frames
+    counter = itertools.count()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="simval_bench_generate_") as tmp:
+        tmp = Path(tmp)
+        last = None
+        for workers in args.workers:
+            samples = []
+            for _ in range(args.repeats):
+                out = tmp / f"run{next(counter)}"
+                cfg = GenerateConfig(args.suite, out, sequences=args.sequences, frames=args.frames, workers=workers)
+                t0 = time.perf_counter()
+                generate(cfg, progress=False)
+                samples.append(time.perf_counter() - t0)
+                last = out
+            med = statistics.median(samples)
+            results.append(
+                {
+                    "workers": workers,
+                    "median_s": med,
+                    "min_s": min(samples),
+                    "max_s": max(samples),
+                    "frames": frames_total,
+                    "frames_per_s": frames_total / med,
+                }
+            )
+        sizes = _bytes_per_frame(last, frames_total)
+        enc = _encodings(last)
+    base = results[0]["frames_per_s"]
+    print_table(
+        f"generate {args.suite}: {args.sequences} sequences x {args.frames} frames, median of {args.repeats} "
+        "(process start, world build and writing included)",
+        ["workers", "median s", "frames/s", f"speed-up vs {results[0]['workers']}"],
+        [[r["workers"], r["median_s"], r["frames_per_s"], r["frames_per_s"] / base] for r in results],
+    )
+    print_table("bytes per frame (kB)", ["part", "kB"], [[k, v / 1e3] for k, v in sizes.items()])
+    print_table(
+        "image encodings of the generated frames (640x480 RGB, OpenCV)",
+        ["encoding", "kB", "encode ms", "decode ms", "mean abs error"],
+        enc,
+    )
+    write_json(
+        args.json,
+        {
+            "benchmark": NAME,
+            "suite": args.suite,
+            "sequences": args.sequences,
+            "frames_per_sequence": args.frames,
+            "repeats": args.repeats,
+            "runs": results,
+            "bytes_per_frame": sizes,
+            "image_encodings": [
+                dict(zip(["encoding", "kB", "encode_ms", "decode_ms", "mean_abs_error"], r, strict=True)) for r in enc
+            ],
+            "goal_frames_per_s_2_workers": 15.0,
+            "machine": machine_info(),
+        },
+    )
+    return 0

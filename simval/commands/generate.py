@@ -1,0 +1,61 @@
+"""``simval generate``: sequences of a scenario suite in the native format (see docs/formats.md, docs/datasets.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "generate",
+        help="generate sequences of a scenario suite (resumable)",
+        description="Simulate the sequences of a suite (scenes/suites/NAME.toml) and write them in the native format. "
+        "Running the same command again completes an interrupted run.",
+    )
+    p.add_argument(
+        "--suite",
+        required=True,
+        help="suite name (default, crowd, street, corridor, night, miscalibrated, smoke) or path to a suite TOML",
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--sequences", type=int, default=None, metavar="N", help="number of sequences (suite default)")
+    p.add_argument("--frames", type=int, default=None, metavar="M", help="frames per sequence (suite default)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="run seed; sequence i draws from (S, i)")
+    p.add_argument("--workers", type=int, default=1, metavar="W", help="processes (spawned)")
+    p.add_argument(
+        "--image-format",
+        choices=("jpeg", "png"),
+        default="jpeg",
+        help="camera image encoding (jpeg q95 by default; png is lossless, ~10x larger, slower)",
+    )
+    p.add_argument(
+        "--kitti",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also export the run to KITTI object (DIR/object) and tracking (DIR/tracking) layouts",
+    )
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from simval.datasets.generate import GenerateConfig, generate
+
+    if args.seed < 0:
+        raise ValueError(f"--seed: must be >= 0, got {args.seed}")
+    cfg = GenerateConfig(
+        suite=args.suite,
+        out=args.out,
+        sequences=args.sequences,
+        frames=args.frames,
+        seed=args.seed,
+        workers=args.workers,
+        image_format=args.image_format,
+    )
+    manifest = generate(cfg)
+    if args.kitti is not None:
+        from simval.datasets.export import export_kitti
+
+        n = export_kitti(args.out, args.kitti)
+        print(f"exported {n} frames of {len(manifest['sequences'])} sequences to {args.kitti}")
+    return 0

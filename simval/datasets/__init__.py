@@ -1,0 +1,1 @@
+"""Scenario suites and dataset generation (``simval generate``): templates, seeded draws, parallel writing."""

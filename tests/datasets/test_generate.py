@@ -1,0 +1,144 @@
+"""Generation of the smoke suite: identical hashes whatever the worker count, resume, manifest, suite errors."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from perception.data.native import NativeSequence, open_dataset
+from simval.datasets.generate import GenerateConfig, RouteFollower, generate
+from simval.datasets.suites import draw_sequence, load_suite, parse_suite
+
+FRAMES = 3
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen1")
+    return out, generate(GenerateConfig("smoke", out, sequences=2, frames=FRAMES, seed=5, workers=1), progress=False)
+
+
+def test_same_hashes_with_one_and_two_workers(one_worker, tmp_path):
+    _, m1 = one_worker
+    m2 = generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=5, workers=2), progress=False)
+    assert [s["name"] for s in m1["sequences"]] == ["smoke_0000", "smoke_0001"]
+    for a, b in zip(m1["sequences"], m2["sequences"], strict=True):
+        assert a["spec"] == b["spec"]
+        assert a["arrays"] == b["arrays"]
+        assert a["files"] == b["files"]
+
+
+def test_generated_sequences_hold_sensor_data_and_truth(one_worker):
+    out, manifest = one_worker
+    assert manifest["software"]["mujoco"] and manifest["gl_renderer"]
+    seqs = open_dataset(out)
+    assert len(seqs) == 2
+    for seq in seqs:
+        seq.verify()
+        assert len(seq) == FRAMES
+        frame, truth = seq[FRAMES - 1]
+        assert frame.points.shape[1] == 5 and len(frame.points) > 1000
+        assert frame.images[0].shape == (480, 640, 3)
+        assert len(truth) >= 2 and truth.num_points.sum() > 0
+        # boxes in the ego frame are the world boxes seen from the ego pose
+        inv = np.linalg.inv(frame.ego_pose)
+        centres = truth.boxes_world[:, :3] @ inv[:3, :3].T + inv[:3, 3]
+        np.testing.assert_allclose(centres, truth.boxes[:, :3], atol=1e-9)
+        # the robot moves along its route between frames
+        first, _ = seq[0]
+        assert np.linalg.norm(frame.ego_pose[:2, 3] - first.ego_pose[:2, 3]) > 0.05
+        assert frame.timestamp - first.timestamp == pytest.approx(0.1 * (FRAMES - 1))
+    # manifest hashes are those of the files on disk
+    entry = manifest["sequences"][0]
+    done = json.loads((out / entry["name"] / "done.json").read_text())
+    assert done["files"] == entry["files"]
+
+
+def test_resume_generates_only_what_is_missing(one_worker, tmp_path):
+    _, m1 = one_worker
+    generate(GenerateConfig("smoke", tmp_path, sequences=1, frames=FRAMES, seed=5), progress=False)
+    first = tmp_path / "smoke_0000" / "done.json"
+    stamp = first.stat().st_mtime_ns
+    partial = tmp_path / ".smoke_0001.partial"  # what an interrupted run leaves behind
+    (partial / "lidar").mkdir(parents=True)
+    (partial / "lidar" / "000000.bin").write_bytes(b"\0" * 7)
+    m = generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=5), progress=False)
+    assert first.stat().st_mtime_ns == stamp  # not regenerated
+    assert not partial.exists()
+    assert [s["arrays"] for s in m["sequences"]] == [s["arrays"] for s in m1["sequences"]]
+    NativeSequence(tmp_path / "smoke_0001").verify()
+    with pytest.raises(ValueError, match="seed = 5, this one has 6"):
+        generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=6), progress=False)
+
+
+def test_sequences_depend_on_seed_and_index_only():
+    suite = load_suite("smoke")
+    a, b = draw_sequence(suite, 1, 3), draw_sequence(suite, 1, 3)
+    assert a == b and a.scenario == b.scenario
+    assert draw_sequence(suite, 0, 3).world_seed != a.world_seed
+    assert draw_sequence(suite, 1, 4).world_seed != a.world_seed
+
+
+def test_every_suite_loads_and_draws():
+    for name in ("default", "crowd", "street", "corridor", "night", "miscalibrated", "smoke"):
+        suite = load_suite(name)
+        for i in range(3):
+            spec = draw_sequence(suite, i, 0)
+            scenario = spec.scenario_obj()
+            assert scenario.num_agents > 0
+            rig = spec.rig_config()
+            assert rig.camera.lighting.name == spec.lighting
+    night = draw_sequence(load_suite("night"), 0, 0)
+    assert night.lighting == "night"
+    mis = draw_sequence(load_suite("miscalibrated"), 0, 0)
+    assert 0 < max(abs(v) for v in mis.calib_rotation_deg) <= 2.0
+    assert 0 < max(abs(v) for v in mis.calib_translation_m) <= 0.08
+
+
+def test_suite_errors_name_file_and_field():
+    good = {
+        "templates": [
+            {
+                "map": "campus",
+                "routes": [[[0.0, 0.0], [5.0, 0.0]]],
+                "agents": [{"class": "pedestrian", "count": [1, 2], "spawn": {"center": [0, 0], "size": [4, 4]}}],
+            }
+        ]
+    }
+    parse_suite(good, "s.toml", "s")
+    bad = json.loads(json.dumps(good))
+    bad["templates"][0]["lighting"] = ["dusk"]
+    with pytest.raises(ValueError, match=r"s\.toml: templates\[0\]\.lighting"):
+        parse_suite(bad, "s.toml", "s")
+    bad = json.loads(json.dumps(good))
+    bad["templates"][0]["agents"][0]["count"] = [3, 1]
+    with pytest.raises(ValueError, match=r"templates\[0\]\.agents\[0\]\.count"):
+        parse_suite(bad, "s.toml", "s")
+    bad = json.loads(json.dumps(good))
+    bad["templates"][0]["agents"][0]["class"] = "horse"
+    with pytest.raises(ValueError, match="horse"):
+        parse_suite(bad, "s.toml", "s")
+    bad = json.loads(json.dumps(good))
+    bad["templates"][0]["robot_sped"] = [1, 2]
+    with pytest.raises(ValueError, match="robot_sped"):
+        parse_suite(bad, "s.toml", "s")
+    with pytest.raises(ValueError, match="unknown suite 'nope'; available: corridor"):
+        load_suite("nope")
+
+
+def test_route_follower_reaches_the_end():
+    f = RouteFollower(((0.0, 0.0), (5.0, 0.0), (5.0, 5.0)), speed=1.0)
+    x, y, yaw = 0.0, 0.0, 0.0
+    for _ in range(400):
+        v, w = f.command(x, y, yaw)
+        x, y, yaw = x + 0.05 * v * math.cos(yaw), y + 0.05 * v * math.sin(yaw), yaw + 0.05 * w
+    assert math.dist((x, y), (5.0, 5.0)) < 0.6
+    assert f.command(5.0, 5.0, 0.0) == (0.0, 0.0)
+
+
+def test_cli_reports_bad_suite(capsys, tmp_path):
+    from simval.cli import main
+
+    assert main(["generate", "--suite", "nope", "--out", str(tmp_path)]) == 2
+    assert "unknown suite 'nope'" in capsys.readouterr().err
