@@ -2,7 +2,7 @@
 
 from simval.planner.costmap import CostToGo
 from simval.planner.forecast import AgentForecast, forecast_from
-from simval.planner.obstacles import StaticObstacles, obstacles_from_model
+from simval.planner.obstacles import obstacle_distance
 from simval.planner.sampling import Plan, PlannerConfig, SamplingPlanner
 
 __all__ = [
@@ -11,7 +11,6 @@ __all__ = [
     "Plan",
     "PlannerConfig",
     "SamplingPlanner",
-    "StaticObstacles",
     "forecast_from",
-    "obstacles_from_model",
+    "obstacle_distance",
 ]

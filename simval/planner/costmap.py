@@ -12,7 +12,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from simval.planner.obstacles import StaticObstacles
+from simval.planner.obstacles import obstacle_distance
+from simval.world.social_force import Obstacles
 
 UNREACHABLE = 1e6  # m, cost-to-go of blocked or unreachable cells
 
@@ -26,7 +27,7 @@ class CostToGo:
     goal: np.ndarray  # (2,)
 
     @classmethod
-    def build(cls, obstacles: StaticObstacles, goal, bounds, resolution: float = 0.25, inflation: float = 0.6
+    def build(cls, obstacles: Obstacles, goal, bounds, resolution: float = 0.25, inflation: float = 0.6
               ) -> CostToGo:
         """bounds (x_min, x_max, y_min, y_max) m; cells within ``inflation`` of an obstacle are blocked."""
         goal = np.asarray(goal, dtype=np.float64)
@@ -35,7 +36,7 @@ class CostToGo:
         ys = np.arange(y0, y1 + resolution / 2, resolution)
         H, W = len(ys), len(xs)
         gx, gy = np.meshgrid(xs, ys)  # (H, W)
-        free = obstacles.distance(np.stack([gx, gy], -1)) > inflation  # (H, W)
+        free = obstacle_distance(obstacles, np.stack([gx, gy], -1)) > inflation  # (H, W)
         gi = int(np.clip(np.round((goal[1] - y0) / resolution), 0, H - 1))
         gj = int(np.clip(np.round((goal[0] - x0) / resolution), 0, W - 1))
         free[gi, gj] = True  # the goal is always a node

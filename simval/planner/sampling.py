@@ -20,7 +20,8 @@ import numpy as np
 from perception.core.boxes import wrap_angle
 from simval.planner.costmap import CostToGo
 from simval.planner.forecast import AgentForecast
-from simval.planner.obstacles import StaticObstacles, rect_distance
+from simval.planner.obstacles import obstacle_distance, rect_distance
+from simval.world.social_force import Obstacles
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,26 @@ def intrusion_cost_reference(clearance, scores, weights, discomfort) -> np.ndarr
     return out
 
 
+def near_obstacles(obstacles: Obstacles, xy: np.ndarray, reach: float) -> Obstacles:
+    """The obstacles whose surface may lie within ``reach`` m of ``xy`` (the others cannot affect any rollout)."""
+    b, cl = obstacles.boxes, obstacles.circles
+    keep_b = np.hypot(b[:, 0] - xy[0], b[:, 1] - xy[1]) - np.hypot(b[:, 2], b[:, 3]) <= reach
+    keep_c = np.hypot(cl[:, 0] - xy[0], cl[:, 1] - xy[1]) - cl[:, 2] <= reach
+    return Obstacles(b[keep_b], cl[keep_c])
+
+
+def near_agents(forecast: AgentForecast, xy: np.ndarray, reach: float) -> AgentForecast:
+    """The agents whose predicted boxes come within ``reach`` m of ``xy`` at some step of some mode."""
+    if not len(forecast):
+        return forecast
+    d = np.linalg.norm(forecast.trajs - xy, axis=-1).min(axis=(1, 2)) - np.hypot(*forecast.half_sizes.T)  # (M,)
+    keep = d <= reach
+    if keep.all():
+        return forecast
+    f = forecast
+    return AgentForecast(f.trajs[keep], f.scores[keep], f.half_sizes[keep], f.yaws[keep], f.labels[keep], f.dt)
+
+
 class SamplingPlanner:
     """Stateless apart from its config: ``plan()`` maps robot state, goal, forecast and map to a command."""
 
@@ -147,7 +168,7 @@ class SamplingPlanner:
         velocity,
         goal,
         forecast: AgentForecast | None = None,
-        obstacles: StaticObstacles | None = None,
+        obstacles: Obstacles | None = None,
         costmap: CostToGo | None = None,
     ) -> Plan:
         """pose (x, y, yaw) world; velocity (v, omega) current command; goal (x, y) world. ``costmap``: the static
@@ -160,7 +181,7 @@ class SamplingPlanner:
         if goal.shape != (2,) or not np.all(np.isfinite(goal)):
             raise ValueError(f"planner: goal must be 2 finite numbers (x, y), got {goal.tolist()}")
         forecast = forecast if forecast is not None else AgentForecast.empty()
-        obstacles = obstacles if obstacles is not None else StaticObstacles.empty()
+        obstacles = obstacles if obstacles is not None else Obstacles.empty()
 
         v, w = self.window(float(velocity[0]), float(velocity[1]))
         goal_dist0 = float(np.linalg.norm(goal - pose[:2]))
@@ -185,7 +206,9 @@ class SamplingPlanner:
         heading = np.where(gdist[:, -1] < c.goal_tolerance, 0.0, heading)
         speed = np.abs(v_cap - v) / c.v_max
 
-        sclear = obstacles.distance(traj[..., :2]) - c.robot_radius  # (S, T + 1)
+        reach = c.v_max * c.horizon + c.robot_radius + c.static_margin  # m, farthest a rollout point can matter
+        sclear = obstacle_distance(near_obstacles(obstacles, pose[:2], reach), traj[..., :2]) - c.robot_radius
+        forecast = near_agents(forecast, pose[:2], reach + c.discomfort_distance)
         static_hit = (sclear <= 0.0).any(axis=1)
         static = np.clip(1.0 - sclear / c.static_margin, 0.0, None).mean(axis=1)
 

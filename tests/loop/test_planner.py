@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from simval.planner import AgentForecast, CostToGo, PlannerConfig, SamplingPlanner, StaticObstacles
+from simval.planner import AgentForecast, CostToGo, PlannerConfig, SamplingPlanner, obstacle_distance
 from simval.planner.sampling import intrusion_cost, intrusion_cost_reference, rollout
+from simval.world.social_force import Obstacles
 
 
 def test_rollout_matches_fine_euler_integration():
@@ -41,7 +42,7 @@ def _drive(planner, start, goal, obstacles=None, agent_fn=None, steps=400, dt=0.
         pose = rollout(pose, np.array([plan.v]), np.array([plan.omega]), 1, dt)[0, -1]
         vel = (plan.v, plan.omega)
         if obstacles is not None:
-            assert obstacles.distance(pose[:2]) > planner.config.robot_radius - 1e-9
+            assert obstacle_distance(obstacles, pose[:2]) > planner.config.robot_radius - 1e-9
         if planner.reached(pose, goal):
             return i + 1, min_gap
     return None, min_gap
@@ -56,7 +57,7 @@ def test_reaches_goal_in_free_space_at_about_max_speed():
 
 
 def test_goes_around_a_wall_with_the_cost_to_go():
-    obstacles = StaticObstacles(rects=np.array([[5.0, 0.0, 0.3, 1.5, 0.0]]), circles=np.zeros((0, 3)))
+    obstacles = Obstacles(np.array([[5.0, 0.0, 0.3, 1.5, 0.0]]), np.zeros((0, 3)))
     costmap = CostToGo.build(obstacles, (10.0, 0.0), (-5.0, 15.0, -8.0, 8.0))
     steps, _ = _drive(SamplingPlanner(), (0.0, 0.2, 0.0), (10.0, 0.0), obstacles=obstacles, costmap=costmap)
     assert steps is not None
@@ -66,7 +67,7 @@ def test_goes_around_a_wall_with_the_cost_to_go():
 
 
 def test_cost_to_go_is_the_path_length_around_a_wall():
-    obstacles = StaticObstacles(rects=np.array([[5.0, 0.0, 0.3, 1.5, 0.0]]), circles=np.zeros((0, 3)))
+    obstacles = Obstacles(np.array([[5.0, 0.0, 0.3, 1.5, 0.0]]), np.zeros((0, 3)))
     c = CostToGo.build(obstacles, (10.0, 0.0), (-5.0, 15.0, -8.0, 8.0), resolution=0.1, inflation=0.5)
     assert c(np.array([10.0, 0.0])) == 0.0
     np.testing.assert_allclose(c(np.array([10.0, 4.0])), 4.0, rtol=0.02)  # free straight line

@@ -1,0 +1,277 @@
+"""The closed loop: world -> sensors -> perception pipeline -> planner -> robot command -> world, frame by frame.
+
+``ClosedLoop(scenario, config).run()`` returns a ``LoopResult`` with one ``FrameRecord`` per sensor frame (truth, the
+pipeline's outputs, the plan, timings) and the world (its history and collisions), ready for ``simval.report``.
+
+Sensors: the LiDAR sweeps every frame; the camera renders every ``camera_every`` frames (its image goes into the
+frame, the report and the recording; the ``full`` mode needs every frame). With ``sensors=False`` nothing is rendered
+or cast (oracle modes only): the truth boxes within ``oracle_range`` are the oracle's input, which is what the
+gymnasium environments use to reach their speed.
+
+The oracle modes feed the truth boxes that the sensors could see: at least ``oracle_min_points`` LiDAR points (or
+camera visibility) and within ``oracle_range`` metres of the LiDAR.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from perception.core.types import Detections, Frame, Truth
+from perception.pipeline import (
+    ConstantVelocityPredictor,
+    PerceptionMode,
+    Pipeline,
+    PipelineConfig,
+    PipelineOutput,
+)
+from simval.paths import WEIGHTS_DIR
+from simval.planner import CostToGo, Plan, PlannerConfig, SamplingPlanner, forecast_from
+from simval.world import Scenario, World
+
+RTMCT_WEIGHTS = WEIGHTS_DIR / "rtmct" / "sim.pt"  # the shipped RTMCT of the simulator set-up (8 / 12 frames, 10 Hz)
+UNIMT_WEIGHTS = WEIGHTS_DIR / "unimt" / "wheelchair_cpu.pt"  # the shipped UniMT (CPU-sized wheelchair config)
+LIDAR_SITE, CAMERA_SITE = "robot/lidar", "robot/camera"
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    perception: PipelineConfig = field(default_factory=PipelineConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    frames: int | None = None  # sensor frames to run; None: the scenario's duration
+    sensors: bool = True  # False: no LiDAR or camera (oracle modes only)
+    camera_every: int = 10  # frames between camera renders; 1: every frame; 0: no camera
+    oracle_range: float = 20.0  # m, truth farther from the LiDAR is not given to the oracle
+    oracle_min_points: int = 1  # LiDAR points a truth box needs to be given to the oracle (with sensors)
+    stop_at_goal: bool = True  # end the run when the robot reaches its goal
+    costmap_resolution: float = 0.25  # m per cell of the planner's cost-to-go map
+    keep_points_every: int = 10  # keep the LiDAR points of every n-th frame in the records (for the report)
+
+    def __post_init__(self):
+        if self.frames is not None and self.frames < 1:
+            raise ValueError(f"LoopConfig.frames must be >= 1, got {self.frames}")
+        if self.camera_every < 0:
+            raise ValueError(f"LoopConfig.camera_every must be >= 0, got {self.camera_every}")
+        if self.perception.mode is PerceptionMode.FULL and not self.sensors:
+            raise ValueError("LoopConfig: perception mode 'full' needs the sensors (sensors=True)")
+
+
+@dataclass
+class FrameRecord:
+    index: int
+    time: float  # s
+    robot: np.ndarray  # (5,) x, y, yaw, v, omega of the base when the frame was taken
+    truth: Truth
+    oracle: Detections  # truth boxes that the oracle modes were given (ego frame)
+    output: PipelineOutput
+    plan: Plan
+    plan_ms: float
+    sensor_ms: float
+    frame: Frame | None = None  # kept every ``keep_points_every`` frames and whenever a camera image was taken
+
+
+@dataclass
+class LoopResult:
+    scenario: Scenario
+    config: LoopConfig
+    world: World
+    records: list[FrameRecord]
+    reached_goal: bool
+    goal_time: float | None  # s
+    notes: list[str]  # how the perception was assembled (weights used, fallbacks)
+    wall_s: float
+
+    @property
+    def frame_period(self) -> float:
+        return self.scenario.frame_period
+
+
+def load_predictor(path: Path = RTMCT_WEIGHTS, top_k: int = 5):
+    """The shipped RTMCT, or a constant-velocity predictor when no weights are shipped. Returns (predictor, note)."""
+    if path.is_file():
+        from perception.prediction.predictor import Predictor
+
+        return Predictor.from_file(path, top_k=top_k), f"predictor: RTMCT weights {path}"
+    return (
+        ConstantVelocityPredictor(num_modes=top_k),
+        f"predictor: no RTMCT weights at {path}; using the constant-velocity baseline ({top_k} heading modes)",
+    )
+
+
+def load_detector(path: Path = UNIMT_WEIGHTS, seed: int = 0):
+    """UniMT (``wheelchair_cpu`` config) with the shipped weights, or with untrained weights when none are shipped.
+    Returns (detector, note); the note says loudly when the weights are untrained."""
+    import torch
+
+    from perception.detection.config import wheelchair_cpu
+    from perception.detection.detector import Detector
+
+    det = Detector(wheelchair_cpu(), seed=seed)
+    if not path.is_file():
+        return det, (f"detector: UNTRAINED UniMT weights (none shipped at {path}); detection scores are meaningless "
+                     "until a trained model is shipped")
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    state = blob["model"] if isinstance(blob, dict) and "model" in blob else blob
+    det.model.load_state_dict(state)
+    return det, f"detector: UniMT weights {path}"
+
+
+def build_pipeline(config: PipelineConfig) -> tuple[Pipeline, list[str]]:
+    """Pipeline with the shipped weights. Mode ``full`` builds UniMT; without shipped detector weights it runs with
+    untrained (random) weights, and says so in the notes."""
+    predictor, note = load_predictor(top_k=config.top_k)
+    notes = [f"perception mode: {config.mode.value}", note]
+    detector = None
+    if config.mode is PerceptionMode.FULL:
+        detector, det_note = load_detector()
+        notes.append(det_note)
+    return Pipeline(config, predictor=predictor, detector=detector), notes
+
+
+def oracle_detections(truth: Truth, max_range: float, min_points: int | None) -> Detections:
+    """Truth boxes (ego frame) within ``max_range`` m of the LiDAR and, when ``min_points`` is given, seen by a sensor
+    (at least that many LiDAR points, or visible in the camera). Scores are 1."""
+    keep = np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]) <= max_range
+    if min_points is not None:
+        seen = truth.num_points >= min_points
+        if len(truth.visible) == len(truth):
+            seen |= truth.visible > 0
+        keep &= seen
+    return Detections(truth.boxes[keep].copy(), np.ones(int(keep.sum())), truth.labels[keep].astype(np.int64))
+
+
+def costmap_for(world: World, goal, resolution: float, inflation: float) -> CostToGo:
+    """Cost-to-go over the region spanned by the obstacles, the robot's start and its goal (+ 5 m)."""
+    ob = world.obstacles
+    xs = [world.robot.x, goal[0]]
+    ys = [world.robot.y, goal[1]]
+    if len(ob.boxes):
+        ext = np.hypot(ob.boxes[:, 2], ob.boxes[:, 3])
+        xs += [(ob.boxes[:, 0] - ext).min(), (ob.boxes[:, 0] + ext).max()]
+        ys += [(ob.boxes[:, 1] - ext).min(), (ob.boxes[:, 1] + ext).max()]
+    if len(ob.circles):
+        xs += [(ob.circles[:, 0] - ob.circles[:, 2]).min(), (ob.circles[:, 0] + ob.circles[:, 2]).max()]
+        ys += [(ob.circles[:, 1] - ob.circles[:, 2]).min(), (ob.circles[:, 1] + ob.circles[:, 2]).max()]
+    bounds = (min(xs) - 5.0, max(xs) + 5.0, min(ys) - 5.0, max(ys) + 5.0)
+    return CostToGo.build(ob, goal, bounds, resolution=resolution, inflation=inflation)
+
+
+class ClosedLoop:
+    """One run of a scenario. Build, then ``run()`` (or ``step()`` frame by frame); ``close()`` frees the renderers."""
+
+    def __init__(self, scenario: Scenario, config: LoopConfig | None = None, seed: int | None = None,
+                 pipeline: Pipeline | None = None):
+        self.scenario = scenario
+        self.config = cfg = config or LoopConfig()
+        self.world = World(scenario, seed=seed)
+        if pipeline is None:
+            pipeline, self.notes = build_pipeline(cfg.perception)
+        else:
+            self.notes = [f"perception mode: {pipeline.config.mode.value}"]
+        self.pipeline = pipeline
+        self.planner = SamplingPlanner(cfg.planner)
+        self.goal = np.asarray(scenario.robot.goal, dtype=np.float64)
+        self.costmap = costmap_for(self.world, self.goal, cfg.costmap_resolution, cfg.planner.robot_radius)
+        self.rig = self.camera = None
+        if cfg.sensors:
+            from simval.sensors.camera import Camera, CameraConfig
+            from simval.sensors.rig import SensorRig, SensorRigConfig
+
+            every_frame = cfg.camera_every == 1
+            rig_cfg = SensorRigConfig(camera=CameraConfig() if every_frame else None, seed=self.world.seed)
+            self.rig = SensorRig(self.world, rig_cfg)
+            if cfg.camera_every > 1:
+                self.camera = Camera(self.world.model, CameraConfig())
+        self.records: list[FrameRecord] = []
+        self.reached_goal = False
+        self.goal_time: float | None = None
+
+    def close(self) -> None:
+        if self.rig is not None:
+            self.rig.close()
+        if self.camera is not None:
+            self.camera.close()
+
+    def __enter__(self) -> ClosedLoop:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def num_frames(self) -> int:
+        return self.config.frames if self.config.frames is not None else self.scenario.num_frames
+
+    @property
+    def done(self) -> bool:
+        return len(self.records) >= self.num_frames or (self.reached_goal and self.config.stop_at_goal)
+
+    def robot_state(self) -> np.ndarray:
+        r = self.world.robot
+        return np.array([r.x, r.y, r.yaw, r.v, r.omega])
+
+    def sense(self) -> tuple[Frame, Truth]:
+        """Advance the world one frame period and observe it."""
+        cfg, world = self.config, self.world
+        i = len(self.records)
+        if self.rig is None:
+            world.step(self.scenario.frame_period)
+            ego = world.site_pose(LIDAR_SITE)
+            frame = Frame(points=np.zeros((0, 5), np.float32), ego_pose=ego, timestamp=float(world.time),
+                          frame_index=i, sequence=self.scenario.name)
+            return frame, world.truth(ego)
+        frame, truth = self.rig.capture(world)
+        frame.sequence = self.scenario.name
+        if self.camera is not None and i % cfg.camera_every == 0:
+            from simval.sensors.camera import make_calib
+
+            cam_pose = world.site_pose(CAMERA_SITE)
+            rng = np.random.default_rng([world.seed, i, 1])
+            frame.images = [self.camera.render_rgb(world.data, cam_pose, rng)]
+            frame.cameras = [make_calib(self.camera.config, frame.ego_pose, cam_pose)]
+        return frame, truth
+
+    def step(self) -> FrameRecord:
+        cfg = self.config
+        robot = self.robot_state()
+        t0 = time.perf_counter()
+        frame, truth = self.sense()
+        t1 = time.perf_counter()
+        oracle = oracle_detections(truth, cfg.oracle_range, cfg.oracle_min_points if cfg.sensors else None)
+        out = self.pipeline.step(frame, oracle=oracle)
+        t2 = time.perf_counter()
+        r = self.world.robot
+        forecast = forecast_from(out.tracks, out.predictions)
+        plan = self.planner.plan((r.x, r.y, r.yaw), (r.v, r.omega), self.goal, forecast, self.world.obstacles,
+                                 self.costmap)
+        t3 = time.perf_counter()
+        if self.planner.reached((r.x, r.y), self.goal):
+            if not self.reached_goal:
+                self.reached_goal, self.goal_time = True, float(self.world.time)
+            self.world.set_robot_command(0.0, 0.0)
+        else:
+            self.world.set_robot_command(plan.v, plan.omega)
+        i = len(self.records)
+        keep = frame.images or (cfg.keep_points_every > 0 and i % cfg.keep_points_every == 0)
+        rec = FrameRecord(i, float(frame.timestamp), robot, truth, oracle, out, plan, (t3 - t2) * 1e3,
+                          (t1 - t0) * 1e3, frame if keep else None)
+        self.records.append(rec)
+        self._last_frame = frame
+        return rec
+
+    def run(self, on_frame: Callable[[FrameRecord, Frame], None] | None = None) -> LoopResult:
+        """Run to the end (frames, or the goal). ``on_frame(record, frame)`` sees every full frame (for recording)."""
+        t0 = time.perf_counter()
+        while not self.done:
+            rec = self.step()
+            if on_frame is not None:
+                on_frame(rec, self._last_frame)
+        return self.result(time.perf_counter() - t0)
+
+    def result(self, wall_s: float = 0.0) -> LoopResult:
+        return LoopResult(self.scenario, self.config, self.world, self.records, self.reached_goal, self.goal_time,
+                          list(self.notes), wall_s)
