@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from perception.core.iou import iou_pairs
+from perception.core.iou import bev_intersection_pairs, iou_pairs
 
 CHUNK = 200_000  # pairs per iou_pairs call (bounds the temporary memory to ~100 MB)
 
@@ -57,6 +57,47 @@ def pair_iou(boxes_a: np.ndarray, boxes_b: np.ndarray, mode: str = "3d") -> np.n
         with torch.no_grad():
             out[idx] = iou_pairs(torch.from_numpy(boxes_a[idx]), torch.from_numpy(boxes_b[idx]), mode=mode).numpy()
     return out
+
+
+def _aabb(boxes: np.ndarray) -> np.ndarray:
+    """(N, 7) -> (N, 4) [x_min, x_max, y_min, y_max] of the rotated BEV rectangles."""
+    c, s = np.abs(np.cos(boxes[:, 6])), np.abs(np.sin(boxes[:, 6]))
+    hx = 0.5 * (boxes[:, 3] * c + boxes[:, 4] * s)
+    hy = 0.5 * (boxes[:, 3] * s + boxes[:, 4] * c)
+    return np.stack([boxes[:, 0] - hx, boxes[:, 0] + hx, boxes[:, 1] - hy, boxes[:, 1] + hy], axis=1)
+
+
+def may_reach_iou(boxes_a: np.ndarray, boxes_b: np.ndarray, ia: np.ndarray, ib: np.ndarray, min_iou: float):
+    """(K,) bool: pairs (ia, ib) whose BEV or 3D IoU can reach ``min_iou`` > 0 (a necessary condition, cheap).
+
+    Both IoUs >= t imply a BEV intersection >= t * max(area_a, area_b) (for 3D: the vertical overlap is at most the
+    smaller height), and the BEV intersection is at most that of the boxes' axis-aligned bounding rectangles.
+    Per-box quantities are computed once and only scalars are gathered per pair.
+    """
+    a, b = np.asarray(boxes_a, np.float64).reshape(-1, 7), np.asarray(boxes_b, np.float64).reshape(-1, 7)
+    ra, rb = _aabb(a), _aabb(b)
+    ox = np.minimum(ra[ia, 1], rb[ib, 1]) - np.maximum(ra[ia, 0], rb[ib, 0])
+    oy = np.minimum(ra[ia, 3], rb[ib, 3]) - np.maximum(ra[ia, 2], rb[ib, 2])
+    need = min_iou * np.maximum((a[:, 3] * a[:, 4])[ia], (b[:, 3] * b[:, 4])[ib])
+    return (ox > 0) & (oy > 0) & (np.clip(ox, 0, None) * np.clip(oy, 0, None) >= need * (1.0 - 1e-9))
+
+
+def pair_iou_bev_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """BEV and 3D IoU of aligned pairs (K, 7), (K, 7) from one BEV intersection per pair -> (K,), (K,)."""
+    a, b = np.asarray(boxes_a, np.float64), np.asarray(boxes_b, np.float64)
+    inter = np.zeros(len(a))
+    for s in range(0, len(a), CHUNK):
+        with torch.no_grad():
+            inter[s : s + CHUNK] = bev_intersection_pairs(
+                torch.from_numpy(a[s : s + CHUNK]), torch.from_numpy(b[s : s + CHUNK])
+            ).numpy()
+    area_a, area_b = a[:, 3] * a[:, 4], b[:, 3] * b[:, 4]
+    bev = inter / np.maximum(area_a + area_b - inter, 1e-9)
+    lo = np.maximum(a[:, 2] - a[:, 5] / 2, b[:, 2] - b[:, 5] / 2)
+    hi = np.minimum(a[:, 2] + a[:, 5] / 2, b[:, 2] + b[:, 5] / 2)
+    inter3 = inter * np.clip(hi - lo, 0, None)
+    iou3 = inter3 / np.maximum(area_a * a[:, 5] + area_b * b[:, 5] - inter3, 1e-9)
+    return bev, iou3
 
 
 def frame_pair_iou(

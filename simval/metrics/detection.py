@@ -1,0 +1,469 @@
+"""3D detection metrics: KITTI-style AP11 / AP_R40 in BEV and 3D, and nuScenes-style centre-distance AP.
+
+Inputs are arrays concatenated over frames (``frame`` keys tie boxes to frames), so thousands of frames are scored
+in a few vectorised passes:
+
+1. candidate pairs of the same frame and class (``simval.metrics.overlap``), rotated IoU in float64 or BEV centre
+   distance;
+2. greedy matching per frame by score: detections in descending score, each takes the free truth box it overlaps
+   best (IoU >= threshold, or centre distance < threshold). Truth that must not be scored (another difficulty,
+   outside the range, unseen by every sensor, a neighbouring class) is *ignored*: detections are matched to scored
+   truth first, and a detection left over that still overlaps an ignored truth box is neither TP nor FP (KITTI's
+   ``ignored_gt``, COCO's crowd rule). The matching is done for all frames at once, one detection rank per round;
+   ``reference_match`` is the readable per-frame loop it is tested against;
+3. KITTI's 41 recall points 0, 1/40, ..., 1: precision at each is the best precision reached at that recall or
+   more; AP11 = mean of every 4th point (recall 0, 0.1, ..., 1), AP_R40 = mean of points 1..40. The devkit picks
+   its points from the true positives' scores instead (``kitti_thresholds``), which shifts them when there are
+   few objects; ``pr_curve(sampling='devkit')`` reproduces that for comparison;
+   nuScenes: precision interpolated at 101 recall points, recall <= 0.1 and precision <= 0.1 clipped.
+
+Results are dataclasses holding the curves, not only the numbers. APs are in [0, 1] (multiply by 100 for tables).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perception.core.classes import CLASS_NAMES, ObjectClass
+from perception.core.types import Detections, Truth
+from simval.metrics.overlap import may_reach_iou, pair_iou_bev_3d, same_frame_pairs
+
+# IoU thresholds per ObjectClass index (Pedestrian, Car, Cyclist): the paper's (KITTI) and the loose set.
+STRICT_IOU: tuple[float, float, float] = (0.5, 0.7, 0.5)
+LOOSE_IOU: tuple[float, float, float] = (0.25, 0.5, 0.25)
+CENTRE_DISTANCES: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)  # m, nuScenes
+NUM_SAMPLE_POINTS = 41
+
+
+@dataclass(frozen=True)
+class Difficulty:
+    """A difficulty level from simulator visibility: truth with fewer LiDAR points or more occlusion is ignored."""
+
+    name: str
+    min_points: int  # LiDAR hits on the object
+    max_occlusion: int  # 0 visible, 1 partly, 2 largely occluded
+
+
+DIFFICULTIES: tuple[Difficulty, ...] = (
+    Difficulty("easy", min_points=50, max_occlusion=0),
+    Difficulty("moderate", min_points=20, max_occlusion=1),
+    Difficulty("hard", min_points=5, max_occlusion=2),
+)
+
+
+@dataclass(frozen=True)
+class RangeFilter:
+    """Region scored, in the ego / LiDAR frame: truth outside is ignored, detections outside are dropped."""
+
+    x_min: float = -np.inf  # m
+    x_max: float = np.inf  # m
+    y_min: float = -np.inf  # m
+    y_max: float = np.inf  # m
+    max_distance: float = np.inf  # m, BEV distance from the sensor
+
+    def inside(self, boxes: np.ndarray) -> np.ndarray:
+        b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+        x, y = b[:, 0], b[:, 1]
+        return (
+            (x >= self.x_min)
+            & (x <= self.x_max)
+            & (y >= self.y_min)
+            & (y <= self.y_max)
+            & (np.hypot(x, y) <= self.max_distance)
+        )
+
+
+WHEELCHAIR_RANGE = RangeFilter(x_min=0.0, x_max=15.0, y_min=-10.0, y_max=10.0)  # the paper's perception range
+
+
+@dataclass(frozen=True)
+class PrCurve:
+    """A precision-recall curve sampled at KITTI's 41 recall points, and its two APs."""
+
+    recall: np.ndarray  # (41,) recall of the operating point used for each sample point (0 where not reached)
+    precision: np.ndarray  # (41,) precision at recall 0, 1/40, ..., 1; monotone non-increasing
+    thresholds: np.ndarray  # (<= 41,) score threshold of each reached sample point
+    num_gt: int
+    num_det: int  # detections scored (not ignored)
+
+    @property
+    def ap11(self) -> float:
+        return float(self.precision[::4].sum() / 11.0)
+
+    @property
+    def ap40(self) -> float:
+        return float(self.precision[1:].sum() / 40.0)
+
+    def as_dict(self) -> dict:
+        return {"ap11": self.ap11, "ap40": self.ap40, "num_gt": self.num_gt, "num_det": self.num_det}
+
+
+@dataclass(frozen=True)
+class CentreDistanceAp:
+    """nuScenes-style AP of one class at one centre-distance threshold."""
+
+    distance: float  # m
+    ap: float
+    recall: np.ndarray  # (101,) recall grid
+    precision: np.ndarray  # (101,) interpolated precision
+
+
+@dataclass
+class DetectionResult:
+    """Per class name: ``iou[mode][difficulty] -> PrCurve`` and the centre-distance APs."""
+
+    iou_thresholds: tuple[float, float, float]
+    iou: dict[str, dict[str, dict[str, PrCurve]]] = field(default_factory=dict)  # class -> mode -> difficulty
+    centre: dict[str, list[CentreDistanceAp]] = field(default_factory=dict)  # class -> one per distance
+
+    def ap(self, cls: str, mode: str = "3d", difficulty: str = "moderate", metric: str = "ap40") -> float:
+        return getattr(self.iou[cls][mode][difficulty], metric)
+
+    @property
+    def centre_map(self) -> float:
+        """Mean over classes and distance thresholds (classes without truth excluded)."""
+        aps = [a.ap for cls, v in self.centre.items() for a in v if self._has_truth(cls)]
+        return float(np.mean(aps)) if aps else float("nan")
+
+    def _has_truth(self, cls: str) -> bool:
+        return any(c.num_gt > 0 for m in self.iou.get(cls, {}).values() for c in m.values())
+
+    def as_dict(self) -> dict:
+        return {
+            "iou_thresholds": dict(zip(CLASS_NAMES, self.iou_thresholds, strict=True)),
+            "iou": {
+                c: {m: {d: curve.as_dict() for d, curve in v.items()} for m, v in modes.items()}
+                for c, modes in self.iou.items()
+            },
+            "centre_distance": {c: {f"{a.distance:g}m": a.ap for a in v} for c, v in self.centre.items()},
+            "centre_map": self.centre_map,
+        }
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# matching
+
+
+def _rank_in_frame(frame: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """(D,) rank of each detection within its frame by descending score (ties: input order)."""
+    order = np.lexsort((np.arange(len(scores)), -scores, frame))
+    f_sorted = frame[order]
+    start = np.r_[0, np.flatnonzero(np.diff(f_sorted)) + 1]
+    counts = np.diff(np.r_[start, len(order)])
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order)) - np.repeat(start, counts)
+    return rank
+
+
+def _greedy(pair_det, pair_gt, quality, rank, num_gt: int, num_det: int) -> np.ndarray:
+    """Greedy matching, one detection rank per round. Pairs (K,) with quality (higher is better) -> (D,) gt or -1."""
+    match = np.full(num_det, -1, np.int64)
+    if len(pair_det) == 0:
+        return match
+    taken = np.zeros(num_gt, bool)
+    pr = rank[pair_det]
+    order = np.lexsort((-quality, pair_det, pr))  # by round, then detection, then best quality first
+    pr_sorted = pr[order]
+    bounds = np.searchsorted(pr_sorted, np.arange(pr_sorted[-1] + 2))
+    for r in range(len(bounds) - 1):
+        sel = order[bounds[r] : bounds[r + 1]]
+        sel = sel[~taken[pair_gt[sel]]]
+        if len(sel) == 0:
+            continue
+        d = pair_det[sel]
+        first = np.r_[True, d[1:] != d[:-1]]  # best free truth per detection (sorted by quality within d)
+        best = sel[first]
+        match[pair_det[best]] = pair_gt[best]
+        taken[pair_gt[best]] = True
+    return match
+
+
+def _match_pairs(ig, idt, quality, gt_ignored, rank, num_gt, num_det, det_ignorable):
+    """Greedy matching from admissible candidate pairs: scored truth first, then the ignore rule."""
+    scored = ~gt_ignored[ig]
+    match = _greedy(idt[scored], ig[scored], quality[scored], rank, num_gt, num_det)
+    tp = match >= 0
+    near_ignored = np.zeros(num_det, bool)
+    near_ignored[idt[~scored]] = True
+    ignored = ~tp & near_ignored
+    if det_ignorable is not None:
+        ignored |= ~tp & np.asarray(det_ignorable, bool)
+    return tp, ignored
+
+
+def _iou_candidates(gt_frame, gt_boxes, det_frame, det_boxes, min_iou):
+    """Same-frame pairs that can reach ``min_iou``, with their BEV and 3D IoU: ig, idt, {'bev': (K,), '3d': (K,)}."""
+    ig, idt = same_frame_pairs(gt_frame, det_frame)
+    ok = may_reach_iou(gt_boxes, det_boxes, ig, idt, min_iou)
+    ig, idt = ig[ok], idt[ok]
+    bev, iou3 = pair_iou_bev_3d(gt_boxes[ig], det_boxes[idt])
+    return ig, idt, {"bev": bev, "3d": iou3}
+
+
+def match_detections(
+    gt_frame: np.ndarray,
+    gt_boxes: np.ndarray,
+    gt_ignored: np.ndarray,
+    det_frame: np.ndarray,
+    det_boxes: np.ndarray,
+    det_scores: np.ndarray,
+    threshold: float,
+    metric: str = "3d",
+    det_ignorable: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy per-frame matching of one class. Returns (D,) ``tp`` and (D,) ``ignored`` flags.
+
+    ``metric``: 'bev' or '3d' (IoU >= threshold) or 'centre' (BEV centre distance < threshold, metres).
+    ``det_ignorable`` (D,): detections that are ignored when unmatched (e.g. inside a KITTI DontCare area).
+    """
+    gt_frame, det_frame = np.asarray(gt_frame, np.int64), np.asarray(det_frame, np.int64)
+    gt_boxes = np.asarray(gt_boxes, np.float64).reshape(-1, 7)
+    det_boxes = np.asarray(det_boxes, np.float64).reshape(-1, 7)
+    det_scores = np.asarray(det_scores, np.float64)
+    gt_ignored = np.asarray(gt_ignored, bool)
+    if metric == "centre":
+        ig, idt = same_frame_pairs(gt_frame, det_frame)
+        dist = np.hypot(gt_boxes[ig, 0] - det_boxes[idt, 0], gt_boxes[ig, 1] - det_boxes[idt, 1])
+        ok = dist < threshold
+        ig, idt, quality = ig[ok], idt[ok], -dist[ok]
+    elif metric in ("bev", "3d"):
+        ig, idt, ious = _iou_candidates(gt_frame, gt_boxes, det_frame, det_boxes, threshold)
+        ok = ious[metric] >= threshold
+        ig, idt, quality = ig[ok], idt[ok], ious[metric][ok]
+    else:
+        raise ValueError(f"metric must be 'bev', '3d' or 'centre', got {metric!r}")
+    rank = _rank_in_frame(det_frame, det_scores)
+    return _match_pairs(ig, idt, quality, gt_ignored, rank, len(gt_boxes), len(det_boxes), det_ignorable)
+
+
+def reference_match(
+    gt_frame, gt_boxes, gt_ignored, det_frame, det_boxes, det_scores, threshold, metric="3d", det_ignorable=None
+):
+    """Readable per-frame, per-detection loop defining ``match_detections`` (for tests)."""
+    from perception.core.iou import reference_iou
+
+    gt_boxes = np.asarray(gt_boxes, np.float64).reshape(-1, 7)
+    det_boxes = np.asarray(det_boxes, np.float64).reshape(-1, 7)
+    tp = np.zeros(len(det_boxes), bool)
+    ignored = np.zeros(len(det_boxes), bool)
+
+    def quality(g, d):
+        if metric == "centre":
+            dist = float(np.hypot(*(gt_boxes[g, :2] - det_boxes[d, :2])))
+            return -dist, dist < threshold
+        q = reference_iou(gt_boxes[g], det_boxes[d], mode=metric)
+        return q, q >= threshold
+
+    for f in np.unique(det_frame):
+        dets = [int(d) for d in np.flatnonzero(det_frame == f)]
+        dets.sort(key=lambda d: -det_scores[d])  # stable: ties keep input order
+        gts = [int(g) for g in np.flatnonzero(gt_frame == f)]
+        taken = set()
+        for d in dets:
+            best, best_q = -1, -np.inf
+            for g in gts:
+                q, ok = quality(g, d)
+                if ok and not gt_ignored[g] and g not in taken and q > best_q:
+                    best, best_q = g, q
+            if best >= 0:
+                tp[d] = True
+                taken.add(best)
+            else:
+                near = any(quality(g, d)[1] for g in gts if gt_ignored[g])
+                ignored[d] = near or (det_ignorable is not None and bool(det_ignorable[d]))
+    return tp, ignored
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# precision-recall
+
+
+def kitti_thresholds(tp_scores: np.ndarray, num_gt: int, num_sample_points: int = NUM_SAMPLE_POINTS) -> np.ndarray:
+    """Score thresholds at recall steps of 1 / (num_sample_points - 1) (the KITTI devkit's ``get_thresholds``)."""
+    scores = np.sort(np.asarray(tp_scores, dtype=np.float64))[::-1]
+    thresholds = []
+    current = 0.0
+    n = len(scores)
+    for i, score in enumerate(scores.tolist()):
+        left = (i + 1) / num_gt
+        right = (i + 2) / num_gt if i < n - 1 else left
+        if (right - current) < (current - left) and i < n - 1:
+            continue
+        thresholds.append(score)
+        current += 1.0 / (num_sample_points - 1.0)
+    return np.asarray(thresholds)
+
+
+def pr_curve(scores: np.ndarray, tp: np.ndarray, ignored: np.ndarray, num_gt: int, sampling: str = "exact") -> PrCurve:
+    """41-point precision-recall curve of one class from per-detection scores and TP / ignored flags.
+
+    ``sampling='exact'`` (default): precision at recall r_i = i / 40 is the best precision of any score threshold
+    reaching recall >= r_i. ``sampling='devkit'``: the KITTI devkit's approximation, one point per threshold of
+    ``kitti_thresholds``; it agrees with 'exact' for large truth counts, but with few objects each true positive
+    takes one sample point (a perfect detector on 40 objects gets AP_R40 0.975), so 'exact' is the default here.
+    """
+    scores = np.asarray(scores, np.float64)
+    keep = ~np.asarray(ignored, bool)
+    s, t = scores[keep], np.asarray(tp, bool)[keep]
+    recall = np.zeros(NUM_SAMPLE_POINTS)
+    precision = np.zeros(NUM_SAMPLE_POINTS)
+    if num_gt == 0:
+        return PrCurve(recall, precision, np.zeros(0), 0, int(keep.sum()))
+    order = np.argsort(-s, kind="stable")
+    s_desc, cum_tp = s[order], np.cumsum(t[order])
+    if sampling == "devkit":
+        thr = kitti_thresholds(s[t], num_gt)
+        n_above = np.searchsorted(-s_desc, -thr, side="right")  # detections with score >= threshold
+        tp_at = cum_tp[n_above - 1]
+        k = len(thr)
+        recall[:k] = tp_at / num_gt
+        precision[:k] = tp_at / n_above
+        precision = np.maximum.accumulate(precision[::-1])[::-1]
+        return PrCurve(recall, precision, thr, int(num_gt), int(keep.sum()))
+    if sampling != "exact":
+        raise ValueError(f"sampling must be 'exact' or 'devkit', got {sampling!r}")
+    if len(s_desc) == 0:
+        return PrCurve(recall, precision, np.zeros(0), int(num_gt), 0)
+    last_of_tie = np.r_[s_desc[1:] != s_desc[:-1], True]  # operating points: every distinct score threshold
+    n_above = np.flatnonzero(last_of_tie) + 1
+    rec_pts = cum_tp[n_above - 1] / num_gt
+    prec_pts = cum_tp[n_above - 1] / n_above
+    best_after = np.maximum.accumulate(prec_pts[::-1])[::-1]  # best precision at recall >= rec_pts[k]
+    grid = np.linspace(0.0, 1.0, NUM_SAMPLE_POINTS)
+    first = np.searchsorted(rec_pts, grid - 1e-12, side="left")  # first point with recall >= r_i
+    reached = first < len(rec_pts)
+    precision[reached] = best_after[first[reached]]
+    recall[reached] = rec_pts[first[reached]]
+    thresholds = s_desc[n_above[first[reached]] - 1]
+    return PrCurve(recall, precision, thresholds, int(num_gt), int(keep.sum()))
+
+
+def centre_ap(scores, tp, ignored, num_gt: int, distance: float, min_recall=0.1, min_precision=0.1):
+    """nuScenes ``calc_ap``: precision interpolated on 101 recall points, low recall / precision clipped."""
+    rec_grid = np.linspace(0.0, 1.0, 101)
+    keep = ~np.asarray(ignored, bool)
+    s, t = np.asarray(scores, np.float64)[keep], np.asarray(tp, bool)[keep]
+    if num_gt == 0 or len(s) == 0:
+        return CentreDistanceAp(distance, 0.0, rec_grid, np.zeros(101))
+    order = np.argsort(-s, kind="stable")
+    ctp = np.cumsum(t[order]).astype(np.float64)
+    cfp = np.cumsum(~t[order]).astype(np.float64)
+    prec = ctp / (ctp + cfp)
+    rec = ctp / num_gt
+    p_interp = np.interp(rec_grid, rec, prec, right=0)
+    clipped = np.clip(p_interp[round(100 * min_recall) + 1 :] - min_precision, 0.0, None)
+    return CentreDistanceAp(distance, float(np.mean(clipped)) / (1.0 - min_precision), rec_grid, p_interp)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# whole evaluation
+
+
+@dataclass
+class DetectionSet:
+    """Truth and detections of many frames, concatenated (build with ``from_frames``)."""
+
+    gt_frame: np.ndarray  # (G,) int
+    gt_boxes: np.ndarray  # (G, 7) ego frame
+    gt_labels: np.ndarray  # (G,) ObjectClass
+    gt_num_points: np.ndarray  # (G,) LiDAR hits
+    gt_occlusion: np.ndarray  # (G,) 0..2
+    gt_dontcare: np.ndarray  # (G,) bool: ignored at every difficulty (unseen, neighbouring class, ...)
+    det_frame: np.ndarray  # (D,) int
+    det_boxes: np.ndarray  # (D, 7)
+    det_labels: np.ndarray  # (D,)
+    det_scores: np.ndarray  # (D,)
+    det_ignorable: np.ndarray | None = None  # (D,) bool: ignored when unmatched
+
+    @staticmethod
+    def from_frames(truths: Sequence[Truth], detections: Sequence[Detections]) -> DetectionSet:
+        """One ``Truth`` and one ``Detections`` per frame; truth that no sensor sees is don't-care."""
+        if len(truths) != len(detections):
+            raise ValueError(f"got {len(truths)} truth frames but {len(detections)} detection frames")
+        for i, (t, d) in enumerate(zip(truths, detections, strict=True)):
+            for name, arr, n in (("labels", t.labels, len(t.boxes)), ("num_points", t.num_points, len(t.boxes))):
+                if len(arr) != n:
+                    raise ValueError(f"truth frame {i}: {name} has {len(arr)} entries for {n} boxes")
+            if len(d.scores) != len(d.boxes) or len(d.labels) != len(d.boxes):
+                raise ValueError(f"detection frame {i}: scores / labels do not match the {len(d.boxes)} boxes")
+            for what, b in (("truth", t.boxes), ("detection", d.boxes)):
+                b = np.asarray(b, np.float64).reshape(-1, 7)
+                if not np.all(np.isfinite(b)):
+                    raise ValueError(f"{what} frame {i}: box {int(np.argwhere(~np.isfinite(b))[0, 0])} is not finite")
+
+        def cat(items, attr, shape, dtype):
+            arrs = [np.asarray(getattr(x, attr), dtype).reshape(shape) for x in items]
+            return np.concatenate(arrs) if arrs else np.zeros((0,) + shape[1:], dtype)
+
+        gt_n = [len(t.boxes) for t in truths]
+        det_n = [len(d.boxes) for d in detections]
+        occl = [t.occlusion if len(t.occlusion) == len(t.boxes) else np.zeros(len(t.boxes), np.int64) for t in truths]
+        unseen = [t.unseen if len(t.visible) == len(t.boxes) else t.num_points == 0 for t in truths]
+        return DetectionSet(
+            gt_frame=np.repeat(np.arange(len(truths)), gt_n),
+            gt_boxes=cat(truths, "boxes", (-1, 7), np.float64),
+            gt_labels=cat(truths, "labels", (-1,), np.int64),
+            gt_num_points=cat(truths, "num_points", (-1,), np.int64),
+            gt_occlusion=np.concatenate(occl).astype(np.int64) if occl else np.zeros(0, np.int64),
+            gt_dontcare=np.concatenate(unseen).astype(bool) if unseen else np.zeros(0, bool),
+            det_frame=np.repeat(np.arange(len(detections)), det_n),
+            det_boxes=cat(detections, "boxes", (-1, 7), np.float64),
+            det_labels=cat(detections, "labels", (-1,), np.int64),
+            det_scores=cat(detections, "scores", (-1,), np.float64),
+        )
+
+
+def evaluate_detection(
+    data: DetectionSet,
+    iou_thresholds: tuple[float, float, float] = STRICT_IOU,
+    difficulties: Sequence[Difficulty] = DIFFICULTIES,
+    modes: Sequence[str] = ("bev", "3d"),
+    range_filter: RangeFilter | None = None,
+    centre_distances: Sequence[float] = CENTRE_DISTANCES,
+    classes: Sequence[ObjectClass] = tuple(ObjectClass),
+) -> DetectionResult:
+    """AP11 / AP_R40 per class, mode and difficulty, and the centre-distance APs (at the loosest difficulty)."""
+    result = DetectionResult(tuple(iou_thresholds))
+    gt_in = np.ones(len(data.gt_boxes), bool) if range_filter is None else range_filter.inside(data.gt_boxes)
+    det_in = np.ones(len(data.det_boxes), bool) if range_filter is None else range_filter.inside(data.det_boxes)
+    for cls in classes:
+        name = CLASS_NAMES[int(cls)]
+        g = np.flatnonzero(data.gt_labels == int(cls))
+        d = np.flatnonzero((data.det_labels == int(cls)) & det_in)
+        det_ign = None if data.det_ignorable is None else data.det_ignorable[d]
+        base_ignored = data.gt_dontcare[g] | ~gt_in[g]
+        gf, gb, df, db, ds = (
+            data.gt_frame[g],
+            data.gt_boxes[g],
+            data.det_frame[d],
+            data.det_boxes[d],
+            data.det_scores[d],
+        )
+        rank = _rank_in_frame(df, ds)
+        thr = iou_thresholds[int(cls)]
+        ig, idt, ious = _iou_candidates(gf, gb, df, db, thr)  # computed once, reused for every difficulty
+        result.iou[name] = {}
+        for mode in modes:
+            ok = ious[mode] >= thr
+            pairs = (ig[ok], idt[ok], ious[mode][ok])
+            result.iou[name][mode] = {}
+            for diff in difficulties:
+                ign = (
+                    base_ignored
+                    | (data.gt_num_points[g] < diff.min_points)
+                    | (data.gt_occlusion[g] > diff.max_occlusion)
+                )
+                tp, ignored = _match_pairs(*pairs, ign, rank, len(g), len(d), det_ign)
+                result.iou[name][mode][diff.name] = pr_curve(ds, tp, ignored, int((~ign).sum()))
+        loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
+        cg, cd = same_frame_pairs(gf, df)
+        dist = np.hypot(gb[cg, 0] - db[cd, 0], gb[cg, 1] - db[cd, 1])
+        result.centre[name] = []
+        for dmax in centre_distances:
+            ok = dist < dmax
+            tp, ignored = _match_pairs(cg[ok], cd[ok], -dist[ok], loosest, rank, len(g), len(d), det_ign)
+            result.centre[name].append(centre_ap(ds, tp, ignored, int((~loosest).sum()), dmax))
+    return result
