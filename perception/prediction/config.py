@@ -154,7 +154,9 @@ ETH_UCY = RTMCTConfig(
 )
 
 # The simulator: the wheelchair horizon (8 / 12 at 10 Hz) with all three simulated classes; radii as in CODa, speed
-# scales as on the wheelchair with the CODa car scale.
+# scales as on the wheelchair with the CODa car scale. Half the paper's width (d_model 64, FFN 128): the paper's 4.3 ms
+# was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x 49 modes is ~1.6 GFLOP per frame, several
+# times the 5 ms budget, and d_model 64 cuts it ~4x (see `simval bench predictor`).
 SIM = RTMCTConfig(
     name="sim",
     obs_len=8,
@@ -164,6 +166,8 @@ SIM = RTMCTConfig(
     radii=(2.0, 5.0, 3.0),
     robot_radius=2.0,
     speed_scale=(0.2, 0.6, 0.6),
+    d_model=64,
+    ffn_dim=128,
 )
 
 CONFIGS: tuple[RTMCTConfig, ...] = (CODA, WHEELCHAIR, ETH_UCY, SIM)

@@ -139,3 +139,40 @@ def mirror(obs, nbr, fut):
     """
     flip = obs.new_tensor([1.0, -1.0])
     return obs * flip, nbr * flip, fut * flip
+
+
+def samples_from_tracks(
+    cfg: RTMCTConfig,
+    xy: np.ndarray,
+    labels: np.ndarray,
+    robot_xy: np.ndarray | None = None,
+    stride: int = 1,
+    scene: int = 0,
+    min_motion: float = 0.0,
+) -> TrajectorySamples | None:
+    """Samples of every window of a recorded sequence (e.g. simulator truth).
+
+    xy (N, F, 2) world xy per agent and frame (NaN where absent), labels (N,) ``ObjectClass`` values, robot_xy (F, 2);
+    windows start every ``stride`` frames. Agents of a class the config does not predict are dropped. Agents that move
+    less than ``min_motion`` metres over a window (parked cars, waiting pedestrians) are neighbours only.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    labels = np.asarray(labels, dtype=np.int64)
+    if xy.ndim != 3 or xy.shape[-1] != 2 or len(labels) != len(xy):
+        raise ValueError(f"samples_from_tracks: xy {xy.shape} / labels {labels.shape} are not (N, F, 2) / (N,)")
+    known = np.isin(labels, [int(c) for c in cfg.classes])
+    xy, labels = xy[known], labels[known]
+    cls = np.array([cfg.class_slot(int(c)) for c in labels], dtype=np.int64)
+    seq_len = cfg.obs_len + cfg.pred_len
+    parts = []
+    for s in range(0, xy.shape[1] - seq_len + 1, stride):
+        win = xy[:, s : s + seq_len]
+        targets = sample_targets(win, cfg.obs_len)
+        if min_motion > 0:
+            span = np.nanmax(win, axis=1) - np.nanmin(win, axis=1) if len(win) else np.zeros((0, 2))
+            targets &= np.nan_to_num(np.hypot(span[:, 0], span[:, 1])) >= min_motion
+        robot = None if robot_xy is None else robot_xy[s : s + seq_len]
+        part = samples_from_window(cfg, win, cls, targets, robot, scene)
+        if part is not None:
+            parts.append(part)
+    return TrajectorySamples.concat(parts) if parts else None

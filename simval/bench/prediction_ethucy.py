@@ -1,0 +1,137 @@
+"""``simval bench prediction-ethucy``: RTMCT on the ETH/UCY leave-one-scene-out test scenes (Social-GAN protocol,
+8 observed / 12 predicted steps at 2.5 Hz), best-of-K ADE/FDE per scene and averaged, with constant velocity computed
+in the same run and the published Social-GAN and constant-velocity figures beside."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+NAME = "prediction-ethucy"
+HELP = "RTMCT vs constant velocity and Social-GAN on ETH/UCY (best-of-K ADE/FDE per scene)"
+KS = (1, 3, 5, 10, 20)
+
+# Published best-of-20 ADE/FDE (m): Social-GAN 20V-20 (sgan MODEL_ZOO.md); deterministic CV under the same protocol.
+SOCIAL_GAN = {
+    "eth": (0.71, 1.29),
+    "hotel": (0.48, 1.02),
+    "univ": (0.56, 1.18),
+    "zara1": (0.34, 0.69),
+    "zara2": (0.31, 0.64),
+}
+CV_PUBLISHED = {
+    "eth": (1.00, 2.23),
+    "hotel": (0.32, 0.62),
+    "univ": (0.52, 1.17),
+    "zara1": (0.43, 0.96),
+    "zara2": (0.33, 0.73),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from simval.paths import WEIGHTS_DIR
+
+    p.add_argument("--weights-dir", default=WEIGHTS_DIR / "rtmct", help="folder with SPLIT.pt files")
+    p.add_argument("--splits", nargs="+", default=["eth", "hotel", "univ", "zara1", "zara2"])
+    p.add_argument("--max-samples", type=int, default=0, help="evaluate a fixed random subset per scene (0: all)")
+    p.add_argument("--seed", type=int, default=0, help="subset and sampled-heading baseline")
+    p.add_argument("--threads", type=int, default=1)
+
+
+def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generator) -> dict:
+    from perception.prediction.baselines import constant_velocity, constant_velocity_sampled
+    from perception.prediction.ethucy import load_split
+    from perception.prediction.predictor import load_model
+    from perception.prediction.train import predict_samples
+    from simval.metrics.prediction import PredictionEvaluator
+    from simval.paths import shared_data_dir
+
+    model = load_model(weights)
+    samples = load_split(model.cfg, shared_data_dir() / "eth_ucy", split, "test")
+    if max_samples and len(samples) > max_samples:
+        samples = samples.subset(np.sort(rng.permutation(len(samples))[:max_samples]))
+    T = model.cfg.pred_len
+    trajs, scores = predict_samples(model, samples)  # normalised frame: errors are frame-independent
+    cv = constant_velocity(samples.obs, T)
+    cvs, cvs_scores = constant_velocity_sampled(samples.obs, T, 20, rng)
+    labels = np.zeros(len(samples), dtype=np.int64)
+    out = {"samples": len(samples)}
+    for name, (t, s) in {
+        "rtmct": (trajs, scores),
+        "cv": (cv, np.ones((len(samples), 1))),
+        "cv_sampled": (cvs, cvs_scores),
+    }.items():
+        ev = PredictionEvaluator(ks=KS, horizons=(T,))
+        ev.add(t, s, samples.fut, labels, dt=model.cfg.dt)
+        res = ev.result()
+        out[name] = {k: [res.get("all", T, k).min_ade, res.get("all", T, k).min_fde] for k in KS}
+    return out
+
+
+def main(args) -> int:
+    import torch
+
+    from simval.bench.common import machine_info, print_table
+    from simval.commands.bench import write_json
+
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    results = {}
+    for split in args.splits:
+        path = Path(args.weights_dir) / f"{split}.pt"
+        results[split] = evaluate_split(split, path, args.max_samples, rng)
+    avg = {
+        name: {k: np.mean([results[s][name][k] for s in args.splits], axis=0).tolist() for k in KS}
+        for name in ("rtmct", "cv", "cv_sampled")
+    }
+
+    def fmt(v):
+        return f"{v[0]:.2f}/{v[1]:.2f}"
+
+    rows = []
+    for split in args.splits:
+        r = results[split]
+        rows.append(
+            [split, r["samples"]]
+            + [fmt(r["rtmct"][k]) for k in KS]
+            + [fmt(r["cv"][1]), fmt(r["cv_sampled"][20]), fmt(SOCIAL_GAN[split]), fmt(CV_PUBLISHED[split])]
+        )
+    sg = np.mean([SOCIAL_GAN[s] for s in args.splits], axis=0)
+    cvp = np.mean([CV_PUBLISHED[s] for s in args.splits], axis=0)
+    rows.append(
+        ["average", sum(results[s]["samples"] for s in args.splits)]
+        + [fmt(avg["rtmct"][k]) for k in KS]
+        + [fmt(avg["cv"][1]), fmt(avg["cv_sampled"][20]), fmt(sg), fmt(cvp)]
+    )
+    cols = (
+        ["scene", "samples"]
+        + [f"RTMCT K={k}" for k in KS]
+        + ["CV", "CV-sampled K=20", "S-GAN K=20 (pub.)", "CV (pub.)"]
+    )
+    print_table("ETH/UCY ADE/FDE [m] (best of K)", cols, rows)
+    a20 = avg["rtmct"][20]
+    goal = {
+        "beats_social_gan": bool(a20[0] < sg[0] and a20[1] < sg[1]),
+        "beats_cv": bool(a20[0] < avg["cv"][1][0] and a20[1] < avg["cv"][1][1]),
+    }
+    print(
+        f"average best-of-20 {fmt(a20)}: below Social-GAN {fmt(sg)}: {goal['beats_social_gan']}; "
+        f"below CV {fmt(avg['cv'][1])}: {goal['beats_cv']}"
+    )
+    write_json(
+        args.json,
+        {
+            "benchmark": NAME,
+            "machine": machine_info(),
+            "max_samples": args.max_samples,
+            "per_scene": {
+                s: {**results[s], "social_gan_published": SOCIAL_GAN[s], "cv_published": CV_PUBLISHED[s]}
+                for s in args.splits
+            },
+            "average": {**avg, "social_gan_published": sg.tolist(), "cv_published": cvp.tolist()},
+            "goal": goal,
+        },
+    )
+    return 0

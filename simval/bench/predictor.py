@@ -1,0 +1,101 @@
+"""``simval bench predictor``: latency of one RTMCT prediction call (pre-processing + forward + back to the world) for
+10 / 50 / 100 agents in a frame, median of repeated runs. Goal: <= 5 ms at 50 agents on the CPU (paper: 4.3 ms on an
+RTX 3060)."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+NAME = "predictor"
+HELP = "RTMCT prediction latency per frame for 10/50/100 agents"
+GOAL_MS = 5.0  # at 50 agents
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from simval.paths import WEIGHTS_DIR
+
+    p.add_argument("--weights", default=WEIGHTS_DIR / "rtmct" / "sim.pt")
+    p.add_argument("--agents", type=int, nargs="+", default=[10, 50, 100])
+    p.add_argument("--repeats", type=int, default=30)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+
+
+def make_frame(cfg, n: int, rng: np.random.Generator):
+    """n agents of mixed classes walking / riding / driving straight in a 30 m x 30 m area, plus the robot."""
+    labels = np.asarray(cfg.classes)[rng.integers(0, cfg.num_classes, n)]
+    speed = np.asarray(cfg.speed_scale)[[cfg.class_slot(int(c)) for c in labels]] * rng.uniform(0.5, 1.5, n)
+    heading = rng.uniform(-np.pi, np.pi, n)
+    start = rng.uniform(-15, 15, size=(n, 2))
+    t = np.arange(cfg.obs_len)[None, :, None]
+    hist = start[:, None] + t * (speed[:, None] * np.stack([np.cos(heading), np.sin(heading)], -1))[:, None]
+    hist[rng.random(n) < 0.3, : cfg.obs_len // 2] = np.nan  # some young tracks
+    robot = np.stack([np.linspace(-1, 0, cfg.obs_len), np.zeros(cfg.obs_len)], -1)
+    return hist, labels, robot
+
+
+def main(args) -> int:
+    from pathlib import Path
+
+    import torch
+
+    from perception.prediction.config import SIM
+    from perception.prediction.model import RTMCT
+    from perception.prediction.predictor import Predictor
+    from perception.prediction.preprocess import build_agent_batch
+    from simval.bench.common import machine_info, print_table, time_call
+    from simval.commands.bench import write_json
+
+    torch.set_num_threads(args.threads)
+    weights = Path(args.weights)
+    if weights.is_file():
+        predictor = Predictor.from_file(weights, top_k=5)
+    else:  # latency does not depend on the weights' values
+        print(f"{weights} not found: timing an untrained model of the sim config")
+        predictor = Predictor(RTMCT(SIM), top_k=5)
+    cfg = predictor.cfg
+    rng = np.random.default_rng(args.seed)
+    rows, out = [], {}
+    robot_cls = np.array([cfg.robot_slot])
+    for n in args.agents:
+        hist, labels, robot = make_frame(cfg, n, rng)
+        slots = np.array([cfg.class_slot(int(c)) for c in labels])
+
+        def full(hist=hist, labels=labels, robot=robot):
+            return predictor.predict(hist, labels, robot_history=robot)
+
+        def preprocess(hist=hist, slots=slots, robot=robot):
+            return build_agent_batch(cfg, hist, slots, robot[None], robot_cls)
+
+        b = preprocess()
+        inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+
+        def forward(inputs=inputs):
+            with torch.inference_mode():
+                predictor.model(*inputs)
+
+        total = time_call(full, repeats=args.repeats, warmup=3)
+        pre = time_call(preprocess, repeats=args.repeats, warmup=3)
+
+        fwd = time_call(forward, repeats=args.repeats, warmup=3)
+        rows.append([n, total.median_ms, pre.median_ms, fwd.median_ms, total.min_s * 1e3, total.max_s * 1e3])
+        out[n] = {
+            "total_ms": total.median_ms,
+            "preprocess_ms": pre.median_ms,
+            "forward_ms": fwd.median_ms,
+            "total_min_ms": total.min_s * 1e3,
+            "total_max_ms": total.max_s * 1e3,
+            "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
+        }
+    print_table(
+        f"RTMCT predictor latency [ms], median of {args.repeats} ({args.threads} thread(s), top-5 modes)",
+        ["agents", "total", "pre-process", "forward", "min", "max"],
+        rows,
+    )
+    goal = out.get(50, {}).get("total_ms")
+    if goal is not None:
+        print(f"50 agents: {goal:.2f} ms (goal <= {GOAL_MS} ms): {'met' if goal <= GOAL_MS else 'NOT met'}")
+    write_json(args.json, {"benchmark": NAME, "machine": machine_info(), "weights": str(weights), "agents": out})
+    return 0
