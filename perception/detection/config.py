@@ -11,7 +11,6 @@ Sizes follow the released configs (``../shared/reference/seed_code_facts.md``). 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -324,6 +323,5 @@ def ablation(
     return dataclasses.replace(cfg, mme=mme, decoder=dec, use_camera=cfg.use_camera and not lidar_only).validate()
 
 
-def cell_size(extent: float, cells: int) -> float:
-    """Metres per cell of a grid of ``cells`` covering ``extent`` metres."""
-    return extent / cells if cells else math.nan
+# Named settings for command lines (benchmarks, training scripts).
+CONFIGS = {"wheelchair": wheelchair, "wheelchair_cpu": wheelchair_cpu, "coda": coda, "nuscenes": nuscenes, "tiny": tiny}

@@ -17,6 +17,18 @@ from perception.detection.image_encoder import DropPath
 from perception.ops.selective_scan import selective_scan
 
 
+def causal_depthwise_conv1d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """x (K, D, L), weight (D, 1, W), bias (D,) -> (K, D, L): ``F.conv1d(x, weight, bias, padding=W - 1,
+    groups=D)[..., :L]`` as W shifted multiply-adds (oneDNN's depthwise conv1d is slow on small CPU inputs)."""
+    w = weight.shape[-1]
+    length = x.shape[-1]
+    xp = F.pad(x, (w - 1, 0))
+    y = bias[None, :, None] + xp[..., :length] * weight[None, :, 0, 0, None]
+    for k in range(1, w):
+        y = y + xp[..., k : k + length] * weight[None, :, 0, k, None]
+    return y
+
+
 class SSMDirection(nn.Module):
     """One scan direction: causal depthwise conv1d, input-dependent (dt, B, C), selective scan, D skip, z gate."""
 
@@ -36,8 +48,7 @@ class SSMDirection(nn.Module):
 
     def forward(self, x: torch.Tensor, z: torch.Tensor, scan: Callable) -> torch.Tensor:
         # x, z (K, D, L)
-        length = x.shape[-1]
-        x = F.silu(self.conv1d(x)[..., :length])
+        x = F.silu(causal_depthwise_conv1d(x, self.conv1d.weight, self.conv1d.bias))
         dbc = self.x_proj(x.transpose(1, 2))  # (K, L, R + 2N)
         dt, b, c = torch.split(dbc, [self.dt_rank, self.d_state, self.d_state], dim=-1)
         dt = (dt @ self.dt_proj.weight.T).transpose(1, 2)  # (K, D, L)

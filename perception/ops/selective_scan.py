@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from perception.ops.selective_scan_ref import selective_scan_ref
 
 _SOURCE = Path(__file__).with_name("selective_scan_cpu.cpp")
-_CFLAGS = ("-O3", "-ffast-math", "-fopenmp")
+_CFLAGS = ("-O3", "-ffast-math", "-fopenmp", "-march=native")  # native: vectorised expf (~2x, measured)
 
 
 def extension_cache_dir() -> Path:
@@ -38,6 +38,16 @@ def extension_cache_dir() -> Path:
     return Path(root) / "torch_extensions"
 
 
+def _cpu_signature() -> str:
+    """The CPU's model and feature flags: a build made with -march=native is only reused on the same kind of CPU."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor()
+    keep = [ln for ln in lines if ln.startswith(("model name", "flags"))][:2]
+    return "|".join(keep)
+
+
 @functools.cache
 def load_cpu_extension():
     """Build (first call, ~25 s) or load the cached C++ scan. Raises RuntimeError when it cannot be built."""
@@ -45,7 +55,16 @@ def load_cpu_extension():
 
     source = _SOURCE.read_text()
     key = hashlib.sha256(
-        "|".join([source, " ".join(_CFLAGS), torch.__version__, platform.machine(), platform.python_version()]).encode()
+        "|".join(
+            [
+                source,
+                " ".join(_CFLAGS),
+                torch.__version__,
+                platform.machine(),
+                platform.python_version(),
+                _cpu_signature(),
+            ]
+        ).encode()
     ).hexdigest()[:16]
     build_dir = extension_cache_dir() / f"selective_scan_cpu_{key}"
     build_dir.mkdir(parents=True, exist_ok=True)

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from simval.bench import detector, generate, prediction_ethucy, prediction_sim, predictor
+
 # Benchmarks in the order `simval bench --help` lists them. Add a module here to add a benchmark.
-BENCH_MODULES: tuple = ()
+BENCH_MODULES: tuple = (detector, generate, prediction_ethucy, prediction_sim, predictor)
 
 
 def add_parser(sub) -> None:

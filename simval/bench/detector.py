@@ -1,0 +1,127 @@
+"""``simval bench detector``: UniMT per-stage latency, parameters and peak memory per configuration.
+
+Each configuration runs in a fresh spawned process (so its peak RSS is its own) on a synthetic 16-beam frame with
+painted camera images. Stages: voxelisation + VFE, sparse conv, image backbone + FPN, MME, BEV backbone, decoder +
+decoding; ``end_to_end`` is ``Detector(frame)`` including input conversion. Medians of ``--repeats`` runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+
+NAME = "detector"
+HELP = "UniMT detector: per-stage latency, parameters, peak memory per config (CPU, and CUDA when present)"
+DEFAULT_CONFIGS = ("wheelchair_cpu", "wheelchair")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--configs", nargs="+", default=list(DEFAULT_CONFIGS), help="settings from CONFIGS")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = all cores)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-cuda", action="store_true", help="skip CUDA even when available")
+
+
+def _measure(name: str, device: str, repeats: int, threads: int, seed: int) -> dict:
+    import os
+    import resource
+
+    import numpy as np
+    import torch
+
+    from perception.detection.config import CONFIGS
+    from perception.detection.detector import Detector
+    from perception.detection.inputs import frames_to_inputs
+    from perception.detection.postprocess import decode_detections
+    from perception.detection.synthetic import synthetic_frame
+    from simval.bench.common import time_call
+
+    if threads:
+        torch.set_num_threads(threads)
+    cfg = CONFIGS[name]()
+    frame, _ = synthetic_frame(
+        np.random.default_rng(seed), cfg.voxel.point_range, image_hw=(480, 640), num_cameras=cfg.image.num_cameras
+    )
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    det = Detector(cfg, seed=seed, device=device)
+    m = det.model.eval()
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+
+    def timed(fn):
+        def run():
+            out = fn()
+            sync()
+            return out
+
+        return time_call(run, repeats=repeats, warmup=1)
+
+    stages: dict[str, float] = {}
+    with torch.no_grad():
+        inputs = frames_to_inputs([frame], cfg, device)
+        vf, vc = m.voxel_features(inputs)
+        stages["voxel_vfe"] = timed(lambda: m.voxel_features(inputs)).median_ms
+        sf, sc = m.sparse_features(vf, vc, 1)
+        stages["sparse_conv"] = timed(lambda: m.sparse_features(vf, vc, 1)).median_ms
+        imgs = m.image_features(inputs)
+        stages["image_backbone"] = timed(lambda: m.image_features(inputs)).median_ms if cfg.use_camera else 0.0
+        fv, fc, fi = m.fuse(sf, sc, imgs, inputs.lidar2img, 1)
+        stages["mme"] = timed(lambda: m.fuse(sf, sc, imgs, inputs.lidar2img, 1)).median_ms if m.mme else 0.0
+        bev = m.bev_features(fv, fc, 1)
+        stages["bev"] = timed(lambda: m.bev_features(fv, fc, 1)).median_ms
+
+        def decode():
+            logits, code = m.decoder(bev, fi, inputs.lidar2img)[-1]
+            return decode_detections(logits[0], code[0], cfg.classes, cfg.post)
+
+        stages["decoder"] = timed(decode).median_ms
+        e2e = timed(lambda: det(frame))
+    peak = torch.cuda.max_memory_allocated() / 2**20 if device == "cuda" else None
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "config": name,
+        "device": device,
+        "threads": torch.get_num_threads(),
+        "points": int(len(frame.points)),
+        "voxels": int(len(vf)),
+        "encoder_tokens": int(len(sf)),
+        "mme_tokens": int(len(fv)),
+        "params_m": sum(p.numel() for p in m.parameters()) / 1e6,
+        "stages_ms": stages,
+        "end_to_end_ms": e2e.median_ms,
+        "end_to_end_min_ms": e2e.min_s * 1e3,
+        "peak_rss_mb": rss / 1024.0,
+        "rss_growth_mb": (rss - rss0) / 1024.0,
+        "cuda_peak_mb": peak,
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    import torch
+
+    from perception.detection.config import CONFIGS
+    from simval.bench.common import machine_info, print_table
+    from simval.commands.bench import write_json
+
+    unknown = [c for c in args.configs if c not in CONFIGS]
+    if unknown:
+        raise SystemExit(f"unknown config(s) {unknown}; choose from {sorted(CONFIGS)}")
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() and not args.no_cuda else [])
+    ctx = mp.get_context("spawn")
+    results = []
+    for device in devices:
+        for name in args.configs:
+            with ctx.Pool(1) as pool:
+                results.append(pool.apply(_measure, (name, device, args.repeats, args.threads, args.seed)))
+    stage_names = list(results[0]["stages_ms"])
+    rows = [
+        [r["config"], r["device"], r["threads"], r["voxels"], r["mme_tokens"], round(r["params_m"], 2)]
+        + [round(r["stages_ms"][s], 1) for s in stage_names]
+        + [round(r["end_to_end_ms"], 1), round(r["peak_rss_mb"])]
+        for r in results
+    ]
+    cols = ["config", "device", "thr", "voxels", "tokens", "params M"] + [f"{s} ms" for s in stage_names]
+    print_table("UniMT latency (median ms)", cols + ["e2e ms", "peak RSS MB"], rows)
+    write_json(args.json, {"machine": machine_info(), "results": results})
+    return 0
