@@ -5,8 +5,8 @@ The beam pattern (elevations and firing table) is data: ``RS16`` (the paper's Ro
 (azimuth index ``i``, one firing sequence per azimuth) and its azimuth follows the rotation at that instant.
 
 A sweep advances the world in azimuth slices (``advance(dt)`` between slices), so that moving agents and the robot's own
-motion appear as a real spinning sensor sees them. Rays of one slice are cast together with ``mujoco.mj_multiRay``;
-``cast_rays_loop`` is the readable per-ray reference it is tested against.
+motion appear as a real spinning sensor sees them. Rays of one slice are cast together (``simval.sensors.raycast``:
+``mj_multiRay``, or the faster exact ``SplitCaster``; ``cast_rays_loop`` is the per-ray reference).
 
 Reference time of a sweep: its end (``t_offset <= 0``), when the camera image and the ground truth are taken. Points
 are expressed in the LiDAR frame: without deskew each point is in the sensor frame at its own firing instant (what a
@@ -18,10 +18,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
-ALL_GROUPS = (1, 1, 1, 1, 1, 1)
+from simval.sensors.raycast import RaycastScene, cast_rays
 
 
 @dataclass(frozen=True)
@@ -187,47 +186,6 @@ def os1_128_config(**kw) -> LidarConfig:
 
 
 @dataclass
-class RaycastScene:
-    """What the LiDAR needs of a world: the mujoco model/data and per-geom tables."""
-
-    model: mujoco.MjModel
-    data: mujoco.MjData
-    geom_reflectivity: np.ndarray  # (ngeom,) in [0, 1]
-    geom_agent_ids: np.ndarray  # (ngeom,) agent track id, -1 static, -2 robot
-    geomgroup: tuple[int, ...] = ALL_GROUPS  # (6,) geom groups the rays see (mjvOption semantics)
-    bodyexclude: int = -1  # body whose geoms the rays ignore (-1 none)
-
-    def __post_init__(self) -> None:
-        ngeom = self.model.ngeom
-        self.geom_reflectivity = np.asarray(self.geom_reflectivity, dtype=np.float64)
-        self.geom_agent_ids = np.asarray(self.geom_agent_ids, dtype=np.int64)
-        if self.geom_reflectivity.shape != (ngeom,):
-            raise ValueError(f"geom_reflectivity: expected shape ({ngeom},), got {self.geom_reflectivity.shape}")
-        if self.geom_agent_ids.shape != (ngeom,):
-            raise ValueError(f"geom_agent_ids: expected shape ({ngeom},), got {self.geom_agent_ids.shape}")
-        r = self.geom_reflectivity
-        if np.any(~np.isfinite(r)) or np.any(r < 0) or np.any(r > 1):
-            bad = int(np.argwhere(~((r >= 0) & (r <= 1)))[0, 0])
-            raise ValueError(f"geom_reflectivity[{bad}] = {r[bad]} is outside [0, 1]")
-        if len(self.geomgroup) != 6:
-            raise ValueError(f"geomgroup: expected 6 entries, got {len(self.geomgroup)}")
-
-    @classmethod
-    def from_model(cls, model: mujoco.MjModel, data: mujoco.MjData, **kw) -> RaycastScene:
-        """Defaults for a bare model: reflectivity from the geom colour's luminance, every geom static."""
-        kw.setdefault("geom_reflectivity", rgba_reflectivity(model))
-        kw.setdefault("geom_agent_ids", np.full(model.ngeom, -1, dtype=np.int64))
-        return cls(model, data, **kw)
-
-
-def rgba_reflectivity(model: mujoco.MjModel) -> np.ndarray:
-    """(ngeom,) a plausible reflectivity from the colour: Rec. 709 luminance of the geom rgba, in [0.05, 0.95]."""
-    rgb = model.geom_rgba[:, :3]
-    lum = rgb @ np.array([0.2126, 0.7152, 0.0722])
-    return np.clip(lum, 0.05, 0.95)
-
-
-@dataclass
 class LidarSweep:
     """One sweep. Points are ordered by firing time."""
 
@@ -243,53 +201,6 @@ class LidarSweep:
 
     def points_on(self, agent_id: int) -> int:
         return int(np.count_nonzero(self.agent_ids == agent_id))
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Ray casting: the batched call and its per-ray reference.
-
-
-def cast_rays(scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
-    """Cast rays from one origin with ``mj_multiRay``.
-
-    origin (3,) world; dirs (R, 3) unit vectors, world. Returns dist (R,) (-1 no hit), geom id (R,) int32 (-1 no hit),
-    normal (R, 3) world (zeros where no hit).
-    """
-    dirs = np.ascontiguousarray(dirs, dtype=np.float64)
-    n = len(dirs)
-    dist = np.empty(n, dtype=np.float64)
-    geom = np.empty(n, dtype=np.int32)
-    normal = np.zeros((n, 3), dtype=np.float64)
-    if n == 0:
-        return dist, geom, normal
-    group = np.asarray(scene.geomgroup, dtype=np.uint8)
-    mujoco.mj_multiRay(
-        scene.model, scene.data, np.asarray(origin, dtype=np.float64), dirs.reshape(-1), group, static,
-        scene.bodyexclude, geom, dist, normal.reshape(-1), n, float(cutoff),
-    )  # fmt: skip
-    miss = (geom < 0) | (dist > cutoff)  # the cutoff culls bounding volumes only; planes are infinite
-    geom[miss] = -1
-    dist[miss] = -1.0
-    normal[miss] = 0.0
-    return dist, geom, normal
-
-
-def cast_rays_loop(scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
-    """Reference of ``cast_rays``: one ``mj_ray`` per ray (slow; for tests and the benchmark ratio)."""
-    dirs = np.asarray(dirs, dtype=np.float64)
-    origin = np.asarray(origin, dtype=np.float64)
-    group = np.asarray(scene.geomgroup, dtype=np.uint8)
-    n = len(dirs)
-    dist = np.full(n, -1.0)
-    geom = np.full(n, -1, dtype=np.int32)
-    normal = np.zeros((n, 3))
-    gid = np.zeros(1, dtype=np.int32)
-    nrm = np.zeros(3)
-    for i in range(n):
-        d = mujoco.mj_ray(scene.model, scene.data, origin, dirs[i], group, static, scene.bodyexclude, gid, nrm)
-        if gid[0] >= 0 and 0 <= d <= cutoff:
-            dist[i], geom[i], normal[i] = d, gid[0], nrm
-    return dist, geom, normal
 
 
 # --------------------------------------------------------------------------------------------------------------------

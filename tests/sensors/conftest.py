@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import simval  # noqa: F401, I001  (sets MUJOCO_GL before mujoco is imported)
-from simval.sensors.lidar import RaycastScene
+from simval.sensors.raycast import RaycastScene
 
 
 def pose(xyz=(0.0, 0.0, 0.0), yaw=0.0, pitch=0.0) -> np.ndarray:

@@ -14,11 +14,9 @@ from simval.sensors.lidar import (
     Lidar,
     LidarConfig,
     LidarNoise,
-    RaycastScene,
-    cast_rays,
-    cast_rays_loop,
     os1_128_config,
 )
+from simval.sensors.raycast import RaycastScene, cast_rays, cast_rays_loop
 
 H = 1.2  # m, sensor height in the flat-ground tests
 

@@ -1,0 +1,241 @@
+"""Ray casting against a MuJoCo scene: the batched ``mj_multiRay`` call, its per-ray reference, and an exact split
+caster for scenes with many small moving geoms.
+
+``mj_multiRay`` visits every geom of the model for every ray, so its cost grows with rays x geoms (one RS-16 sweep,
+28,800 rays, in the campus scene with 25 articulated agents, 403 geoms: ~19 ms of CPU). ``SplitCaster`` gives the same
+answer faster: every ray is cast against a small model holding only the static geoms, and only the rays that pass
+near a moving geom (within the azimuth/elevation bounds of its bounding box, painted on a 0.5 x 1 deg grid) are cast
+again against the full model. A ray that passes near no moving geom cannot hit one, so the static answer is the full
+answer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+ALL_GROUPS = (1, 1, 1, 1, 1, 1)
+_SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
+_UNCOPYABLE = (mujoco.mjtGeom.mjGEOM_MESH, mujoco.mjtGeom.mjGEOM_HFIELD, mujoco.mjtGeom.mjGEOM_SDF)
+
+
+@dataclass
+class RaycastScene:
+    """What the LiDAR needs of a world: the mujoco model/data and per-geom tables."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    geom_reflectivity: np.ndarray  # (ngeom,) in [0, 1]
+    geom_agent_ids: np.ndarray  # (ngeom,) agent track id, -1 static, -2 robot
+    geomgroup: tuple[int, ...] = ALL_GROUPS  # (6,) geom groups the rays see (mjvOption semantics)
+    bodyexclude: int = -1  # body whose geoms the rays ignore (-1 none)
+
+    def __post_init__(self) -> None:
+        ngeom = self.model.ngeom
+        self.geom_reflectivity = np.asarray(self.geom_reflectivity, dtype=np.float64)
+        self.geom_agent_ids = np.asarray(self.geom_agent_ids, dtype=np.int64)
+        if self.geom_reflectivity.shape != (ngeom,):
+            raise ValueError(f"geom_reflectivity: expected shape ({ngeom},), got {self.geom_reflectivity.shape}")
+        if self.geom_agent_ids.shape != (ngeom,):
+            raise ValueError(f"geom_agent_ids: expected shape ({ngeom},), got {self.geom_agent_ids.shape}")
+        r = self.geom_reflectivity
+        if np.any(~np.isfinite(r)) or np.any(r < 0) or np.any(r > 1):
+            bad = int(np.argwhere(~((r >= 0) & (r <= 1)))[0, 0])
+            raise ValueError(f"geom_reflectivity[{bad}] = {r[bad]} is outside [0, 1]")
+        if len(self.geomgroup) != 6:
+            raise ValueError(f"geomgroup: expected 6 entries, got {len(self.geomgroup)}")
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, data: mujoco.MjData, **kw) -> RaycastScene:
+        """Defaults for a bare model: reflectivity from the geom colour's luminance, every geom static."""
+        kw.setdefault("geom_reflectivity", rgba_reflectivity(model))
+        kw.setdefault("geom_agent_ids", np.full(model.ngeom, -1, dtype=np.int64))
+        return cls(model, data, **kw)
+
+    def ray_visible(self, static: bool = True) -> np.ndarray:
+        """(ngeom,) bool: geoms a ray can hit (group enabled, not in bodyexclude, not fully transparent), as
+        ``mj_ray`` decides."""
+        m = self.model
+        group_on = np.asarray(self.geomgroup, dtype=bool)[np.clip(m.geom_group, 0, 5)]
+        alpha = m.geom_rgba[:, 3].copy()
+        has_mat = m.geom_matid >= 0
+        alpha[has_mat] = m.mat_rgba[m.geom_matid[has_mat], 3]
+        ok = group_on & (m.geom_bodyid != self.bodyexclude) & (alpha != 0)
+        if not static:
+            ok &= m.body_weldid[m.geom_bodyid] != 0
+        return ok
+
+
+def rgba_reflectivity(model: mujoco.MjModel) -> np.ndarray:
+    """(ngeom,) a plausible reflectivity from the colour: Rec. 709 luminance of the geom rgba, in [0.05, 0.95]."""
+    rgb = model.geom_rgba[:, :3]
+    lum = rgb @ np.array([0.2126, 0.7152, 0.0722])
+    return np.clip(lum, 0.05, 0.95)
+
+
+def _multiray(model, data, origin, dirs, geomgroup, static, bodyexclude, cutoff):
+    dirs = np.ascontiguousarray(dirs, dtype=np.float64)
+    n = len(dirs)
+    dist = np.empty(n, dtype=np.float64)
+    geom = np.empty(n, dtype=np.int32)
+    normal = np.zeros((n, 3), dtype=np.float64)
+    if n == 0:
+        return dist, geom, normal
+    group = np.asarray(geomgroup, dtype=np.uint8)
+    origin = np.asarray(origin, dtype=np.float64)
+    mujoco.mj_multiRay(
+        model, data, origin, dirs.reshape(-1), group, static, bodyexclude, geom, dist, normal.reshape(-1), n,
+        float(cutoff),
+    )  # fmt: skip
+    miss = (geom < 0) | (dist > cutoff)  # the cutoff culls bounding volumes only; planes are infinite
+    geom[miss] = -1
+    dist[miss] = -1.0
+    normal[miss] = 0.0
+    return dist, geom, normal
+
+
+def cast_rays(scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
+    """Cast rays from one origin with one ``mj_multiRay`` call.
+
+    origin (3,) world; dirs (R, 3) unit vectors, world. Returns dist (R,) (-1 no hit), geom id (R,) int32 (-1 no hit),
+    normal (R, 3) world (zeros where no hit).
+    """
+    return _multiray(scene.model, scene.data, origin, dirs, scene.geomgroup, static, scene.bodyexclude, cutoff)
+
+
+def cast_rays_loop(scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
+    """Reference of ``cast_rays``: one ``mj_ray`` per ray (slow; for tests and the benchmark ratio)."""
+    dirs = np.asarray(dirs, dtype=np.float64)
+    origin = np.asarray(origin, dtype=np.float64)
+    group = np.asarray(scene.geomgroup, dtype=np.uint8)
+    n = len(dirs)
+    dist = np.full(n, -1.0)
+    geom = np.full(n, -1, dtype=np.int32)
+    normal = np.zeros((n, 3))
+    gid = np.zeros(1, dtype=np.int32)
+    nrm = np.zeros(3)
+    for i in range(n):
+        d = mujoco.mj_ray(scene.model, scene.data, origin, dirs[i], group, static, scene.bodyexclude, gid, nrm)
+        if gid[0] >= 0 and 0 <= d <= cutoff:
+            dist[i], geom[i], normal[i] = d, gid[0], nrm
+    return dist, geom, normal
+
+
+class SplitCaster:
+    """Exact equivalent of ``cast_rays`` for one scene: static geoms in a small model of their own, moving ones
+    tested only on the rays whose direction cell meets their bounding sphere's angular box. Build once per world (the
+    static geoms must not move afterwards)."""
+
+    def __init__(self, scene: RaycastScene):
+        m, d = scene.model, scene.data
+        self.model = m
+        visible = scene.ray_visible()
+        static = m.body_weldid[m.geom_bodyid] == 0
+        copyable = ~np.isin(m.geom_type, [int(t) for t in _UNCOPYABLE])
+        self.static_ids = np.flatnonzero(visible & static & copyable)  # (S,) full-model ids of the static model
+        spec = mujoco.MjSpec()
+        quat = np.zeros(4)
+        for g in self.static_ids:
+            mujoco.mju_mat2Quat(quat, d.geom_xmat[g])
+            spec.worldbody.add_geom(
+                type=mujoco.mjtGeom(int(m.geom_type[g])), size=m.geom_size[g].tolist(), pos=d.geom_xpos[g].tolist(),
+                quat=quat.tolist(), rgba=[1.0, 1.0, 1.0, 1.0],
+            )  # fmt: skip
+        self.static_model = spec.compile()
+        self.static_data = mujoco.MjData(self.static_model)
+        mujoco.mj_kinematics(self.static_model, self.static_data)
+        # moving geoms (and static ones that could not be copied) are tested on the rays that pass near them
+        self.moving_ids = np.flatnonzero(visible & ~np.isin(np.arange(m.ngeom), self.static_ids))
+        t = m.geom_type[self.moving_ids]
+        self._moving_unbounded = bool(np.any(m.geom_rbound[self.moving_ids] <= 0) or np.any(np.isin(t, _UNCOPYABLE)))
+
+    # the candidate grid: azimuth x elevation cells
+    AZ_BINS = 720  # 0.5 deg
+    EL_BINS = 180  # 1 deg
+
+    def candidates(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float) -> np.ndarray:
+        """(R,) bool: rays whose (azimuth, elevation) cell meets the angular extent of a moving geom's bounding box.
+
+        Conservative: a ray that can hit a moving geom lies within the azimuth and elevation bounds of that geom's
+        box, and every cell those bounds touch is marked (the same floor binning maps rays and bounds to cells).
+        """
+        n = len(dirs)
+        if len(self.moving_ids) == 0:
+            return np.zeros(n, dtype=bool)
+        if self._moving_unbounded:
+            return np.ones(n, dtype=bool)
+        o = np.asarray(origin, dtype=np.float64)
+        m, d = self.model, scene.data
+        ids = self.moving_ids
+        # each moving geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
+        aabb = m.geom_aabb[ids]  # (G, 6) centre, half sizes in the geom frame
+        local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]
+        corners = np.einsum("gij,gkj->gki", d.geom_xmat[ids].reshape(-1, 3, 3), local) + (d.geom_xpos[ids] - o)[:, None]
+        centre = corners.mean(axis=1)  # (G, 3)
+        dist = np.sqrt(np.einsum("gi,gi->g", centre, centre))
+        r3 = np.max(np.linalg.norm(corners - centre[:, None], axis=2), axis=1) * (1 + 1e-9) + 1e-9
+        keep = dist - r3 <= cutoff
+        corners, centre, r3 = corners[keep], centre[keep], r3[keep]
+        rho_c = np.hypot(centre[:, 0], centre[:, 1])
+        r_xy = np.max(np.hypot(corners[..., 0] - centre[:, None, 0], corners[..., 1] - centre[:, None, 1]), axis=1)
+        r_xy = r_xy * (1 + 1e-9) + 1e-9
+        rho_min, rho_max = rho_c - r_xy, rho_c + r_xy
+        if np.any(rho_min <= 0):
+            return np.ones(n, dtype=bool)  # the origin's vertical line passes through a moving geom's footprint circle
+        # elevation bounds: max of z / rho over the box is at most z_max / rho_min (z_max > 0) or z_max / rho_max
+        z_lo, z_hi = corners[..., 2].min(axis=1), corners[..., 2].max(axis=1)
+        el_hi = np.arctan2(z_hi, np.where(z_hi > 0, rho_min, rho_max))
+        el_lo = np.arctan2(z_lo, np.where(z_lo < 0, rho_min, rho_max))
+        # azimuth bounds: a convex box whose footprint excludes the origin spans the azimuths of its corners
+        az_c = np.arctan2(centre[:, 1], centre[:, 0])
+        rel = np.arctan2(corners[..., 1], corners[..., 0]) - az_c[:, None]
+        rel = (rel + np.pi) % (2 * np.pi) - np.pi  # (G, 8) in [-pi, pi): each within pi/2 of the centre direction
+        az_lo, az_hi = az_c + rel.min(axis=1) - 1e-9, az_c + rel.max(axis=1) + 1e-9
+        A, E = self.AZ_BINS, self.EL_BINS
+        da, de = 2 * np.pi / A, np.pi / E
+        e0 = np.clip(np.floor((el_lo - 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
+        e1 = np.clip(np.floor((el_hi + 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
+        a_lo = np.floor((az_lo + np.pi) / da).astype(np.int64)  # may fall outside [0, A): wraps
+        a_hi = np.floor((az_hi + np.pi) / da).astype(np.int64)
+        # split boxes that wrap around +-pi into two, then paint all boxes with a 2D difference array
+        segs = []
+        inside = (a_lo >= 0) & (a_hi <= A - 1)
+        segs.append((a_lo[inside], a_hi[inside], e0[inside], e1[inside]))
+        low = a_lo < 0
+        segs.append((np.zeros(low.sum(), np.int64), a_hi[low], e0[low], e1[low]))
+        segs.append((a_lo[low] + A, np.full(low.sum(), A - 1), e0[low], e1[low]))
+        high = a_hi > A - 1
+        segs.append((a_lo[high], np.full(high.sum(), A - 1), e0[high], e1[high]))
+        segs.append((np.zeros(high.sum(), np.int64), a_hi[high] - A, e0[high], e1[high]))
+        lo_a, hi_a, lo_e, hi_e = (np.concatenate(x) for x in zip(*segs, strict=True))
+        diff = np.zeros((E + 1, A + 1), dtype=np.int32)
+        np.add.at(diff, (lo_e, lo_a), 1)
+        np.add.at(diff, (lo_e, hi_a + 1), -1)
+        np.add.at(diff, (hi_e + 1, lo_a), -1)
+        np.add.at(diff, (hi_e + 1, hi_a + 1), 1)
+        grid = np.cumsum(np.cumsum(diff, axis=0), axis=1)[:E, :A] > 0  # (E, A)
+        # the rays' cells
+        norm = np.sqrt(np.einsum("ri,ri->r", dirs, dirs))
+        ray_el = np.arcsin(np.clip(dirs[:, 2] / norm, -1, 1))
+        ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
+        ai = np.clip(np.floor((ray_az + np.pi) / da).astype(np.int64), 0, A - 1)
+        ei = np.clip(np.floor((ray_el + np.pi / 2) / de).astype(np.int64), 0, E - 1)
+        return grid[ei, ai]
+
+    def __call__(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
+        if scene.model is not self.model:
+            raise ValueError("SplitCaster: built for another model")
+        dirs = np.ascontiguousarray(dirs, dtype=np.float64)
+        n = len(dirs)
+        if static:
+            dist, sgeom, normal = _multiray(self.static_model, self.static_data, origin, dirs, ALL_GROUPS, True, -1,
+                                            cutoff)  # fmt: skip
+            geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
+        else:
+            dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
+        idx = np.flatnonzero(self.candidates(scene, origin, dirs, cutoff))
+        if len(idx):
+            dist[idx], geom[idx], normal[idx] = cast_rays(scene, origin, dirs[idx], cutoff, static)
+        return dist, geom, normal
