@@ -1,0 +1,101 @@
+"""Our metrics against the references in ../shared/data: AB3DMOT's logs and table, py-motmetrics' expected values."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from simval.io.motchallenge import read_motchallenge
+from simval.metrics.kitti_eval import evaluate_kitti_tracking
+from simval.metrics.overlap import box_iou_2d
+from simval.metrics.tracking import FrameMatchInput, clear_mot
+
+# AB3DMOT docs/KITTI.md, PointRCNN + AB3DMOT on KITTI val: sAMOTA, MOTA, MOTP, IDS, FRAG, FP, FN (percent / counts)
+PUBLISHED = {
+    0.25: {
+        "car": (93.34, 86.47, 79.40, 0, 15, 368, 766),
+        "pedestrian": (82.73, 73.86, 67.58, 4, 62, 589, 1965),
+        "cyclist": (93.78, 84.79, 77.23, 1, 3, 114, 90),
+    },
+    0.5: {
+        "car": (92.57, 84.81, 79.82, 0, 49, 456, 817),
+        "pedestrian": (77.68, 68.19, 68.55, 2, 132, 888, 2223),
+        "cyclist": (92.05, 83.38, 77.52, 1, 5, 124, 99),
+    },
+}
+# The table's "Overall" row: mean of the classes for sAMOTA / MOTA / MOTP, sums for the counts. At 0.25 it prints
+# sAMOTA 89.62, which is not the mean of its own rows (89.95); every other overall entry is.
+PUBLISHED_OVERALL = {0.25: (89.95, 81.71, 74.74, 5, 80, 1071, 2821), 0.5: (87.43, 78.79, 75.30, 3, 186, 1468, 3139)}
+
+
+@pytest.fixture(scope="module", params=[0.25, 0.5])
+def ab3dmot(request, shared_data):
+    kt = shared_data / "kitti_tracking"
+    out = kt / "ab3dmot_reference_output"
+    report = evaluate_kitti_tracking(
+        kt / "label_02", out / "tracks_pointrcnn_val_H1", kt / "evaluate_tracking.seqmap.val", request.param
+    )
+    return request.param, report, (out / f"eval3D_iou{request.param}.log").read_text()
+
+
+def test_ab3dmot_published_table(ab3dmot):
+    thr, report, _ = ab3dmot
+    for cls, (samota, mota, motp, ids, frag, fp, fn) in PUBLISHED[thr].items():
+        r = report.per_class[cls]
+        assert 100 * r.samota == pytest.approx(samota, abs=0.005)
+        assert 100 * r.best.mota == pytest.approx(mota, abs=0.005)
+        assert 100 * r.best.motp == pytest.approx(motp, abs=0.005)
+        assert (r.best.id_switches, r.best.fragmentations, r.best.fp, r.best.fn) == (ids, frag, fp, fn)
+    o = report.overall
+    samota, mota, motp, ids, frag, fp, fn = PUBLISHED_OVERALL[thr]
+    assert 100 * o["samota"] == pytest.approx(samota, abs=0.05)
+    assert 100 * o["mota"] == pytest.approx(mota, abs=0.05)
+    assert 100 * o["motp"] == pytest.approx(motp, abs=0.05)
+    assert (o["id_switches"], o["fragmentations"], o["fp"], o["fn"]) == (ids, frag, fp, fn)
+
+
+def test_ab3dmot_every_logged_pass(ab3dmot):
+    """Every per-threshold row and the sAMOTA/AMOTA/AMOTP line of AB3DMOT's own evaluation log, digit for digit."""
+    _, report, log = ab3dmot
+    parts = re.split(r"Evaluate Object Class: (\w+)", log)[1:]
+    assert len(parts) == 6
+    for cls, body in zip(parts[::2], parts[1::2], strict=True):
+        r = report.per_class[cls.lower()]
+        rows = re.findall(r"confidence threshold ([-\d.]+), recall ([\d.]+)=+\n.*\n([^\n]+)", body)
+        assert len(rows) == len(r.curve) > 30
+        for (thr, rec, line), c in zip(rows, r.curve, strict=True):
+            assert (f"{c.threshold:f}", f"{c.recall_target:f}") == (thr, rec)
+            ours = [c.smota, c.mota, c.motp, c.mt, c.ml, c.id_switches, c.fragmentations, c.f1, c.precision, c.recall]
+            expected = line.split()
+            assert [f"{v:.4f}" if isinstance(v, float) else str(v) for v in ours] == expected[:10]
+            assert [str(c.tp), str(c.fp), str(c.fn)] == expected[11:]
+        averages = re.search(r"sAMOTA  AMOTA  AMOTP \n([\d. ]+)\n", body).group(1).split()
+        assert [f"{r.samota:.4f}", f"{r.amota:.4f}", f"{r.amotp:.4f}"] == averages
+
+
+def _tud_frames(folder):
+    gt = read_motchallenge(folder / "gt.txt")
+    dt = read_motchallenge(folder / "test.txt")
+    out = []
+    for f in np.union1d(gt.frame, dt.frame):
+        g, h = gt.frame == f, dt.frame == f
+        dist = 1.0 - box_iou_2d(gt.xyxy[g], dt.xyxy[h])
+        dist[dist > 0.5] = np.nan  # motmetrics' iou_matrix(max_iou=0.5)
+        out.append(FrameMatchInput(gt.track_id[g], dt.track_id[h], dist))
+    return out
+
+
+def test_motmetrics_tud(shared_data):
+    root = shared_data / "motmetrics_tud"
+    expected = json.loads((root / "expected_motmetrics_1.4.0.json").read_text())
+    total = None
+    for name in ("TUD-Campus", "TUD-Stadtmitte", "OVERALL"):
+        if name == "OVERALL":
+            counts = total
+        else:
+            counts = clear_mot(_tud_frames(root / name))
+            total = counts if total is None else total + counts
+        got = counts.as_dict()
+        for column, value in zip(expected["columns"], expected[name], strict=True):
+            assert got[column] == pytest.approx(value, abs=1e-3), (name, column)

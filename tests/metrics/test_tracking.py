@@ -1,0 +1,155 @@
+"""CLEAR MOT / identity / HOTA on crafted sequences with hand-computed answers."""
+
+import numpy as np
+import pytest
+
+from simval.metrics.tracking import (
+    FrameMatchInput,
+    MotSequence,
+    amota_thresholds,
+    clear_mot,
+    evaluate_amota,
+    frames_from_boxes,
+    hota,
+)
+
+NAN = np.nan
+
+
+def frames(spec):
+    """spec: list of (gt ids, hyp ids, matrix rows)."""
+    return [
+        FrameMatchInput(np.array(g), np.array(h), np.array(m, dtype=float).reshape(len(g), len(h))) for g, h, m in spec
+    ]
+
+
+def test_perfect_tracking():
+    spec = [([1, 2], [10, 20], [[0.1, NAN], [NAN, 0.2]])] * 5
+    c = clear_mot(frames(spec))
+    assert (c.mota, c.num_switches, c.num_misses, c.num_false_positives) == (1.0, 0, 0, 0)
+    assert c.motp == pytest.approx(0.15)
+    assert c.idf1 == 1.0 and c.mostly_tracked == 2 and c.num_fragmentations == 0
+    h = hota(frames([([1, 2], [10, 20], [[1.0, 0.0], [0.0, 1.0]])] * 5))
+    assert h.hota == pytest.approx(1.0) and h.assa == pytest.approx(1.0) and h.loca == pytest.approx(1.0)
+
+
+def test_id_switch_miss_and_false_positive():
+    # truth 1 for 4 frames: hyp a, a, b, b (one switch); frame 5: missed, with a false positive far away
+    spec = [
+        ([1], ["a"], [[0.0]]),
+        ([1], ["a"], [[0.0]]),
+        ([1], ["b"], [[0.0]]),
+        ([1], ["b"], [[0.0]]),
+        ([1], ["c"], [[NAN]]),
+    ]
+    c = clear_mot(frames(spec))
+    assert (c.num_switches, c.num_misses, c.num_false_positives, c.num_matches) == (1, 1, 1, 3)
+    assert c.mota == pytest.approx(1 - 3 / 5)
+    # identity: best mapping 1 -> a (or b) gives IDTP 2 of 5 truth and 5 hypothesis occurrences
+    assert (c.idtp, c.idfn, c.idfp) == (2, 3, 3)
+    assert c.idf1 == pytest.approx(2 * 2 / 10)
+    assert c.mostly_tracked == 1  # tracked 4 of 5 frames = 80 %
+
+
+def test_previous_match_is_kept_while_valid():
+    # frame 2: b would be closer, but a is still within the threshold, so the correspondence 1 -> a is kept
+    spec = [([1], ["a"], [[0.1]]), ([1], ["a", "b"], [[0.4, 0.0]])]
+    c = clear_mot(frames(spec))
+    assert (c.num_switches, c.num_false_positives) == (0, 1)
+    assert c.total_distance == pytest.approx(0.5)
+
+
+def test_fragmentation_counts_interruptions_inside_the_track():
+    spec = [([1], ["a"], [[0.0]]), ([1], [], []), ([1], ["a"], [[0.0]]), ([1], [], []), ([1], [], [])]
+    c = clear_mot(frames(spec))
+    assert c.num_fragmentations == 1  # the trailing misses are not a fragmentation
+    assert c.partially_tracked == 1  # 2 of 5 frames
+
+
+def test_hota_association_halves_with_a_switch():
+    # one truth track over 4 frames, hyp a on the first two, b on the last two, perfect overlap
+    spec = [([1], ["a"], [[1.0]])] * 2 + [([1], ["b"], [[1.0]])] * 2
+    h = hota(frames(spec))
+    assert h.deta == pytest.approx(1.0)
+    assert h.assa == pytest.approx(0.5)  # each match: 2 / (4 + 2 - 2)
+    assert h.hota == pytest.approx(np.sqrt(0.5))
+
+
+def test_hota_localisation_thresholds():
+    # IoU 0.5 everywhere: matched for alpha <= 0.5 (10 of 19 alphas), FN+FP above
+    h = hota(frames([([1], ["a"], [[0.5]])] * 3))
+    assert h.det_a[:10] == pytest.approx(np.ones(10))
+    assert h.det_a[10:] == pytest.approx(np.zeros(9))
+    assert h.loca == pytest.approx((10 * 0.5 + 9 * 1.0) / 19)  # LocA is 1e-10 / 1e-10 = 1 where nothing matched
+
+
+def test_hota_sequences_combine_by_tp():
+    a = hota(frames([([1], ["a"], [[1.0]])] * 4))
+    b = hota(frames([([1], ["a"], [[1.0]])] * 2 + [([1], ["b"], [[1.0]])] * 2))
+    both = a + b
+    assert both.assa == pytest.approx(0.75) and both.deta == pytest.approx(1.0)
+
+
+def test_frames_from_boxes_iou_gating():
+    gt = np.array([[0, 0, 0, 4, 2, 1.5, 0.0], [10, 0, 0, 4, 2, 1.5, 0.0]])
+    hyp = np.array([[0.2, 0, 0, 4, 2, 1.5, 0.0], [10, 2.5, 0, 4, 2, 1.5, 0.0]])
+    dist, sim = frames_from_boxes([0, 0], [1, 2], gt, [0, 0], [7, 8], hyp, min_iou=0.5, mode="bev")
+    assert len(dist) == 1
+    assert dist[0].matrix[0, 0] == pytest.approx(1 - 3.8 / 4.2)
+    assert np.isnan(dist[0].matrix[1, 1]) and sim[0].matrix[1, 1] == 0.0  # no overlap at all
+    c = clear_mot(dist)
+    assert (c.num_detections, c.num_misses, c.num_false_positives) == (1, 1, 1)
+
+
+def test_amota_thresholds_rule():
+    # 40 truth, 40 matched scores: one threshold per score; the first (recall 0) is dropped
+    thr, rec = amota_thresholds(np.linspace(1, 0.01, 40), 40)
+    assert len(thr) == 39 and rec[0] == pytest.approx(1 / 40) and thr[0] == pytest.approx(np.linspace(1, 0.01, 40)[1])
+
+
+def _sequence(trk_score, trk_offset=0.0):
+    n = 10
+    box = np.array([[5.0, 0, 0, 4, 2, 1.5, 0]])
+    gt = np.repeat(box, n, 0)
+    trk = gt.copy()
+    trk[:, 0] += trk_offset
+    return MotSequence(
+        num_frames=n,
+        gt_frame=np.arange(n),
+        gt_id=np.zeros(n, int),
+        gt_boxes=gt,
+        gt_ignored=np.zeros(n, bool),
+        trk_frame=np.arange(n),
+        trk_id=np.full(n, 3),
+        trk_boxes=trk,
+        trk_score=np.full(n, trk_score),
+        trk_ignorable=np.zeros(n, bool),
+    )
+
+
+def test_amota_perfect_and_shifted():
+    r = evaluate_amota([_sequence(1.0)], iou_threshold=0.25)
+    assert r.best.mota == 1.0 and r.best.fp == 0 and r.best.fn == 0 and r.best.mt == 1.0
+    assert r.best.motp == pytest.approx(1.0)
+    # AB3DMOT's rule with 10 truth boxes: one threshold per matched box, the first dropped; the sum stays divided by
+    # 40, so a perfect tracker on a short sequence gets sAMOTA 9 / 40 (as evaluate.py computes it)
+    assert len(r.curve) == 9 and r.samota == pytest.approx(9 / 40)
+    far = evaluate_amota([_sequence(1.0, trk_offset=10.0)], iou_threshold=0.25)
+    assert far.best.fn == 10 and far.samota == 0.0
+
+
+def test_mot_sequence_checks_lengths():
+    s = _sequence(1.0)
+    with pytest.raises(ValueError, match="MotSequence.trk_score: length 3 != 10"):
+        MotSequence(
+            s.num_frames,
+            s.gt_frame,
+            s.gt_id,
+            s.gt_boxes,
+            s.gt_ignored,
+            s.trk_frame,
+            s.trk_id,
+            s.trk_boxes,
+            s.trk_score[:3],
+            s.trk_ignorable,
+        )
