@@ -160,6 +160,48 @@ def _polygon_intersection_area(ca: torch.Tensor, cb: torch.Tensor) -> torch.Tens
     return torch.where(count >= 3, area.clamp_min(0.0), torch.zeros_like(area))
 
 
+def _inside_parts_of_edges(ca: torch.Tensor, cb: torch.Tensor, count_shared: bool) -> torch.Tensor:
+    """Shoelace terms of the parts of quad A's edges that lie inside convex quad B. (K, 4, 2), (K, 4, 2) -> (K,).
+
+    Each edge ``p + t d`` (t in [0, 1]) is clipped against B's four half-planes ``cross(e_k, q - b_k) >= 0``
+    (Cyrus-Beck). An edge lying on the line of one of B's edges is kept only when ``count_shared`` and both run the
+    same way, so a boundary shared by A and B is counted once and boxes touching from outside add nothing.
+    """
+    d = torch.roll(ca, -1, dims=1) - ca  # (K, 4, 2) A's edge vectors
+    e = torch.roll(cb, -1, dims=1) - cb  # (K, 4, 2) B's edge vectors
+    rel = ca[:, :, None, :] - cb[:, None, :, :]  # (K, 4a, 4b, 2)
+    ex, ey = e[:, None, :, 0], e[:, None, :, 1]  # (K, 1, 4b)
+    num = ex * rel[..., 1] - ey * rel[..., 0]  # (K, 4a, 4b): f_k(0)
+    den = ex * d[:, :, None, 1] - ey * d[:, :, None, 0]  # (K, 4a, 4b): df_k/dt
+    t = -num / torch.where(den == 0, 1.0, den)
+    t_enter = torch.where(den > 0, t, -1.0).amax(-1).clamp_min(0.0)  # (K, 4a)
+    t_exit = torch.where(den < 0, t, 2.0).amin(-1).clamp_max(1.0)
+    if count_shared:
+        shared_ok = (ex * d[:, :, None, 0] + ey * d[:, :, None, 1]) > 0
+    else:
+        shared_ok = torch.zeros_like(num, dtype=torch.bool)
+    parallel_out = (den == 0) & ((num < 0) | ((num == 0) & ~shared_ok))
+    keep = (t_exit > t_enter) & ~parallel_out.any(-1)
+    q0 = ca + t_enter[..., None] * d
+    q1 = ca + t_exit[..., None] * d
+    term = q0[..., 0] * q1[..., 1] - q0[..., 1] * q1[..., 0]
+    return torch.where(keep, term, 0.0).sum(-1)
+
+
+def quad_intersection_area(corners_a: torch.Tensor, corners_b: torch.Tensor) -> torch.Tensor:
+    """Intersection areas of convex CCW quads (K, 4, 2), (K, 4, 2) -> (K,), for callers that hold the corners
+    (``bev_corners_torch``) of many boxes and index pairs of them.
+
+    Sort-free: by Green's theorem the area is half the sum of the shoelace terms of the intersection's boundary,
+    which is made of the parts of A's edges inside B and of B's edges inside A (Cyrus-Beck clipping of each edge).
+    Same values as ``bev_intersection_pairs`` (tested), in about half the tensor operations.
+    """
+    origin = corners_a.mean(dim=1, keepdim=True)  # a local origin limits cancellation in the shoelace terms
+    ca, cb = corners_a - origin, corners_b - origin
+    twice = _inside_parts_of_edges(ca, cb, count_shared=True) + _inside_parts_of_edges(cb, ca, count_shared=False)
+    return (0.5 * twice).clamp_min(0.0)
+
+
 def _vertical_overlap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """(N, 7), (M, 7) -> (N, M) overlap of the z extents."""
     a_lo, a_hi = a[:, 2] - a[:, 5] / 2, a[:, 2] + a[:, 5] / 2

@@ -34,30 +34,23 @@ from perception.core.iou import (
     bev_iou,
     giou_pairs,
     iou_3d,
-    iou_pairs,
     pairwise_diou_3d,
     pairwise_giou_3d,
     pairwise_giou_bev,
+    quad_intersection_area,
 )
 from perception.tracking.config import Affinity, Matching
 
 
-def _pairwise_centre(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(N, 7), (M, 7) -> squared BEV and squared 3D centre distances, each (N, M)."""
-    d = a[:, None, :3] - b[None, :, :3]  # (N, M, 3)
-    d2_bev = d[..., 0] ** 2 + d[..., 1] ** 2
-    return d2_bev, d2_bev + d[..., 2] ** 2
-
-
-def _diou_distance_term(a: torch.Tensor, b: torch.Tensor, d2_3d: torch.Tensor) -> torch.Tensor:
-    """d^2 / c^2 of DIoU for every pair, as in ``perception.core.iou.pairwise_diou_3d``. -> (N, M)."""
-    ca, cb = bev_corners_torch(a), bev_corners_torch(b)  # (N, 4, 2), (M, 4, 2)
-    lo_xy = torch.minimum(ca.amin(-2)[:, None], cb.amin(-2)[None, :])
-    hi_xy = torch.maximum(ca.amax(-2)[:, None], cb.amax(-2)[None, :])
-    top = torch.maximum((a[:, 2] + a[:, 5] / 2)[:, None], (b[:, 2] + b[:, 5] / 2)[None, :])
-    bottom = torch.minimum((a[:, 2] - a[:, 5] / 2)[:, None], (b[:, 2] - b[:, 5] / 2)[None, :])
-    diag2 = ((hi_xy - lo_xy) ** 2).sum(-1) + (top - bottom) ** 2
-    return d2_3d / diag2.clamp_min(1e-9)
+def _box_geometry(boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(B, 7) -> BEV corners (B, 4, 2), axis-aligned extent lo (B, 3) and hi (B, 3), BEV half-diagonal (B,)."""
+    c, s = torch.cos(boxes[:, 6:7]), torch.sin(boxes[:, 6:7])  # (B, 1)
+    half = boxes[:, 3:6] / 2  # (B, 3) half l, w, h
+    ext = torch.cat(
+        [half[:, :1] * c.abs() + half[:, 1:2] * s.abs(), half[:, :1] * s.abs() + half[:, 1:2] * c.abs(), half[:, 2:3]],
+        dim=1,
+    )  # (B, 3) half extent of the axis-aligned box holding the box
+    return bev_corners_torch(boxes), boxes[:, :3] - ext, boxes[:, :3] + ext, half[:, :2].norm(dim=1)
 
 
 def _giou_upper_bound(a: torch.Tensor, b: torch.Tensor, d2_bev: torch.Tensor, three_d: bool) -> torch.Tensor:
@@ -82,48 +75,62 @@ def gain_matrix(
 ) -> torch.Tensor:
     """Gain of every detection-track pair, computing overlaps only where they can pass the threshold.
 
-    det_boxes (N, 7), det_labels (N,), trk_boxes (M, 7), trk_labels (M,); ``affinities[c]`` and ``thresholds[c]`` (C,)
-    are the class's affinity and threshold. Returns (N, M) ``max(affinity - threshold, 0)``, zero across classes.
+    det_boxes (N, 7), det_labels (N,), trk_boxes (M, 7), trk_labels (M,); ``affinities[c]`` is the affinity of class c
+    and ``thresholds`` (N,) the threshold each detection must exceed (its class's, at its stage). Returns (N, M)
+    ``max(affinity - threshold, 0)``, zero across classes.
     """
     n, m = det_boxes.shape[0], trk_boxes.shape[0]
     if n == 0 or m == 0:
         return det_boxes.new_zeros((n, m))
     a, b = det_boxes, trk_boxes
-    thr = thresholds[trk_labels]  # (M,)
+    corners, lo, hi, half_diag = _box_geometry(torch.cat([a, b]))  # det rows first, then tracks
     same = det_labels[:, None] == trk_labels[None, :]  # (N, M)
-    d2_bev, d2_3d = _pairwise_centre(a, b)
-    half_diag_a, half_diag_b = a[:, 3:5].norm(dim=-1) / 2, b[:, 3:5].norm(dim=-1) / 2
-    may_overlap = same & (d2_bev <= (half_diag_a[:, None] + half_diag_b[None, :]) ** 2)
-    aff = torch.full((n, m), float("-inf"), dtype=a.dtype, device=a.device)
-    trk_metric = [affinities[int(c)] for c in range(len(affinities))]
-    for metric in dict.fromkeys(trk_metric):  # distinct metrics, in class order
-        classes = torch.tensor([i for i, am in enumerate(trk_metric) if am is metric], device=a.device)
-        cols = torch.isin(trk_labels, classes)  # (M,) tracks of a class using this metric
-        region = same & cols[None, :]
+    d = a[:, None, :3] - b[None, :, :3]  # (N, M, 3)
+    d2_bev = d[..., 0] ** 2 + d[..., 1] ** 2
+    may_overlap = same & (d2_bev <= (half_diag[:n, None] + half_diag[None, n:]) ** 2)
+    metrics = dict.fromkeys(affinities)
+    aff = None
+    for metric in metrics:  # distinct metrics, in class order
+        if len(metrics) == 1:
+            region = same
+        else:
+            use = torch.tensor([am is metric for am in affinities], device=a.device)[trk_labels]  # (M,)
+            region = same & use[None, :]
         if metric is Affinity.CENTRE_DISTANCE:
-            aff = torch.where(region, -d2_3d.sqrt(), aff)
+            values = -(d2_bev + d[..., 2] ** 2).sqrt()
+            aff = values if aff is None else torch.where(region, values, aff)
             continue
         if metric is Affinity.DIOU_3D:
-            aff = torch.where(region, -_diou_distance_term(a, b, d2_3d), aff)
-            compute = may_overlap & region
+            span = torch.maximum(hi[:n, None], hi[None, n:]) - torch.minimum(lo[:n, None], lo[None, n:])  # (N, M, 3)
+            values = -(d2_bev + d[..., 2] ** 2) / (span**2).sum(-1).clamp_min(1e-9)
+            aff = values if aff is None else torch.where(region, values, aff)
+            compute = may_overlap if len(metrics) == 1 else may_overlap & region
         elif metric in (Affinity.GIOU_BEV, Affinity.GIOU_3D):
             bound = _giou_upper_bound(a, b, d2_bev, three_d=metric is Affinity.GIOU_3D)
-            compute = region & (may_overlap | (bound > thr[None, :]))
+            compute = region & (may_overlap | (bound > thresholds[:, None]))
         else:  # IoU: pairs that cannot overlap have IoU 0 <= threshold
-            compute = may_overlap & region
+            compute = may_overlap if len(metrics) == 1 else may_overlap & region
         i, j = compute.nonzero(as_tuple=True)
-        if i.numel() == 0:
-            continue
-        if metric is Affinity.DIOU_3D:
-            values = aff[i, j] + iou_pairs(a[i], b[j], "3d")
-        elif metric is Affinity.GIOU_BEV:
-            values = giou_pairs(a[i], b[j], "bev")
-        elif metric is Affinity.GIOU_3D:
-            values = giou_pairs(a[i], b[j], "3d")
+        if metric in (Affinity.GIOU_BEV, Affinity.GIOU_3D):
+            values = giou_pairs(a[i], b[j], "bev" if metric is Affinity.GIOU_BEV else "3d")
         else:
-            values = iou_pairs(a[i], b[j], "bev" if metric is Affinity.IOU_BEV else "3d")
+            inter = quad_intersection_area(corners[i], corners[n + j])  # (K,)
+            ai, bj = a[i], b[j]
+            if metric is Affinity.IOU_BEV:
+                values = inter / (ai[:, 3] * ai[:, 4] + bj[:, 3] * bj[:, 4] - inter).clamp_min(1e-9)
+            else:
+                dz = (torch.minimum(hi[i, 2], hi[n + j, 2]) - torch.maximum(lo[i, 2], lo[n + j, 2])).clamp_min(0.0)
+                inter = inter * dz
+                values = inter / (ai[:, 3:6].prod(-1) + bj[:, 3:6].prod(-1) - inter).clamp_min(1e-9)
+            if metric is Affinity.DIOU_3D:
+                values = aff[i, j] + values
+        if aff is None:
+            aff = torch.full((n, m), float("-inf"), dtype=a.dtype, device=a.device)
+        elif metric is not Affinity.DIOU_3D:
+            aff = torch.where(region, float("-inf"), aff)  # this metric's pairs: -inf unless computed below
         aff = aff.index_put((i, j), values)
-    return (aff - thr[None, :]).clamp_min(0.0)
+    aff = torch.where(same, aff, float("-inf"))
+    return (aff - thresholds[:, None]).clamp_min(0.0)
 
 
 _FULL_MATRIX = {
@@ -155,42 +162,38 @@ def gain_matrix_full(
         if rows.numel() == 0 or cols.numel() == 0:
             continue
         aff = _FULL_MATRIX[metric](det_boxes[rows], trk_boxes[cols])
-        gain[rows[:, None], cols[None, :]] = (aff - thresholds[c]).clamp_min(0.0)
+        gain[rows[:, None], cols[None, :]] = (aff - thresholds[rows][:, None]).clamp_min(0.0)
     return gain
 
 
-def hungarian(gain: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def hungarian(gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Maximum-total-gain assignment over pairs of positive gain. (N, M) -> matched (det_idx, trk_idx), by det_idx."""
-    g = gain.detach().cpu().numpy()
-    rows = np.flatnonzero((g > 0).any(axis=1))
-    cols = np.flatnonzero((g > 0).any(axis=0))
+    rows = np.flatnonzero((gain > 0).any(axis=1))
+    cols = np.flatnonzero((gain > 0).any(axis=0))
     if rows.size == 0:
-        empty = torch.zeros(0, dtype=torch.long, device=gain.device)
-        return empty, empty
-    sub = g[np.ix_(rows, cols)]
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    sub = gain[np.ix_(rows, cols)]
     r, c = linear_sum_assignment(sub, maximize=True)
     keep = sub[r, c] > 0
-    det_idx = torch.as_tensor(rows[r[keep]], dtype=torch.long, device=gain.device)
-    trk_idx = torch.as_tensor(cols[c[keep]], dtype=torch.long, device=gain.device)
-    return det_idx, trk_idx
+    return rows[r[keep]], cols[c[keep]]
 
 
-def greedy(gain: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def greedy(gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Greedy matching (largest gain first) over pairs of positive gain, by rounds of mutual best pairs.
 
     A pair that is the best of both its row and its column among the unmatched ones is taken by the sequential
     greedy matcher too (nothing larger competes for its detection or its track), and the largest remaining pair is
-    always mutual best, so taking every mutual best pair per round gives the same matches in a few tensor rounds.
+    always mutual best, so taking every mutual best pair per round gives the same matches in a few array rounds.
     """
     n, m = gain.shape
     det_out, trk_out = [], []
-    g = gain.clone()
-    rows = torch.arange(n, device=gain.device)
+    g = gain.copy()
+    rows = np.arange(n)
     while n and m:
-        best_trk = g.argmax(dim=1)  # (N,)
-        best_det = g.argmax(dim=0)  # (M,)
+        best_trk = g.argmax(axis=1)  # (N,)
+        best_det = g.argmax(axis=0)  # (M,)
         mutual = (best_det[best_trk] == rows) & (g[rows, best_trk] > 0)
-        if not bool(mutual.any()):
+        if not mutual.any():
             break
         d, t = rows[mutual], best_trk[mutual]
         det_out.append(d)
@@ -198,23 +201,24 @@ def greedy(gain: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         g[d, :] = 0.0
         g[:, t] = 0.0
     if not det_out:
-        empty = torch.zeros(0, dtype=torch.long, device=gain.device)
-        return empty, empty
-    det_idx, trk_idx = torch.cat(det_out), torch.cat(trk_out)
-    order = torch.argsort(det_idx)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    det_idx, trk_idx = np.concatenate(det_out), np.concatenate(trk_out)
+    order = np.argsort(det_idx)
     return det_idx[order], trk_idx[order]
 
 
-def match(
-    gain: torch.Tensor, trk_labels: torch.Tensor, matchings: Sequence[Matching]
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Match with each class's matcher. Classes never share a positive-gain pair, so the matrix splits by column."""
+def match(gain: np.ndarray, trk_labels: np.ndarray, matchings: Sequence[Matching]) -> tuple[np.ndarray, np.ndarray]:
+    """Match with each class's matcher. Classes never share a positive-gain pair, so the matrix splits by column.
+
+    Matching runs on the CPU (as in the original, where only the affinity matrix was on the GPU): ``gain`` (N, M) and
+    ``trk_labels`` (M,) are numpy arrays; returns (det_idx, trk_idx) sorted by detection.
+    """
     kinds = dict.fromkeys(matchings)
     if len(kinds) == 1:
         return (hungarian if Matching.HUNGARIAN in kinds else greedy)(gain)
-    use_greedy = torch.tensor([mt is Matching.GREEDY for mt in matchings], device=gain.device)[trk_labels]  # (M,)
-    dh, th = hungarian(torch.where(use_greedy[None, :], 0.0, gain))
-    dg, tg = greedy(torch.where(use_greedy[None, :], gain, 0.0))
-    det_idx, trk_idx = torch.cat([dh, dg]), torch.cat([th, tg])
-    order = torch.argsort(det_idx)
+    use_greedy = np.array([mt is Matching.GREEDY for mt in matchings])[trk_labels]  # (M,)
+    dh, th = hungarian(np.where(use_greedy[None, :], 0.0, gain))
+    dg, tg = greedy(np.where(use_greedy[None, :], gain, 0.0))
+    det_idx, trk_idx = np.concatenate([dh, dg]), np.concatenate([th, tg])
+    order = np.argsort(det_idx)
     return det_idx[order], trk_idx[order]

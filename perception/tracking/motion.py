@@ -1,8 +1,15 @@
 """Constant-velocity Kalman filter on ``[x, y, z, l, w, h, yaw, vx, vy, vz]``, batched over all tracks.
 
 The measurement is the box ``[x, y, z, l, w, h, yaw]`` (H selects the first 7 components), velocities are in m/s and
-the prediction advances the centre by ``v * dt``. Every function takes and returns tensors of a batch of tracks on any
-device; nothing is modified in place. ``perception.tracking.reference.ReferenceKalman`` is the per-object version.
+the prediction advances the centre by ``v * dt``. With the diagonal initial covariance, process and measurement noise
+of ``KalmanConfig``, the covariance keeps a fixed sparsity: each centre coordinate correlates only with its own
+velocity, and l, w, h, yaw with nothing. The filter therefore stores, per track, the 13 numbers that can be non-zero,
+
+    cov (T, 13) = [var(x, y, z, l, w, h, yaw) (7) | cov(x, vx), cov(y, vy), cov(z, vz) (3) | var(vx, vy, vz) (3)]
+
+and runs the exact Kalman equations on them as elementwise tensor ops (no batched 10 x 10 matrix products or
+solves). ``full_covariance`` rebuilds the 10 x 10 matrices; ``perception.tracking.reference.ReferenceKalman`` is the
+textbook per-object filter with full matrices, and the tests check both give the same states and covariances.
 """
 
 from __future__ import annotations
@@ -16,19 +23,25 @@ from perception.tracking.config import KalmanConfig
 
 STATE_DIM = 10
 MEAS_DIM = 7
+COV_DIM = 13
 YAW = 6
 
 
 def noise_tables(kalman: Sequence[KalmanConfig], dtype=torch.float64, device=None) -> dict[str, torch.Tensor]:
-    """Per-class diagonals: ``p0`` (C, 10), ``q`` (C, 10), ``r`` (C, 7)."""
+    """Per-class tables: ``cov0`` (C, 13) initial covariance, ``q`` (C, 13) process noise, ``r`` (C, 7)."""
+    cov0 = [[k.init_var] * MEAS_DIM + [0.0] * 3 + [k.init_vel_var] * 3 for k in kalman]
+    q = [[k.process_var] * MEAS_DIM + [0.0] * 3 + [k.process_vel_var] * 3 for k in kalman]
+    r = [[k.measurement_var] * MEAS_DIM for k in kalman]
+    return {name: torch.tensor(v, dtype=dtype, device=device) for name, v in (("cov0", cov0), ("q", q), ("r", r))}
 
-    def diag(meas: float, vel: float, n_vel: int) -> list[float]:
-        return [meas] * MEAS_DIM + [vel] * n_vel
 
-    p0 = [diag(k.init_var, k.init_vel_var, 3) for k in kalman]
-    q = [diag(k.process_var, k.process_vel_var, 3) for k in kalman]
-    r = [diag(k.measurement_var, 0.0, 0) for k in kalman]
-    return {name: torch.tensor(v, dtype=dtype, device=device) for name, v in (("p0", p0), ("q", q), ("r", r))}
+def full_covariance(cov: torch.Tensor) -> torch.Tensor:
+    """(T, 13) -> (T, 10, 10) covariance matrices."""
+    P = torch.diag_embed(torch.cat([cov[:, :MEAS_DIM], cov[:, 10:13]], dim=1))
+    i = torch.arange(3, device=cov.device)
+    P[:, i, i + 7] = cov[:, 7:10]
+    P[:, i + 7, i] = cov[:, 7:10]
+    return P
 
 
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:
@@ -37,20 +50,22 @@ def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     return torch.where(wrapped <= -math.pi, wrapped + 2 * math.pi, wrapped)
 
 
-def kf_init(boxes: torch.Tensor, p0_diag: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """boxes (N, 7), p0_diag (N, 10) -> state (N, 10) with zero velocity, covariance (N, 10, 10)."""
-    x = torch.cat([boxes, boxes.new_zeros((boxes.shape[0], 3))], dim=1)  # (N, 10)
-    return x, torch.diag_embed(p0_diag)
+def kf_init(boxes: torch.Tensor, cov0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """boxes (N, 7), initial covariances cov0 (N, 13) -> state (N, 10) with zero velocity, covariance (N, 13)."""
+    return torch.cat([boxes, boxes.new_zeros((boxes.shape[0], 3))], dim=1), cov0
 
 
-def kf_predict(x: torch.Tensor, P: torch.Tensor, q_diag: torch.Tensor, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """x (T, 10), P (T, 10, 10), q_diag (T, 10), dt seconds -> predicted (x, P)."""
-    F = torch.eye(STATE_DIM, dtype=x.dtype, device=x.device)
-    F[0:3, 7:10] = torch.eye(3, dtype=x.dtype, device=x.device) * dt
-    x_new = x @ F.T  # (T, 10)
-    x_new = torch.cat([x_new[:, :YAW], wrap_angle(x_new[:, YAW : YAW + 1]), x_new[:, YAW + 1 :]], dim=1)
-    P_new = F @ P @ F.T + torch.diag_embed(q_diag)  # (T, 10, 10)
-    return x_new, P_new
+def kf_predict(x: torch.Tensor, cov: torch.Tensor, q: torch.Tensor, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """x (T, 10), cov (T, 13), process noise q (T, 13), dt seconds -> predicted (x, cov).
+
+    ``x' = F x``, ``P' = F P F^T + Q`` with F moving the centre by ``dt`` times the velocity (the yaw is untouched).
+    Per axis: ``pp' = pp + 2 dt pv + dt^2 vv``, ``pv' = pv + dt vv``, ``vv' = vv``, plus Q.
+    """
+    x_new = torch.cat([x[:, :3] + dt * x[:, 7:10], x[:, 3:]], dim=1)  # (T, 10)
+    pp, pv, vv = cov[:, :3], cov[:, 7:10], cov[:, 10:13]
+    centre = pp + (2 * dt) * pv + (dt * dt) * vv
+    cov_new = torch.cat([centre, cov[:, 3:7], pv + dt * vv, vv], dim=1) + q
+    return x_new, cov_new
 
 
 def align_yaw(track_yaw: torch.Tensor, det_yaw: torch.Tensor) -> torch.Tensor:
@@ -64,17 +79,21 @@ def align_yaw(track_yaw: torch.Tensor, det_yaw: torch.Tensor) -> torch.Tensor:
 
 
 def kf_update(
-    x: torch.Tensor, P: torch.Tensor, z: torch.Tensor, r_diag: torch.Tensor
+    x: torch.Tensor, cov: torch.Tensor, z: torch.Tensor, r: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Correct (x (K, 10), P (K, 10, 10)) with measurements z (K, 7), noise r_diag (K, 7) -> posterior (x, P)."""
+    """Correct (x (K, 10), cov (K, 13)) with measurements z (K, 7), noise r (K, 7) -> posterior (x, cov).
+
+    With the covariance's sparsity, ``S = H P H^T + R`` is diagonal and the gain of component i is
+    ``K_i = P_ii / S_i`` (and ``cov(i, v_i) / S_i`` for the velocity of a centre coordinate); ``P' = (I - K H) P``.
+    """
     yaw = align_yaw(x[:, YAW], z[:, YAW])
-    x = torch.cat([x[:, :YAW], yaw[:, None], x[:, YAW + 1 :]], dim=1)
-    innovation = z - x[:, :MEAS_DIM]  # (K, 7)
+    innovation = z - torch.cat([x[:, :YAW], yaw[:, None]], dim=1)  # (K, 7)
     innovation = torch.cat([innovation[:, :YAW], wrap_angle(innovation[:, YAW : YAW + 1])], dim=1)
-    S = P[:, :MEAS_DIM, :MEAS_DIM] + torch.diag_embed(r_diag)  # (K, 7, 7)
-    PHt = P[:, :, :MEAS_DIM]  # (K, 10, 7)
-    gain = torch.linalg.solve(S, PHt.transpose(1, 2)).transpose(1, 2)  # (K, 10, 7) = P H^T S^-1 (S symmetric)
-    x_new = x + (gain @ innovation[:, :, None])[:, :, 0]
-    x_new = torch.cat([x_new[:, :YAW], wrap_angle(x_new[:, YAW : YAW + 1]), x_new[:, YAW + 1 :]], dim=1)
-    P_new = P - gain @ P[:, :MEAS_DIM, :]  # (I - K H) P
-    return x_new, P_new
+    pp, pv, vv = cov[:, :MEAS_DIM], cov[:, 7:10], cov[:, 10:13]
+    s = pp + r  # (K, 7) innovation variances
+    gain_p, gain_v = pp / s, pv / s[:, :3]  # (K, 7), (K, 3)
+    meas = torch.cat([x[:, :YAW], yaw[:, None]], dim=1) + gain_p * innovation
+    meas = torch.cat([meas[:, :YAW], wrap_angle(meas[:, YAW : YAW + 1])], dim=1)
+    x_new = torch.cat([meas, x[:, 7:10] + gain_v * innovation[:, :3]], dim=1)
+    cov_new = torch.cat([pp - gain_p * pp, pv - gain_p[:, :3] * pv, vv - gain_v * pv], dim=1)
+    return x_new, cov_new

@@ -26,45 +26,50 @@ from perception.tracking import lifecycle
 from perception.tracking.association import gain_matrix, match
 from perception.tracking.config import TrackerConfig, paper_diou_config
 from perception.tracking.inputs import check_update_inputs
-from perception.tracking.motion import kf_init, kf_predict, kf_update, noise_tables
+from perception.tracking.motion import COV_DIM, full_covariance, kf_init, kf_predict, kf_update, noise_tables
 from perception.tracking.nms import nms_keep
 
 
 class Tracker:
-    """Multi-class 3D tracker. ``update(detections, ego_pose, timestamp) -> Tracks`` (world frame)."""
+    """Multi-class 3D tracker. ``update(detections, ego_pose, timestamp) -> Tracks`` (world frame).
+
+    The Kalman state (``x``, ``P``) and the association run in torch on ``device``; ids, counters and scores are
+    small host arrays (the matching is on the CPU anyway).
+    """
 
     def __init__(self, config: TrackerConfig | None = None, device: str | torch.device = "cpu", dtype=torch.float64):
         self.config = config or paper_diou_config()
         self.device = torch.device(device)
         self.dtype = dtype
         cls = self.config.classes
-        t = {"dtype": dtype, "device": self.device}
         self._affinities = tuple(c.affinity for c in cls)
         self._matchings = tuple(c.matching for c in cls)
-        self._score1 = torch.tensor([c.score_threshold for c in cls], **t)  # (C,)
-        off = math.inf  # no detection reaches an infinite stage-2 score
-        self._score2 = torch.tensor([off if c.second_stage_score is None else c.second_stage_score for c in cls], **t)
-        self._thr1 = torch.tensor([c.match_threshold for c in cls], **t)
-        self._thr2 = torch.tensor([c.second_stage_threshold for c in cls], **t)
-        self._decay = torch.tensor([c.score_decay for c in cls], **t)
-        self._nms = torch.tensor([math.nan if c.nms_threshold is None else c.nms_threshold for c in cls], **t)
+        self._score1 = np.array([c.score_threshold for c in cls])  # (C,)
+        # no detection reaches an infinite stage-2 score: the second stage is off
+        self._score2 = np.array([math.inf if c.second_stage_score is None else c.second_stage_score for c in cls])
+        self._thr1 = np.array([c.match_threshold for c in cls])
+        self._thr2 = np.array([c.second_stage_threshold for c in cls])
+        self._decay = np.array([c.score_decay for c in cls])
+        self._nms = torch.tensor([math.nan if c.nms_threshold is None else c.nms_threshold for c in cls], dtype=dtype)
         self._use_nms = any(c.nms_threshold is not None for c in cls)
-        self._max_age = torch.tensor([c.max_age for c in cls], device=self.device)
-        self._min_hits = torch.tensor([c.min_hits for c in cls], device=self.device)
-        self._out_ext = torch.tensor([c.output_extended for c in cls], device=self.device)
-        self._noise = noise_tables([c.kalman for c in cls], **t)
+        self._max_age = np.array([c.max_age for c in cls])
+        self._min_hits = np.array([c.min_hits for c in cls])
+        self._out_ext = np.array([c.output_extended for c in cls])
+        noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
+        self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)
         self.reset()
 
     def reset(self) -> None:
         """Forget every track (a new sequence)."""
         t = {"dtype": self.dtype, "device": self.device}
         self.x = torch.zeros((0, 10), **t)  # (T, 10) [x, y, z, l, w, h, yaw, vx, vy, vz] world frame
-        self.P = torch.zeros((0, 10, 10), **t)  # (T, 10, 10)
-        self.labels = torch.zeros(0, dtype=torch.long, device=self.device)  # (T,)
-        self.ids = torch.zeros(0, dtype=torch.long, device=self.device)  # (T,)
-        self.hits = torch.zeros(0, dtype=torch.long, device=self.device)  # (T,)
-        self.misses = torch.zeros(0, dtype=torch.long, device=self.device)  # (T,)
-        self.scores = torch.zeros(0, **t)  # (T,)
+        self.cov = torch.zeros((0, COV_DIM), **t)  # (T, 13) non-zero covariance entries (see motion)
+        self.labels_t = torch.zeros(0, dtype=torch.long, device=self.device)  # (T,) on device
+        self.labels = np.zeros(0, dtype=np.int64)  # (T,)
+        self.ids = np.zeros(0, dtype=np.int64)  # (T,)
+        self.hits = np.zeros(0, dtype=np.int64)  # (T,)
+        self.misses = np.zeros(0, dtype=np.int64)  # (T,)
+        self.scores = np.zeros(0)  # (T,)
         self.next_id = 0
         self.frame_count = 0
         self.last_timestamp: float | None = None
@@ -72,94 +77,102 @@ class Tracker:
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
+    @property
+    def P(self) -> torch.Tensor:
+        """(T, 10, 10) covariance matrices of the tracks."""
+        return full_covariance(self.cov)
+
+    def _tensor(self, array: np.ndarray, dtype=None) -> torch.Tensor:
+        return torch.as_tensor(array, dtype=dtype or self.dtype, device=self.device)
+
+    def _index(self, idx: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(idx, dtype=torch.long, device=self.device)
+
     def update(self, detections: Detections, ego_pose, timestamp: float) -> Tracks:
-        boxes_np, scores_np, labels_np, _ = check_update_inputs(detections, ego_pose, timestamp, self.last_timestamp)
+        boxes, scores, labels, _ = check_update_inputs(detections, ego_pose, timestamp, self.last_timestamp)
         dt = 0.0 if self.last_timestamp is None else timestamp - self.last_timestamp
         self.last_timestamp = float(timestamp)
         self.frame_count += 1
-        t = {"dtype": self.dtype, "device": self.device}
-        det_boxes = torch.as_tensor(boxes_np, **t)  # (N, 7) world frame
-        det_scores = torch.as_tensor(scores_np, **t)  # (N,)
-        det_labels = torch.as_tensor(labels_np, device=self.device)  # (N,)
-        if self._use_nms and det_boxes.shape[0] > 1:
-            keep = nms_keep(det_boxes, det_scores, det_labels, self._nms)
-            det_boxes, det_scores, det_labels = det_boxes[keep], det_scores[keep], det_labels[keep]
+        if self._use_nms and len(boxes) > 1:
+            keep = nms_keep(self._tensor(boxes).cpu(), torch.as_tensor(scores), torch.as_tensor(labels), self._nms)
+            keep = keep.numpy()
+            boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
+        # the detections of either stage, with the threshold each must exceed
+        first = scores >= self._score1[labels]  # (N,)
+        rows = np.flatnonzero(first | (scores >= self._score2[labels]))
+        is_first = first[rows]
+        thr = np.where(is_first, self._thr1[labels[rows]], self._thr2[labels[rows]])
+        det_boxes = self._tensor(boxes[rows])  # (K, 7) world frame
+        det_labels = self._index(labels[rows])  # (K,)
 
-        # 3. predict
-        x, P, labels, scores = self.x, self.P, self.labels, self.scores
-        n_trk = x.shape[0]
+        # predict (the constant-velocity step moves the centre only)
+        x, cov = self.x, self.cov
+        n_trk = len(self.labels)
+        track_scores = self.scores
         if n_trk:
-            x, P = kf_predict(x, P, self._noise["q"][labels], dt)
-            scores = scores * self._decay[labels]
+            x, cov = kf_predict(x, cov, self._q[self.labels_t], dt)
+            track_scores = track_scores * self._decay[self.labels]
 
-        # 4. stage 1: confident detections against every track
-        first = det_scores >= self._score1[det_labels]  # (N,)
-        idx1 = first.nonzero(as_tuple=True)[0]
-        gain1 = gain_matrix(det_boxes[idx1], det_labels[idx1], x[:, :7], labels, self._affinities, self._thr1)
-        d1, t1 = match(gain1, labels, self._matchings)
-        d1 = idx1[d1]
-        matched = torch.zeros(n_trk, dtype=torch.bool, device=self.device)
+        # stage 1: confident detections against every track; stage 2: the others against the tracks left unmatched
+        gain = gain_matrix(det_boxes, det_labels, x[:, :7], self.labels_t, self._affinities, self._tensor(thr))
+        gain = gain.cpu().numpy()  # (K, T)
+        r1, r2 = np.flatnonzero(is_first), np.flatnonzero(~is_first)
+        d1, t1 = match(gain[r1], self.labels, self._matchings)
+        d1 = r1[d1]
+        matched = np.zeros(n_trk, dtype=bool)
         matched[t1] = True
-
-        # 5. stage 2: low-score detections extend tracks left unmatched
-        second = (det_scores >= self._score2[det_labels]) & ~first
-        idx2 = second.nonzero(as_tuple=True)[0]
-        free = (~matched).nonzero(as_tuple=True)[0]
-        extended = torch.zeros(n_trk, dtype=torch.bool, device=self.device)
+        free = np.flatnonzero(~matched)
         t2 = free[:0]
-        if idx2.numel() and free.numel():
-            gain2 = gain_matrix(
-                det_boxes[idx2], det_labels[idx2], x[free, :7], labels[free], self._affinities, self._thr2
-            )
-            _, t2 = match(gain2, labels[free], self._matchings)
+        if r2.size and free.size:
+            _, t2 = match(gain[np.ix_(r2, free)], self.labels[free], self._matchings)
             t2 = free[t2]
-            extended[t2] = True
+        extended = np.zeros(n_trk, dtype=bool)
+        extended[t2] = True
 
-        # 6. Kalman update: stage-1 matches with their detection, stage-2 matches with their own prediction
-        upd = torch.cat([t1, t2])
-        if upd.numel():
-            z = torch.cat([det_boxes[d1], x[t2, :7]])  # (K, 7)
-            x_u, P_u = kf_update(x[upd], P[upd], z, self._noise["r"][labels[upd]])
-            x = x.index_copy(0, upd, x_u)
-            P = P.index_copy(0, upd, P_u)
-            scores = scores.index_copy(0, t1, det_scores[d1])
+        # Kalman update: stage-1 matches with their detection, stage-2 matches with their own prediction (the
+        # low-score box is not trusted)
+        upd = np.concatenate([t1, t2])
+        if upd.size:
+            upd_t, t2_t = self._index(upd), self._index(t2)
+            z = torch.cat([det_boxes[self._index(d1)], x[t2_t, :7]])  # (U, 7)
+            x_u, cov_u = kf_update(x[upd_t], cov[upd_t], z, self._r[self.labels_t[upd_t]])
+            x = x.index_copy(0, upd_t, x_u)
+            cov = cov.index_copy(0, upd_t, cov_u)
+            track_scores = track_scores.copy()
+            track_scores[t1] = scores[rows[d1]]
         hits, misses = lifecycle.advance(self.hits, self.misses, matched, extended)
 
         # deaths, then births from the unmatched confident detections (appended in detection order)
-        alive = lifecycle.survives(misses, self._max_age[labels])
-        unmatched = first.clone()
+        alive = np.flatnonzero(lifecycle.survives(misses, self._max_age[self.labels]))
+        unmatched = is_first.copy()
         unmatched[d1] = False
-        born = unmatched.nonzero(as_tuple=True)[0]
-        bx, bP = kf_init(det_boxes[born], self._noise["p0"][det_labels[born]])
-        n_born = born.numel()
-        self.x = torch.cat([x[alive], bx])
-        self.P = torch.cat([P[alive], bP])
-        self.labels = torch.cat([labels[alive], det_labels[born]])
-        self.ids = torch.cat([self.ids[alive], torch.arange(n_born, device=self.device) + self.next_id])
+        born = np.flatnonzero(unmatched)  # indices into rows
+        n_born = born.size
+        alive_t, born_t = self._index(alive), self._index(born)
+        bx, bcov = kf_init(det_boxes[born_t], self._cov0[det_labels[born_t]])
+        self.x = torch.cat([x[alive_t], bx])
+        self.cov = torch.cat([cov[alive_t], bcov])
+        self.labels_t = torch.cat([self.labels_t[alive_t], det_labels[born_t]])
+        born_labels = labels[rows[born]]
+        self.labels = np.concatenate([self.labels[alive], born_labels])
+        self.ids = np.concatenate([self.ids[alive], np.arange(n_born) + self.next_id])
         self.next_id += n_born
-        self.hits = torch.cat([hits[alive], torch.ones(n_born, dtype=torch.long, device=self.device)])
-        self.misses = torch.cat([misses[alive], torch.zeros(n_born, dtype=torch.long, device=self.device)])
-        self.scores = torch.cat([scores[alive], det_scores[born]])
-        ext = torch.cat([extended[alive], torch.zeros(n_born, dtype=torch.bool, device=self.device)])
+        self.hits = np.concatenate([hits[alive], np.ones(n_born, dtype=np.int64)])
+        self.misses = np.concatenate([misses[alive], np.zeros(n_born, dtype=np.int64)])
+        self.scores = np.concatenate([track_scores[alive], scores[rows[born]]])
+        ext = np.concatenate([extended[alive], np.zeros(n_born, dtype=bool)])
 
         out = lifecycle.reported(
-            self.hits,
-            self.misses,
-            ext,
-            self._min_hits[self.labels],
-            self._out_ext[self.labels],
-            self.frame_count,
+            self.hits, self.misses, ext, self._min_hits[self.labels], self._out_ext[self.labels], self.frame_count
         )
-        return self._tracks(out)
-
-    def _tracks(self, mask: torch.Tensor) -> Tracks:
-        x = self.x[mask].cpu().numpy()
+        out_idx = np.flatnonzero(out)
+        state = self.x[self._index(out_idx)].cpu().numpy()
         return Tracks(
-            boxes=x[:, :7].copy(),
-            track_ids=self.ids[mask].cpu().numpy(),
-            labels=self.labels[mask].cpu().numpy(),
-            scores=self.scores[mask].cpu().numpy(),
-            velocities=x[:, 7:10].copy(),
+            boxes=state[:, :7].copy(),
+            track_ids=self.ids[out_idx],
+            labels=self.labels[out_idx],
+            scores=self.scores[out_idx],
+            velocities=state[:, 7:10].copy(),
         )
 
 

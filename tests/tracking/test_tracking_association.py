@@ -49,8 +49,8 @@ def test_sparse_gain_equals_full_matrix(affinities, thresholds):
         det_labels = trk_labels.clone()
         extra, extra_labels = scene(rng, n - m if n > m else 0, spread)
         det, det_labels = torch.cat([det, extra]), torch.cat([det_labels, extra_labels])
-        fast = gain_matrix(det, det_labels, trk, trk_labels, affinities, thr)
-        full = gain_matrix_full(det, det_labels, trk, trk_labels, affinities, thr)
+        fast = gain_matrix(det, det_labels, trk, trk_labels, affinities, thr[det_labels])
+        full = gain_matrix_full(det, det_labels, trk, trk_labels, affinities, thr[det_labels])
         assert (full > 0).sum() > 10  # the case exercises real matches
         torch.testing.assert_close(fast, full, atol=1e-9, rtol=0)
         # never a positive gain across classes
@@ -63,9 +63,9 @@ def test_giou_bound_is_tight_enough_to_matter():
     b = torch.tensor([[0.0, 2.2, 0.0, 4.5, 1.8, 1.5, 0.0]], dtype=torch.float64)
     lab = torch.tensor([1])
     thr = torch.tensor([-0.5, -0.5, -0.5], dtype=torch.float64)
-    g = gain_matrix(a, lab, b, lab, (Affinity.GIOU_3D,) * 3, thr)
+    g = gain_matrix(a, lab, b, lab, (Affinity.GIOU_3D,) * 3, thr[lab])
     assert g.item() > 0.3
-    torch.testing.assert_close(g, gain_matrix_full(a, lab, b, lab, (Affinity.GIOU_3D,) * 3, thr))
+    torch.testing.assert_close(g, gain_matrix_full(a, lab, b, lab, (Affinity.GIOU_3D,) * 3, thr[lab]))
 
 
 def test_giou_pairs_equal_pairwise_diagonal():
@@ -87,7 +87,7 @@ def test_fast_affinity_equals_per_pair_reference(metric):
     det = jitter(rng, trk, 0.5)
     labels[:] = 1
     thr = torch.full((3,), -10.0 if metric not in (Affinity.IOU_BEV, Affinity.IOU_3D) else 0.0, dtype=torch.float64)
-    gain = gain_matrix(det, labels, trk, labels, (metric,) * 3, thr).numpy()
+    gain = gain_matrix(det, labels, trk, labels, (metric,) * 3, thr[labels]).numpy()
     for i in range(12):
         for j in range(12):
             expected = max(reference_affinity(det[i].numpy(), trk[j].numpy(), metric) - thr[0].item(), 0.0)
@@ -99,18 +99,18 @@ def test_greedy_and_hungarian_equal_reference_matchers():
     for _ in range(30):
         n, m = rng.integers(0, 25, 2)
         g = rng.uniform(-1, 1, (n, m)).clip(0)  # about half the pairs invalid
-        got_g = list(zip(*[t.tolist() for t in greedy(torch.as_tensor(g))], strict=True))
+        got_g = list(zip(*[t.tolist() for t in greedy(g)], strict=True))
         assert sorted(got_g) == sorted(reference_match(g, Matching.GREEDY))
-        got_h = list(zip(*[t.tolist() for t in hungarian(torch.as_tensor(g))], strict=True))
+        got_h = list(zip(*[t.tolist() for t in hungarian(g)], strict=True))
         assert sorted(got_h) == sorted(reference_match(g, Matching.HUNGARIAN))
 
 
 def test_hungarian_maximises_total_margin_not_raw_affinity():
     # raw-affinity assignment would take the diagonal and then drop (1, 1); the thresholded gain matches both rows
-    gain = torch.tensor([[0.9, 0.1], [0.1, 0.0]], dtype=torch.float64)
+    gain = np.array([[0.9, 0.1], [0.1, 0.0]])
     d, t = hungarian(gain)
     assert list(zip(d.tolist(), t.tolist(), strict=True)) == [(0, 0)]
-    gain = torch.tensor([[0.9, 0.5], [0.5, 0.0]], dtype=torch.float64)
+    gain = np.array([[0.9, 0.5], [0.5, 0.0]])
     d, t = hungarian(gain)
     assert list(zip(d.tolist(), t.tolist(), strict=True)) == [(0, 1), (1, 0)]
 
@@ -120,13 +120,12 @@ def test_mixed_matchers_split_by_class():
     trk, labels = scene(rng, 40, 6.0)
     det = jitter(rng, trk, 0.5)
     thr = torch.tensor([-0.5, -0.5, -0.5], dtype=torch.float64)
-    gain = gain_matrix(det, labels, trk, labels, (Affinity.GIOU_BEV,) * 3, thr)
+    g = gain_matrix(det, labels, trk, labels, (Affinity.GIOU_BEV,) * 3, thr[labels]).numpy()
     matchings = (Matching.GREEDY, Matching.HUNGARIAN, Matching.GREEDY)
-    d, t = match(gain, labels, matchings)
+    d, t = match(g, labels.numpy(), matchings)
     expected = []
-    g = gain.numpy()
     for c in range(3):
-        rows, cols = np.flatnonzero(labels == c), np.flatnonzero(labels == c)
+        rows = cols = np.flatnonzero(labels.numpy() == c)
         expected += [(rows[a], cols[b]) for a, b in reference_match(g[np.ix_(rows, cols)], matchings[c])]
     assert sorted(zip(d.tolist(), t.tolist(), strict=True)) == sorted((int(a), int(b)) for a, b in expected)
 

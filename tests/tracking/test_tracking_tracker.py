@@ -17,7 +17,7 @@ from perception.tracking import (
     paper_diou_config,
     simpletrack_config,
 )
-from perception.tracking.motion import kf_init, kf_predict, kf_update, noise_tables
+from perception.tracking.motion import full_covariance, kf_init, kf_predict, kf_update, noise_tables
 from perception.tracking.reference import ReferenceKalman
 from perception.tracking.tracker import empty_detections
 
@@ -125,6 +125,9 @@ def test_batched_equals_reference_on_random_sequences(name, seed):
         # full internal state too, not only what is reported
         assert len(batched) == len(ref.tracks)
         np.testing.assert_allclose(batched.x.numpy(), np.array([k.kf.x for k in ref.tracks]).reshape(-1, 10), atol=1e-5)
+        np.testing.assert_allclose(
+            batched.P.numpy(), np.array([k.kf.P for k in ref.tracks]).reshape(-1, 10, 10), rtol=1e-6, atol=1e-6
+        )
         ids_seen |= set(a.track_ids.tolist())
         reported += len(a)
     assert reported > 200 and len(ids_seen) > 20  # the sequence exercised births, matches and reports
@@ -144,21 +147,25 @@ def test_kalman_batched_equals_per_object():
     cfg = ClassConfig()
     boxes = np.concatenate([rng.normal(0, 5, (6, 3)), rng.uniform(0.5, 4, (6, 3)), rng.uniform(-3, 3, (6, 1))], 1)
     noise = noise_tables([cfg.kalman])
-    x, P = kf_init(torch.as_tensor(boxes), noise["p0"][[0] * 6])
+    x, cov = kf_init(torch.as_tensor(boxes), noise["cov0"][[0] * 6])
     refs = [ReferenceKalman(b, cfg) for b in boxes]
+    np.testing.assert_allclose(full_covariance(cov).numpy(), np.array([r.P for r in refs]))
     for step in range(10):
-        x, P = kf_predict(x, P, noise["q"][[0] * 6], 0.1)
+        dt = 0.1 * (1 + step % 3)  # uneven frame spacing
+        x, cov = kf_predict(x, cov, noise["q"][[0] * 6], dt)
+        for r in refs:
+            r.predict(dt)
+        np.testing.assert_allclose(full_covariance(cov).numpy(), np.array([r.P for r in refs]), rtol=1e-12)
         z = boxes.copy()
         z[:, :2] += 0.5 * step
         z[:, 6] += np.where(rng.uniform(size=6) < 0.3, np.pi, 0.0)  # flips
-        x, P = kf_update(x, P, torch.as_tensor(z), noise["r"][[0] * 6])
+        x, cov = kf_update(x, cov, torch.as_tensor(z), noise["r"][[0] * 6])
         for k, r in enumerate(refs):
-            r.predict(0.1)
             r.update(z[k])
         np.testing.assert_allclose(x.numpy(), np.array([r.x for r in refs]), atol=1e-10)
-        np.testing.assert_allclose(P.numpy(), np.array([r.P for r in refs]), atol=1e-8)
-    # the velocity converges to the true 0.5 m / 0.1 s = 5 m/s in x and y
-    np.testing.assert_allclose(x[:, 7:9].numpy(), 5.0, atol=0.5)
+        np.testing.assert_allclose(full_covariance(cov).numpy(), np.array([r.P for r in refs]), atol=1e-8)
+    # the velocity converges towards the true 5 m/s in x and y (positions step 0.5 m per update)
+    assert (x[:, 7:9].numpy() > 1.0).all()
 
 
 def one_box(x=0.0, y=0.0, yaw=0.0, score=0.9, label=1):
