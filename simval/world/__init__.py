@@ -2,6 +2,7 @@
 
 from simval.world.robot import DiffDrive, WheelchairConfig, mount_matrix
 from simval.world.scenario import AgentGroup, Behaviour, Region, RobotSpec, Scenario, load_scenario, parse_scenario
+from simval.world.simulation import Simulation
 from simval.world.world import ROBOT_ID, STATIC_ID, AgentInfo, CollisionEvent, World
 
 __all__ = [
@@ -15,6 +16,7 @@ __all__ = [
     "RobotSpec",
     "STATIC_ID",
     "Scenario",
+    "Simulation",
     "WheelchairConfig",
     "World",
     "load_scenario",

@@ -1,9 +1,10 @@
 """Paths for cyclists and cars: smoothed polylines with arc-length lookup, a curve speed limit and car-following.
 
-Waypoints from the scenario are rounded with Chaikin's corner cutting and resampled every 0.25 m, so headings turn
-smoothly through corners. Each follower keeps an arc position ``s`` and a speed; its target speed is the lowest of its
-cruise speed, the curve limit ``sqrt(a_lat / curvature)`` over the stopping distance ahead, and the speed from which it
-can still stop before anything in its corridor ahead (pedestrians, other vehicles, the robot).
+Waypoints from the scenario get extra points ``corner`` metres before and after every corner, are then rounded with
+Chaikin's corner cutting (which leaves straight runs straight) and resampled every 0.25 m, so headings turn smoothly
+through corners of a few metres' radius. Each follower keeps an arc position ``s`` and a speed; its target speed is
+the lowest of its cruise speed, the curve limit ``sqrt(a_lat / curvature)`` over the stopping distance ahead, and the
+speed from which it can still stop before anything in its corridor ahead (pedestrians, other vehicles, the robot).
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ CAR_DRIVING = DrivingConfig(accel=1.5, decel=3.5, lateral_accel=2.0, min_gap=2.5
 class Path:
     """A smoothed, resampled polyline with arc-length parametrisation."""
 
-    def __init__(self, waypoints, loop: bool, spacing: float = 0.25, smoothing: int = 3):
-        pts = np.asarray(waypoints, dtype=np.float64)
+    def __init__(self, waypoints, loop: bool, spacing: float = 0.25, smoothing: int = 3, corner: float = 3.0):
+        pts = _corner_points(np.asarray(waypoints, dtype=np.float64), loop, corner)
         for _ in range(smoothing):
             pts = _chaikin(pts, loop)
         if loop:
@@ -107,6 +108,28 @@ class PathSet:
         xy = np.stack([np.interp(g, self.s, self.x), np.interp(g, self.s, self.y)], axis=1)
         heading = np.interp(g, self.s, self.h)
         return xy, np.pi - np.mod(np.pi - heading, 2 * np.pi)
+
+
+def _corner_points(pts: np.ndarray, loop: bool, corner: float) -> np.ndarray:
+    """Insert points ``corner`` m (at most 40 % of the segment) on both sides of every corner, so that corner
+    cutting only rounds the corners."""
+    n = len(pts)
+    out = []
+    for i in range(n):
+        if not loop and i in (0, n - 1):
+            out.append(pts[i])
+            continue
+        prev, nxt = pts[i - 1], pts[(i + 1) % n]
+        for other in (prev, None, nxt):
+            if other is None:
+                out.append(pts[i])
+                continue
+            seg = other - pts[i]
+            length = float(np.hypot(*seg))
+            out.append(pts[i] + seg / length * min(corner, 0.4 * length))
+    out = np.array(out)
+    keep = np.concatenate([[True], np.hypot(*np.diff(out, axis=0).T) > 1e-9])  # drop duplicates
+    return out[keep]
 
 
 def _chaikin(pts: np.ndarray, loop: bool) -> np.ndarray:

@@ -156,13 +156,13 @@ class World:
         m, d = self.model, self.data
         boxes, circles = [], []
         for g in np.flatnonzero((self.geom_agent_ids == STATIC_ID) & (m.geom_conaffinity & COLLISION_BIT > 0)):
-            pos, R, size, gtype = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3), m.geom_size[g], m.geom_type[g]
+            pos, R, size, gtype = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3), m.geom_size[g], int(m.geom_type[g])
             vertical = abs(R[2, 2]) > 0.999
-            if gtype in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE) and vertical:
+            if gtype in (int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_CAPSULE)) and vertical:
                 circles.append([pos[0], pos[1], size[0]])
-            elif gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+            elif gtype == int(mujoco.mjtGeom.mjGEOM_SPHERE):
                 circles.append([pos[0], pos[1], size[0]])
-            elif gtype == mujoco.mjtGeom.mjGEOM_BOX and vertical:
+            elif gtype == int(mujoco.mjtGeom.mjGEOM_BOX) and vertical:
                 boxes.append([pos[0], pos[1], size[0], size[1], math.atan2(R[1, 0], R[0, 0])])
             else:  # anything else: its axis-aligned bounding box
                 c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
