@@ -1,0 +1,93 @@
+"""Torch Dataset of (augmented Frame, target boxes) for detector training, over any source of (Frame, Truth) pairs.
+
+A source is anything with ``len()`` and ``src[i] -> (Frame, Truth)``: a ``perception.data.native.NativeSequence``,
+``simval.datasets.kitti_frames.KittiObjectFrames`` or a list. Items are augmented with a generator drawn from
+``(seed, epoch, index)``, so an epoch is reproducible whatever the number of DataLoader workers. Batches keep Frames
+(``perception.detection.inputs.frames_to_inputs`` turns them into model tensors).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from perception.core.classes import NUM_CLASSES
+from perception.core.types import Frame, Truth
+from perception.data.augment import GlobalAugment, ImageAugment, apply_global, apply_image, draw_global
+
+
+@dataclass(frozen=True)
+class DetectionDataConfig:
+    min_points: int = 1  # LiDAR hits an object needs to be a target (objects no sensor sees cannot be detected)
+    classes: tuple[int, ...] = tuple(range(NUM_CLASSES))  # ObjectClass values kept as targets
+    global_aug: GlobalAugment | None = field(default_factory=GlobalAugment)  # None: no 3D augmentation
+    image_aug: ImageAugment | None = None  # None: images as recorded
+    with_images: bool = True  # False: LiDAR only (images are not decoded)
+
+
+@dataclass
+class DetectionSample:
+    frame: Frame  # augmented; cameras carry the matching calibration
+    boxes: np.ndarray  # (M, 7) targets in the (augmented) LiDAR frame
+    labels: np.ndarray  # (M,) ObjectClass
+    track_ids: np.ndarray  # (M,)
+
+
+@dataclass
+class DetectionBatch:
+    frames: list[Frame]
+    boxes: list[torch.Tensor]  # per sample (M_b, 7) float32
+    labels: list[torch.Tensor]  # per sample (M_b,) int64
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+def select_targets(truth: Truth, cfg: DetectionDataConfig) -> np.ndarray:
+    """(N,) bool: objects that are detection targets (class kept, enough LiDAR points)."""
+    return np.isin(truth.labels, cfg.classes) & (np.asarray(truth.num_points) >= cfg.min_points)
+
+
+class DetectionDataset(torch.utils.data.Dataset):
+    def __init__(self, sources: Sequence, cfg: DetectionDataConfig | None = None, seed: int = 0):
+        self.sources = list(sources)
+        self.cfg = cfg or DetectionDataConfig()
+        self.seed = int(seed)
+        self.epoch = 0
+        self.index = [(s, i) for s, src in enumerate(self.sources) for i in range(len(src))]  # (source, frame)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw different augmentations each epoch (call before iterating)."""
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _load(self, s: int, i: int) -> tuple[Frame, Truth]:
+        src = self.sources[s]
+        if not self.cfg.with_images and hasattr(src, "frame"):
+            return src.frame(i, with_images=False), src.truth(i)
+        return src[i]
+
+    def __getitem__(self, k: int) -> DetectionSample:
+        s, i = self.index[k]
+        frame, truth = self._load(s, i)
+        keep = select_targets(truth, self.cfg)
+        boxes = np.asarray(truth.boxes, dtype=np.float64)[keep]
+        rng = np.random.default_rng([self.seed, self.epoch, k])
+        if self.cfg.global_aug is not None:
+            frame, boxes = apply_global(frame, boxes, draw_global(self.cfg.global_aug, rng))
+        if self.cfg.image_aug is not None and frame.images:
+            frame = apply_image(frame, self.cfg.image_aug, rng)
+        return DetectionSample(frame, boxes, np.asarray(truth.labels)[keep], np.asarray(truth.track_ids)[keep])
+
+
+def collate_detection(samples: list[DetectionSample]) -> DetectionBatch:
+    return DetectionBatch(
+        frames=[s.frame for s in samples],
+        boxes=[torch.as_tensor(s.boxes, dtype=torch.float32).reshape(-1, 7) for s in samples],
+        labels=[torch.as_tensor(s.labels, dtype=torch.int64) for s in samples],
+    )
