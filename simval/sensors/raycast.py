@@ -17,6 +17,13 @@ import mujoco
 import numpy as np
 
 ALL_GROUPS = (1, 1, 1, 1, 1, 1)
+
+
+def _wrap(a):
+    """Angles to [-pi, pi)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
 _SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
 _UNCOPYABLE = (mujoco.mjtGeom.mjGEOM_MESH, mujoco.mjtGeom.mjGEOM_HFIELD, mujoco.mjtGeom.mjGEOM_SDF)
 
@@ -168,16 +175,39 @@ class SplitCaster:
             return np.ones(n, dtype=bool)
         o = np.asarray(origin, dtype=np.float64)
         m, d = self.model, scene.data
+        # the rays' cells, azimuth measured from the rays' mean direction so that the sector a slice of a sweep
+        # covers is one contiguous range of columns; only that window of the grid is painted
+        A, E = self.AZ_BINS, self.EL_BINS
+        da, de = 2 * np.pi / A, np.pi / E
+        ref = float(np.arctan2(dirs[:, 1].sum(), dirs[:, 0].sum()))
+        norm = np.sqrt(np.einsum("ri,ri->r", dirs, dirs))
+        ray_el = np.arcsin(np.clip(dirs[:, 2] / norm, -1, 1))
+        ray_az = _wrap(np.arctan2(dirs[:, 1], dirs[:, 0]) - ref)
+        ai = np.clip(np.floor((ray_az + np.pi) / da).astype(np.int64), 0, A - 1)
+        ei = np.clip(np.floor((ray_el + np.pi / 2) / de).astype(np.int64), 0, E - 1)
+        c0, c1, r0, r1 = int(ai.min()), int(ai.max()), int(ei.min()), int(ei.max())
+        # cheap pre-selection with bounding spheres: within range and, in azimuth, overlapping the rays' sector
         ids = self.moving_ids
-        # each moving geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
+        v = d.geom_xpos[ids] - o
+        rb = m.geom_rbound[ids] * (1 + 1e-9) + 1e-9
+        d_xy = np.hypot(v[:, 0], v[:, 1])
+        keep = np.sqrt(np.einsum("gi,gi->g", v, v)) - rb <= cutoff
+        az_min, az_max = float(ray_az.min()), float(ray_az.max())
+        if az_max - az_min < np.pi:
+            half = np.where(d_xy > rb, np.arcsin(np.clip(rb / np.maximum(d_xy, 1e-12), 0, 1)), np.pi)
+            az_s = _wrap(np.arctan2(v[:, 1], v[:, 0]) - ref)
+            overlap = np.zeros(len(ids), dtype=bool)
+            for shift in (-2 * np.pi, 0.0, 2 * np.pi):
+                overlap |= (az_s + shift + half >= az_min - da) & (az_s + shift - half <= az_max + da)
+            keep &= overlap | (half >= np.pi)
+        ids = ids[keep]
+        if len(ids) == 0:
+            return np.zeros(n, dtype=bool)
+        # each selected geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
         aabb = m.geom_aabb[ids]  # (G, 6) centre, half sizes in the geom frame
         local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]
         corners = np.einsum("gij,gkj->gki", d.geom_xmat[ids].reshape(-1, 3, 3), local) + (d.geom_xpos[ids] - o)[:, None]
         centre = corners.mean(axis=1)  # (G, 3)
-        dist = np.sqrt(np.einsum("gi,gi->g", centre, centre))
-        r3 = np.max(np.linalg.norm(corners - centre[:, None], axis=2), axis=1) * (1 + 1e-9) + 1e-9
-        keep = dist - r3 <= cutoff
-        corners, centre, r3 = corners[keep], centre[keep], r3[keep]
         rho_c = np.hypot(centre[:, 0], centre[:, 1])
         r_xy = np.max(np.hypot(corners[..., 0] - centre[:, None, 0], corners[..., 1] - centre[:, None, 1]), axis=1)
         r_xy = r_xy * (1 + 1e-9) + 1e-9
@@ -190,39 +220,31 @@ class SplitCaster:
         el_lo = np.arctan2(z_lo, np.where(z_lo < 0, rho_min, rho_max))
         # azimuth bounds: a convex box whose footprint excludes the origin spans the azimuths of its corners
         az_c = np.arctan2(centre[:, 1], centre[:, 0])
-        rel = np.arctan2(corners[..., 1], corners[..., 0]) - az_c[:, None]
-        rel = (rel + np.pi) % (2 * np.pi) - np.pi  # (G, 8) in [-pi, pi): each within pi/2 of the centre direction
-        az_lo, az_hi = az_c + rel.min(axis=1) - 1e-9, az_c + rel.max(axis=1) + 1e-9
-        A, E = self.AZ_BINS, self.EL_BINS
-        da, de = 2 * np.pi / A, np.pi / E
+        rel = _wrap(np.arctan2(corners[..., 1], corners[..., 0]) - az_c[:, None])  # (G, 8) within pi/2 of the centre
+        az_c = _wrap(az_c - ref)
+        a_lo = np.floor((az_c + rel.min(axis=1) - 1e-9 + np.pi) / da).astype(np.int64)  # may leave [0, A): wraps
+        a_hi = np.floor((az_c + rel.max(axis=1) + 1e-9 + np.pi) / da).astype(np.int64)
         e0 = np.clip(np.floor((el_lo - 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
         e1 = np.clip(np.floor((el_hi + 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
-        a_lo = np.floor((az_lo + np.pi) / da).astype(np.int64)  # may fall outside [0, A): wraps
-        a_hi = np.floor((az_hi + np.pi) / da).astype(np.int64)
-        # split boxes that wrap around +-pi into two, then paint all boxes with a 2D difference array
-        segs = []
-        inside = (a_lo >= 0) & (a_hi <= A - 1)
-        segs.append((a_lo[inside], a_hi[inside], e0[inside], e1[inside]))
-        low = a_lo < 0
-        segs.append((np.zeros(low.sum(), np.int64), a_hi[low], e0[low], e1[low]))
-        segs.append((a_lo[low] + A, np.full(low.sum(), A - 1), e0[low], e1[low]))
-        high = a_hi > A - 1
-        segs.append((a_lo[high], np.full(high.sum(), A - 1), e0[high], e1[high]))
-        segs.append((np.zeros(high.sum(), np.int64), a_hi[high] - A, e0[high], e1[high]))
-        lo_a, hi_a, lo_e, hi_e = (np.concatenate(x) for x in zip(*segs, strict=True))
-        diff = np.zeros((E + 1, A + 1), dtype=np.int32)
+        # boxes that wrap around +-pi become two column ranges
+        low, high = a_lo < 0, a_hi > A - 1
+        lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
+        hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
+        lo_e = np.concatenate([e0, e0[low], e0[high]])
+        hi_e = np.concatenate([e1, e1[low], e1[high]])
+        # clip to the rays' window and paint with a 2D difference array
+        lo_a, hi_a = np.maximum(lo_a, c0) - c0, np.minimum(hi_a, c1) - c0
+        lo_e, hi_e = np.maximum(lo_e, r0) - r0, np.minimum(hi_e, r1) - r0
+        ok = (lo_a <= hi_a) & (lo_e <= hi_e)
+        lo_a, hi_a, lo_e, hi_e = lo_a[ok], hi_a[ok], lo_e[ok], hi_e[ok]
+        w, h = c1 - c0 + 1, r1 - r0 + 1
+        diff = np.zeros((h + 1, w + 1), dtype=np.int32)
         np.add.at(diff, (lo_e, lo_a), 1)
         np.add.at(diff, (lo_e, hi_a + 1), -1)
         np.add.at(diff, (hi_e + 1, lo_a), -1)
         np.add.at(diff, (hi_e + 1, hi_a + 1), 1)
-        grid = np.cumsum(np.cumsum(diff, axis=0), axis=1)[:E, :A] > 0  # (E, A)
-        # the rays' cells
-        norm = np.sqrt(np.einsum("ri,ri->r", dirs, dirs))
-        ray_el = np.arcsin(np.clip(dirs[:, 2] / norm, -1, 1))
-        ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
-        ai = np.clip(np.floor((ray_az + np.pi) / da).astype(np.int64), 0, A - 1)
-        ei = np.clip(np.floor((ray_el + np.pi / 2) / de).astype(np.int64), 0, E - 1)
-        return grid[ei, ai]
+        grid = np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0  # (h, w) window of the (E, A) grid
+        return grid[ei - r0, ai - c0]
 
     def __call__(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
         if scene.model is not self.model:

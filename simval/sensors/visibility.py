@@ -3,7 +3,7 @@ renders) and an occlusion level.
 
 Camera visibility of an agent = its pixels in the normal segmentation render / its pixels when nothing else is drawn.
 The unoccluded counts come from renders in which only a group of agents is drawn; agents whose screen rectangles
-(projected bounding spheres of their geoms) do not overlap share one render, so a crowd needs a few renders, not one
+(projected bounding boxes of their geoms) do not overlap share one render, so a crowd needs a few renders, not one
 per agent, and each count stays exact.
 """
 
@@ -41,32 +41,36 @@ def _pixel_counts(geom_ids: np.ndarray, geom_agent_ids: np.ndarray, track_ids: n
     return lidar_point_counts(geom_agent_ids[g], track_ids)
 
 
+_SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
+
+
 def screen_rects(
     camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
 ) -> np.ndarray:
-    """(N, 4) [u0, v0, u1, v1] conservative pixel rectangle of each agent (bounding spheres of its geoms), clipped to
-    the image; rows of agents entirely behind the camera or off the image are all -1."""
+    """(N, 4) [u0, v0, u1, v1] conservative pixel rectangle of each agent (the corners of its geoms' bounding boxes),
+    clipped to the image; rows of agents entirely behind the camera or off the image are all -1."""
     intr = camera.config.intrinsics
+    m = camera.model
     opt = np.linalg.inv(camera_pose_optical(mount_pose))  # optical-from-world
     rects = np.full((len(track_ids), 4), -1.0)
-    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T  # (8, 3)
     for i, tid in enumerate(np.asarray(track_ids)):
         geoms = np.nonzero(geom_agent_ids == tid)[0]
         if len(geoms) == 0:
             continue
-        r = camera.model.geom_rbound[geoms]
-        corners = data.geom_xpos[geoms][:, None, :] + signs[None] * r[:, None, None]  # (G, 8, 3)
-        pc = corners.reshape(-1, 3) @ opt[:3, :3].T + opt[:3, 3]
+        aabb = m.geom_aabb[geoms]  # (G, 6) centre and half sizes in the geom frame
+        local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]  # (G, 8, 3)
+        world = np.einsum("gij,gkj->gki", data.geom_xmat[geoms].reshape(-1, 3, 3), local) + data.geom_xpos[geoms, None]
+        pc = world.reshape(-1, 3) @ opt[:3, :3].T + opt[:3, 3]
         z = pc[:, 2]
         if np.all(z <= 1e-3):
             continue
         if np.any(z <= 1e-3):  # straddles the camera plane: anywhere on screen
-            u0, v0, u1, v1 = 0.0, 0.0, float(intr.width), float(intr.height)
+            u0, v0, u1, v1 = 0.0, 0.0, intr.width - 1.0, intr.height - 1.0
         else:
             u = intr.fx * pc[:, 0] / z + intr.cx
             v = intr.fy * pc[:, 1] / z + intr.cy
-            u0, u1 = max(u.min(), 0.0), min(u.max(), intr.width - 1.0)
-            v0, v1 = max(v.min(), 0.0), min(v.max(), intr.height - 1.0)
+            u0, u1 = max(u.min() - 1.0, 0.0), min(u.max() + 1.0, intr.width - 1.0)  # 1 px margin: rasterisation
+            v0, v1 = max(v.min() - 1.0, 0.0), min(v.max() + 1.0, intr.height - 1.0)
             if u0 > u1 or v0 > v1:
                 continue
         rects[i] = (u0, v0, u1, v1)
