@@ -377,6 +377,8 @@ class DetectionSet:
     det_labels: np.ndarray  # (D,)
     det_scores: np.ndarray  # (D,)
     det_ignorable: np.ndarray | None = None  # (D,) bool: ignored when unmatched
+    gt_level: np.ndarray | None = None  # (G,) index of the easiest difficulty that scores the truth (KITTI files);
+    # when given it replaces the min_points / max_occlusion rule (truth is ignored at difficulty k if gt_level > k)
 
     @staticmethod
     def from_frames(truths: Sequence[Truth], detections: Sequence[Detections]) -> DetectionSet:
@@ -458,7 +460,10 @@ def evaluate_detection(
                 )
                 tp, ignored = _match_pairs(*pairs, ign, rank, len(g), len(d), det_ign)
                 result.iou[name][mode][diff.name] = pr_curve(ds, tp, ignored, int((~ign).sum()))
-        loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
+        if data.gt_level is not None:
+            loosest = base_ignored | (data.gt_level[g] >= max(len(difficulties), 1))
+        else:
+            loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
         cg, cd = same_frame_pairs(gf, df)
         dist = np.hypot(gb[cg, 0] - db[cd, 0], gb[cg, 1] - db[cd, 1])
         result.centre[name] = []

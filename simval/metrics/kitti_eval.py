@@ -21,8 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
+from perception.core.classes import ObjectClass
 from simval.io.kitti import KittiLabels, cam_to_upright_boxes, read_seqmap, read_tracking_labels
-from simval.metrics.tracking import AmotaResult, MotSequence, evaluate_amota
+from simval.metrics.detection import DetectionSet, Difficulty
+from simval.metrics.tracking import (
+    AmotaResult,
+    HotaResult,
+    MotCounts,
+    MotSequence,
+    clear_mot,
+    evaluate_amota,
+    frames_from_boxes,
+    hota,
+)
 
 KITTI_MOT_CLASSES = ("car", "pedestrian", "cyclist")
 _LOADED = {"car": ("car", "van"), "pedestrian": ("pedestrian", "person_sitting"), "cyclist": ("cyclist",)}
@@ -111,12 +122,15 @@ class KittiTrackingReport:
 def evaluate_kitti_tracking(
     gt_dir: Path,
     result_dir: Path,
-    seqmap: Path,
+    seqmap: Path | list[tuple[str, int]],
     iou_threshold: float = 0.25,
     classes: tuple[str, ...] = KITTI_MOT_CLASSES,
 ) -> KittiTrackingReport:
-    """AB3DMOT's KITTI 3D MOT evaluation of ``result_dir/{seq}.txt`` against ``gt_dir/{seq}.txt``."""
-    seqs = read_seqmap(seqmap)
+    """AB3DMOT's KITTI 3D MOT evaluation of ``result_dir/{seq}.txt`` against ``gt_dir/{seq}.txt``.
+
+    ``seqmap``: a sequence-map file, or [(sequence name, number of frames)].
+    """
+    seqs = read_seqmap(seqmap) if isinstance(seqmap, (str, Path)) else list(seqmap)
     gts, trks = {}, {}
     for name, _ in seqs:
         for d, store in ((Path(gt_dir), gts), (Path(result_dir), trks)):
@@ -129,3 +143,79 @@ def evaluate_kitti_tracking(
         sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
         per_class[cls] = evaluate_amota(sequences, iou_threshold=iou_threshold, mode="3d")
     return KittiTrackingReport(per_class)
+
+
+def identity_metrics(sequences: list[MotSequence], min_iou: float) -> tuple[MotCounts, HotaResult]:
+    """CLEAR MOT + IDF1 (matches at 3D IoU >= ``min_iou``) and HOTA of prepared sequences (all boxes, no ignores)."""
+    counts, h = MotCounts(), None
+    for s in sequences:
+        dist, sim = frames_from_boxes(s.gt_frame, s.gt_id, s.gt_boxes, s.trk_frame, s.trk_id, s.trk_boxes, min_iou)
+        counts = counts + clear_mot(dist)
+        hs = hota(sim)
+        h = hs if h is None else h + hs
+    return counts, h
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# detection from KITTI object labels
+
+KITTI_DIFFICULTIES: tuple[Difficulty, ...] = (
+    Difficulty("easy", 0, 0),
+    Difficulty("moderate", 0, 1),
+    Difficulty("hard", 0, 2),
+)  # the level of each KITTI object comes from ``kitti_difficulty_level`` (2D height, occlusion, truncation)
+_KITTI_LEVELS = ((40.0, 0, 0.15), (25.0, 1, 0.30), (25.0, 2, 0.50))  # min 2D height px, max occlusion, max truncation
+_DET_NEIGHBOUR = {"Van": ObjectClass.CAR, "Person_sitting": ObjectClass.PEDESTRIAN}
+
+
+def kitti_difficulty_level(labels: KittiLabels) -> np.ndarray:
+    """(N,) index of the easiest KITTI difficulty (0 easy, 1 moderate, 2 hard) that includes each object, 3 none."""
+    height = labels.bbox2d[:, 3] - labels.bbox2d[:, 1]
+    level = np.full(len(labels), 3, np.int64)
+    for k in reversed(range(3)):
+        min_h, max_occ, max_trunc = _KITTI_LEVELS[k]
+        ok = (height >= min_h) & (labels.occlusion <= max_occ) & (labels.truncation <= max_trunc)
+        level[ok] = k
+    return level
+
+
+def kitti_detection_set(truth: list[KittiLabels], predictions: list[KittiLabels]) -> DetectionSet:
+    """Frames of KITTI object labels (truth) and detections (16 columns with scores) -> ``DetectionSet``.
+
+    Boxes in the calibration-free upright camera axes (IoU-exact). Van / Person_sitting are don't-care truth of
+    Car / Pedestrian; other types are dropped; detections covered more than half by a DontCare 2D box are ignored
+    when unmatched. Use ``KITTI_DIFFICULTIES`` with the result.
+    """
+    if len(truth) != len(predictions):
+        raise ValueError(f"got {len(truth)} truth frames but {len(predictions)} prediction frames")
+    g_parts, d_parts = [], []
+    for i, (gt, det) in enumerate(zip(truth, predictions, strict=True)):
+        labels = gt.labels
+        neighbour = np.array([t in _DET_NEIGHBOUR for t in gt.type_name], dtype=bool)
+        labels = np.where(neighbour, [int(_DET_NEIGHBOUR.get(t, -1)) for t in gt.type_name], labels)
+        keep = labels >= 0
+        g_parts.append((i, gt.select(keep), labels[keep], neighbour[keep]))
+        if len(det) and np.isnan(det.score).any():
+            raise ValueError(f"{det.source}: detections need a score column (16 columns)")
+        dk = det.labels >= 0
+        dc = gt.bbox2d[gt.is_dontcare]
+        cover = _dontcare_coverage(det.bbox2d[dk], dc)
+        d_parts.append((i, det.select(dk), cover > 0.5))
+
+    def cat(xs, dim=None):
+        return np.concatenate(xs) if xs else np.zeros((0,) if dim is None else (0, dim))
+
+    return DetectionSet(
+        gt_frame=cat([np.full(len(g), i) for i, g, _, _ in g_parts]).astype(np.int64),
+        gt_boxes=cat([cam_to_upright_boxes(g.boxes_cam).reshape(-1, 7) for _, g, _, _ in g_parts], 7),
+        gt_labels=cat([lab for _, _, lab, _ in g_parts]).astype(np.int64),
+        gt_num_points=cat([np.zeros(len(g)) for _, g, _, _ in g_parts]).astype(np.int64),
+        gt_occlusion=cat([g.occlusion for _, g, _, _ in g_parts]).astype(np.int64),
+        gt_dontcare=cat([nb for _, _, _, nb in g_parts]).astype(bool),
+        det_frame=cat([np.full(len(d), i) for i, d, _ in d_parts]).astype(np.int64),
+        det_boxes=cat([cam_to_upright_boxes(d.boxes_cam).reshape(-1, 7) for _, d, _ in d_parts], 7),
+        det_labels=cat([d.labels for _, d, _ in d_parts]).astype(np.int64),
+        det_scores=cat([d.score for _, d, _ in d_parts]),
+        det_ignorable=cat([ig for _, _, ig in d_parts]).astype(bool),
+        gt_level=cat([kitti_difficulty_level(g) for _, g, _, _ in g_parts]).astype(np.int64),
+    )
