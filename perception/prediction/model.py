@@ -77,8 +77,7 @@ class RTMCT(nn.Module):
         """
         B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
         refs = self.references[cls]  # (B, n, T_pred, 2)
-        x = torch.cat([obs.reshape(B, 1, -1).expand(B, n, -1), refs.reshape(B, n, -1)], dim=-1)  # (B, n, 2(To+Tp))
-        queries = self.self_encoder(x, cls)  # (B, n, d)
+        queries = self.encode_self(obs, cls)  # (B, n, d)
         K = nbr.shape[1]
         memory = self.neighbor_encoder(reciprocal(nbr).reshape(B, K, 1, -1), nbr_cls).reshape(B, K, -1)  # (B, K, d)
         memory = torch.cat([self.null_neighbor.expand(B, 1, -1), memory], dim=1)  # (B, 1 + K, d)
@@ -89,6 +88,26 @@ class RTMCT(nn.Module):
             trajs = trajs + refs
         scores = self.score_head(out, cls).squeeze(-1).softmax(dim=-1)  # (B, n)
         return trajs, scores
+
+    def encode_self(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """The class-specific linear layer on [obs || reference] for every mode: (B, T_obs, 2) -> (B, n, d).
+
+        Computed as ``obs @ W_obs + (reference @ W_ref + b)``: the linear layer on a concatenation split into its two
+        blocks, so the reference part is computed once per class, not once per agent and mode (equal to
+        :meth:`encode_self_reference`).
+        """
+        B, split = obs.shape[0], 2 * self.cfg.obs_len
+        w, b = self.self_encoder.weight, self.self_encoder.bias  # (C, in, d), (C, d)
+        ref_part = self.references.flatten(2) @ w[:, split:] + b[:, None]  # (C, n, d)
+        obs_part = torch.bmm(obs.reshape(B, 1, split), w[cls, :split])  # (B, 1, d)
+        return obs_part + ref_part[cls]
+
+    def encode_self_reference(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """Readable version of :meth:`encode_self`: concatenate, then apply the class's linear layer."""
+        B, n = obs.shape[0], self.num_modes
+        refs = self.references[cls]  # (B, n, T_pred, 2)
+        x = torch.cat([obs.reshape(B, 1, -1).expand(B, n, -1), refs.reshape(B, n, -1)], dim=-1)  # (B, n, 2(To+Tp))
+        return self.self_encoder(x, cls)
 
 
 def winner_modes(references: torch.Tensor, cls: torch.Tensor, fut: torch.Tensor) -> torch.Tensor:

@@ -104,3 +104,11 @@ def test_class_balanced_sampling():
     np.testing.assert_array_equal(counts, [100, 100, 100])
     assert set(idx[cls[idx] == 0]) == set(range(100))  # the largest class: each sample once
     assert set(idx[cls[idx] == 1]) == set(range(100, 107))  # every minority sample appears
+
+
+def test_split_self_encoding_equals_concatenation():
+    torch.manual_seed(0)
+    for cfg in (CODA, ETH_UCY):
+        model = RTMCT(cfg)
+        obs, cls, *_ = _random_inputs(cfg, 7, 5)
+        torch.testing.assert_close(model.encode_self(obs, cls), model.encode_self_reference(obs, cls))
