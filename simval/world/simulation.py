@@ -21,13 +21,32 @@ class Rig(Protocol):
         """Advance ``world`` by one frame period and return the frame and its ground truth."""
         ...
 
+    def close(self) -> None: ...
+
 
 class Simulation:
-    def __init__(self, scenario: Scenario, seed: int | None = None, rig: Rig | None = None):
+    """``sensors`` (a ``simval.sensors.rig.SensorRigConfig``) builds the LiDAR + camera rig on this world; ``rig``
+    takes one already built. Close the simulation (or use ``with``) to release the rig's renderer."""
+
+    def __init__(self, scenario: Scenario, seed: int | None = None, rig: Rig | None = None, sensors=None):
         self.scenario = scenario
         self.world = World(scenario, seed=seed)
         self.rig = rig
+        if sensors is not None:
+            from simval.sensors.rig import SensorRig
+
+            self.rig = SensorRig(self.world, sensors)
         self.frame_index = 0
+
+    def close(self) -> None:
+        if self.rig is not None:
+            self.rig.close()
+
+    def __enter__(self) -> Simulation:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @property
     def time(self) -> float:

@@ -1,0 +1,159 @@
+"""``simval bench sensors``: LiDAR sweep, camera and whole-frame costs on the campus scene with 30 agents.
+
+One core by default (the process is pinned to one CPU and llvmpipe to one thread). Every row is the median of
+repeated runs; the per-ray loop runs the same sweep in the same process, for the speed-up ratio. CPU time (this
+process, all threads) is shown beside wall time because the machines are shared.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from dataclasses import replace
+
+NAME = "sensors"
+HELP = "LiDAR sweep (snapshot / motion distortion / per-ray loop), camera RGB, visibility and whole-frame costs"
+
+TARGETS_MS = {  # the issue's targets, one core
+    "lidar sweep, snapshot": 10.0,
+    "lidar sweep, motion distortion": 15.0,
+    "camera RGB 640x480": 40.0,
+    "sensor frame (LiDAR + camera)": 1000.0 / 15.0,
+}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--scenario", default="default", help="scenario name or TOML path (default: default)")
+    parser.add_argument("--agents", type=int, default=30, help="total agents: the first walking group is resized")
+    parser.add_argument("--repeats", type=int, default=15, help="timed runs per row (median reported)")
+    parser.add_argument("--loop-repeats", type=int, default=3, help="timed runs of the per-ray loop sweep")
+    parser.add_argument("--cores", type=int, default=1, help="CPUs to pin the process to (0: no pinning)")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _timed(fn, repeats: int, warmup: int = 1) -> dict:
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    return {
+        "median_ms": statistics.median(wall) * 1e3,
+        "min_ms": min(wall) * 1e3,
+        "max_ms": max(wall) * 1e3,
+        "cpu_median_ms": statistics.median(cpu) * 1e3,
+        "repeats": repeats,
+    }
+
+
+def _scenario(name: str, agents: int):
+    from simval.world import load_scenario
+
+    sc = load_scenario(name)
+    extra = agents - sc.num_agents
+    if extra != 0:
+        groups = list(sc.agents)
+        first = next((i for i, g in enumerate(groups) if g.count + extra > 0 and not g.positions), None)
+        if first is None:
+            raise ValueError(f"--agents {agents}: scenario {name!r} has no counted agent group to resize")
+        groups[first] = replace(groups[first], count=groups[first].count + extra)
+        sc = replace(sc, agents=tuple(groups))
+    return sc
+
+
+def main(args) -> int:
+    if args.cores > 0:
+        cpus = sorted(os.sched_getaffinity(0))[: args.cores]
+        os.sched_setaffinity(0, set(cpus))
+        os.environ.setdefault("LP_NUM_THREADS", str(args.cores))  # llvmpipe threads, read when GL starts
+    import numpy as np
+
+    from simval.bench.common import machine_info, print_table
+    from simval.commands.bench import write_json
+    from simval.sensors.lidar import Lidar, LidarConfig
+    from simval.sensors.raycast import cast_rays, cast_rays_loop
+    from simval.sensors.rig import SensorRig, SensorRigConfig
+    from simval.sensors.visibility import camera_visibility
+    from simval.world import World
+
+    sc = _scenario(args.scenario, args.agents)
+    world = World(sc, seed=args.seed)
+    world.step(0.5)  # let the agents spread from their spawn state
+    rows: dict[str, dict] = {}
+    with SensorRig(world, SensorRigConfig(seed=args.seed)) as rig:
+        rng = np.random.default_rng(args.seed)
+        site = rig.config.lidar_site
+        pose = lambda: world.site_pose(site)  # noqa: E731
+        lidar = rig.lidar
+        snapshot = Lidar(replace(lidar.config, slices=1))
+
+        rows["lidar sweep, snapshot, mj_multiRay"] = _timed(
+            lambda: snapshot.sweep(rig.scene, pose, rng, cast=cast_rays), args.repeats
+        )
+        rows["lidar sweep, snapshot"] = _timed(
+            lambda: snapshot.sweep(rig.scene, pose, rng, cast=rig.caster), args.repeats
+        )
+        rows["lidar sweep, snapshot, per-ray mj_ray loop"] = _timed(
+            lambda: snapshot.sweep(rig.scene, pose, rng, cast=cast_rays_loop), args.loop_repeats, warmup=0
+        )
+        rows["world.step 0.1 s in 10 slices"] = _timed(
+            lambda: [world.step(lidar.config.period / lidar.config.slices) for _ in range(lidar.config.slices)],
+            args.repeats,
+        )
+        rows["lidar sweep, motion distortion"] = _timed(lambda: rig.sweep(world, rng), args.repeats)
+        cam_pose = lambda: world.site_pose(rig.config.camera_site)  # noqa: E731
+        rows["camera RGB 640x480"] = _timed(lambda: rig.camera.render_rgb(world.data, cam_pose(), rng), args.repeats)
+        truth = world.truth()
+        rows["camera visibility truth"] = _timed(
+            lambda: camera_visibility(rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids),
+            args.repeats,
+        )
+        rig.config = replace(rig.config, visibility=False)
+        rows["sensor frame (LiDAR + camera)"] = _timed(lambda: rig.capture(world), args.repeats)
+        rig.config = replace(rig.config, visibility=True)
+        rows["sensor frame + visibility truth"] = _timed(lambda: rig.capture(world), args.repeats)
+        points = len(rig.sweep(world, rng).points)
+
+    loop = rows["lidar sweep, snapshot, per-ray mj_ray loop"]["median_ms"]
+    table = []
+    for name, r in rows.items():
+        target = TARGETS_MS.get(name)
+        r["target_ms"] = target
+        r["meets_target"] = None if target is None else bool(r["median_ms"] <= target)
+        r["loop_over_this"] = loop / r["median_ms"] if name.startswith("lidar sweep, snapshot") else None
+        fps = 1000.0 / r["median_ms"]
+        r["per_s"] = fps
+        table.append([
+            name, r["median_ms"], r["cpu_median_ms"], r["min_ms"], fps,
+            "-" if target is None else f"{target:.1f} {'ok' if r['meets_target'] else 'MISSED'}",
+            "-" if r["loop_over_this"] is None else f"{r['loop_over_this']:.1f}x",
+        ])  # fmt: skip
+    print_table(
+        f"sensors: {sc.name} ({sc.map}), {sc.num_agents} agents, {world.model.ngeom} geoms, "
+        f"{lidar.num_rays} rays/sweep, {points} points, cores={args.cores or 'all'}",
+        ["row", "median ms", "cpu ms", "min ms", "per s", "target ms", "loop / this"],
+        table,
+    )
+    write_json(
+        args.json,
+        {
+            "benchmark": NAME,
+            "scenario": sc.name,
+            "map": sc.map,
+            "agents": sc.num_agents,
+            "geoms": int(world.model.ngeom),
+            "rays_per_sweep": lidar.num_rays,
+            "points_per_sweep": points,
+            "slices": lidar.config.slices,
+            "cores": args.cores,
+            "lp_num_threads": os.environ.get("LP_NUM_THREADS"),
+            "rows": rows,
+            "machine": machine_info(),
+            "lidar": {"pattern": LidarConfig().pattern.name, "azimuth_step_deg": lidar.config.azimuth_step_deg},
+        },
+    )
+    return 0
