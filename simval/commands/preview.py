@@ -10,7 +10,8 @@ def add_parser(sub) -> None:
         "preview",
         help="render an overview image and a BEV plot of a scenario",
         description="Build the scenario's world and write overview.png (off-screen MuJoCo render) and bev.png (map, "
-        "agents and their ground-truth boxes, the wheelchair and its goal) to --out.",
+        "agents and their ground-truth boxes, the wheelchair and its goal) to --out, then capture one sensor frame "
+        "and write camera_lidar.png (camera image with the LiDAR points on it) and lidar_bev.png (point cloud).",
     )
     p.add_argument("scenario", help="scenario name (scenes/scenarios/NAME.toml) or path to a scenario TOML")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
@@ -38,6 +39,9 @@ def main(args) -> int:
         image = render_overview(world)
         cv2.imwrite(str(args.out / "overview.png"), image[:, :, ::-1])
         written.append(args.out / "overview.png")
+        from simval.sensors.draw import write_sensor_preview
+
+        written += write_sensor_preview(world, args.out, seed=world.seed)  # one sweep later: t + 0.1 s
     counts = ", ".join(f"{n} {name}" for name, n in _class_counts(world).items())
     print(f"{scenario.name}: map {scenario.map}, {len(world.agents)} agents ({counts}), t = {world.time:.1f} s")
     for path in written:

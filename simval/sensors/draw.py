@@ -93,3 +93,25 @@ def bev_image(
             centre = np.rint(poly.mean(axis=0)).astype(int)
             cv2.line(img, (int(centre[0]), int(centre[1])), (int(front[0]), int(front[1])), colour, 1)
     return img
+
+
+def write_sensor_preview(world, out_dir, seed: int = 0) -> list:
+    """Capture one sensor frame from ``world`` (advancing it by one sweep) and write ``camera_lidar.png`` (the camera
+    image with the LiDAR points projected on it) and ``lidar_bev.png`` (the point cloud and truth boxes from above).
+    Returns the paths written."""
+    from pathlib import Path
+
+    import cv2
+
+    from simval.sensors.rig import SensorRig, SensorRigConfig
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with SensorRig(world, SensorRigConfig(seed=seed, visibility=False)) as rig:
+        frame, truth = rig.capture(world)
+    paths = [out_dir / "camera_lidar.png", out_dir / "lidar_bev.png"]
+    overlay = overlay_points(frame.images[0], frame.points, frame.cameras[0])
+    bev = bev_image(frame.points, truth.boxes, truth.labels, x_range=(-25.0, 25.0), y_range=(-25.0, 25.0))
+    cv2.imwrite(str(paths[0]), overlay[:, :, ::-1])
+    cv2.imwrite(str(paths[1]), bev[:, :, ::-1])
+    return paths

@@ -27,3 +27,17 @@ def test_bev_maps_forward_up_and_left_left():
     assert img.shape == (400, 400, 3) and img[99, 199].any()
     with pytest.raises(ValueError, match="bad extent"):
         bev_image(np.zeros((0, 5)), resolution=0.0)
+
+
+def test_sensor_preview_writes_overlay_and_bev(tmp_path):
+    import cv2
+
+    from simval.sensors.draw import write_sensor_preview
+    from simval.world import World, load_scenario
+
+    world = World(load_scenario("default"), seed=0)
+    paths = write_sensor_preview(world, tmp_path)
+    overlay, bev = (cv2.imread(str(p)) for p in paths)
+    assert overlay.shape == (480, 640, 3) and bev.shape == (1000, 1000, 3)
+    assert world.time == pytest.approx(0.1)
+    assert np.count_nonzero(bev.any(axis=2)) > 2000  # the rings and the agents
