@@ -7,10 +7,10 @@ import argparse
 import sys
 
 from simval import __version__
-from simval.commands import bench, generate, preview, run
+from simval.commands import bench, generate, preview, run, score
 
 # Commands in the order `simval --help` lists them. Add a module here to add a command.
-COMMAND_MODULES = (run, preview, generate, bench)
+COMMAND_MODULES = (run, preview, generate, score, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

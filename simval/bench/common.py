@@ -33,8 +33,9 @@ def time_call(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> Ti
     return Timing(statistics.median(samples), min(samples), max(samples), repeats)
 
 
-def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[object]]) -> None:
-    """Print a table with rich; floats shown with 3 significant decimals."""
+def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[object]], width: int | None = None) -> None:
+    """Print a table with rich; floats shown with 3 significant decimals. ``width``: console columns (default: rich's
+    choice, 80 when not a terminal)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -43,7 +44,7 @@ def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[obje
         table.add_column(str(col), justify="right")
     for row in rows:
         table.add_row(*[f"{v:.3f}" if isinstance(v, float) else str(v) for v in row])
-    Console().print(table)
+    Console(width=width).print(table)
 
 
 def machine_info() -> dict:

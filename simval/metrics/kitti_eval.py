@@ -145,11 +145,22 @@ def evaluate_kitti_tracking(
     return KittiTrackingReport(per_class)
 
 
-def identity_metrics(sequences: list[MotSequence], min_iou: float) -> tuple[MotCounts, HotaResult]:
-    """CLEAR MOT + IDF1 (matches at 3D IoU >= ``min_iou``) and HOTA of prepared sequences (all boxes, no ignores)."""
+def identity_metrics(
+    sequences: list[MotSequence], min_iou: float, min_track_score: float = -np.inf
+) -> tuple[MotCounts, HotaResult]:
+    """CLEAR MOT + IDF1 (matches at 3D IoU >= ``min_iou``) and HOTA of prepared sequences, without ignore rules.
+
+    Tracks whose mean score is below ``min_track_score`` are dropped first (pass the best threshold of
+    ``evaluate_amota`` to score the same tracks as its MOTA).
+    """
     counts, h = MotCounts(), None
     for s in sequences:
-        dist, sim = frames_from_boxes(s.gt_frame, s.gt_id, s.gt_boxes, s.trk_frame, s.trk_id, s.trk_boxes, min_iou)
+        ids, inv = np.unique(s.trk_id, return_inverse=True)
+        mean = np.bincount(inv, weights=s.trk_score, minlength=len(ids)) / np.maximum(np.bincount(inv), 1)
+        k = mean[inv] >= min_track_score
+        dist, sim = frames_from_boxes(
+            s.gt_frame, s.gt_id, s.gt_boxes, s.trk_frame[k], s.trk_id[k], s.trk_boxes[k], min_iou
+        )
         counts = counts + clear_mot(dist)
         hs = hota(sim)
         h = hs if h is None else h + hs

@@ -1,0 +1,206 @@
+"""``simval score --truth DIR --pred DIR [--json PATH]``: score KITTI-format predictions against KITTI-format truth.
+
+The format is detected from the truth files:
+
+- object labels (``label_2``, one file per frame, 15 columns; predictions with a 16th score column): KITTI-style
+  AP11 / AP_R40 in BEV and 3D per class and difficulty (KITTI's levels from 2D height, occlusion and truncation),
+  and centre-distance AP;
+- tracking labels (``label_02``, one file per sequence, 17 columns; tracker output with an 18th score column):
+  AB3DMOT's sAMOTA / AMOTA / AMOTP with its best-threshold CLEAR MOT, plus IDF1 and HOTA of the tracks kept at
+  that threshold (no ignore rules: every truth box of the class counts).
+
+Every prediction file needs a truth file of the same name (a missing prediction file means no predictions for that
+frame or sequence). ``--trajectories NPZ`` adds trajectory-prediction scores (minADE_K / minFDE_K / miss rate) from
+arrays ``trajs (M, K, T, 2)``, ``scores (M, K)``, ``gt (M, T, 2)``, ``labels (M,)`` and optionally ``dt``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+STRICT, LOOSE = "strict", "loose"
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "score",
+        help="score KITTI-format detections or tracks against KITTI-format truth",
+        description=__doc__.split("\n\n", 1)[0],
+    )
+    p.add_argument("--truth", type=Path, required=True, metavar="DIR", help="truth folder (label_2 or label_02)")
+    p.add_argument("--pred", type=Path, required=True, metavar="DIR", help="prediction folder, same file names")
+    p.add_argument("--json", type=Path, default=None, metavar="PATH", help="also write the scores as JSON")
+    p.add_argument(
+        "--iou",
+        choices=(STRICT, LOOSE),
+        default=STRICT,
+        help="detection IoU thresholds: strict Car 0.7 / Ped 0.5 / Cyc 0.5, loose 0.5 / 0.25 / 0.25",
+    )
+    p.add_argument("--max-distance", type=float, default=None, metavar="M", help="score objects within M metres")
+    p.add_argument(
+        "--track-iou", type=float, default=0.25, metavar="T", help="3D IoU threshold for tracking (default 0.25)"
+    )
+    p.add_argument("--seqmap", type=Path, default=None, help="KITTI sequence map (default: all truth sequences)")
+    p.add_argument("--trajectories", type=Path, default=None, metavar="NPZ", help="trajectory predictions to score")
+    p.set_defaults(func=main)
+
+
+def _label_files(folder: Path, what: str) -> dict[str, Path]:
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{what} folder {folder} does not exist")
+    return {p.stem: p for p in sorted(folder.glob("*.txt"))}
+
+
+def _columns(path: Path) -> int:
+    for line in path.read_text().splitlines():
+        if line.strip():
+            return len(line.split())
+    return 0
+
+
+def _pair_files(truth: Path, pred: Path) -> tuple[dict[str, Path], dict[str, Path]]:
+    t, p = _label_files(truth, "truth"), _label_files(pred, "prediction")
+    if not t:
+        raise ValueError(f"truth folder {truth} has no .txt label files")
+    extra = sorted(set(p) - set(t))
+    if extra:
+        raise ValueError(f"{pred / (extra[0] + '.txt')}: no truth file {extra[0]}.txt in {truth} (frame ids differ)")
+    return t, p
+
+
+def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: float | None = None):
+    """DetectionResult of per-frame KITTI object label folders."""
+    from simval.io.kitti import read_object_labels
+    from simval.metrics.detection import LOOSE_IOU, STRICT_IOU, RangeFilter, evaluate_detection
+    from simval.metrics.kitti_eval import KITTI_DIFFICULTIES, kitti_detection_set
+
+    t_files, p_files = _pair_files(truth, pred)
+    gts = [read_object_labels(t_files[k]) for k in t_files]
+    empty = gts[0].select(slice(0, 0)) if gts else None
+    preds = [read_object_labels(p_files[k]) if k in p_files else empty for k in t_files]
+    data = kitti_detection_set(gts, preds)
+    rng = None if max_distance is None else RangeFilter(max_distance=max_distance)
+    return evaluate_detection(
+        data, LOOSE_IOU if loose else STRICT_IOU, difficulties=KITTI_DIFFICULTIES, range_filter=rng
+    )
+
+
+def score_tracking(truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap: Path | None = None) -> dict:
+    """AB3DMOT report, CLEAR MOT / IDF1 and HOTA per class of KITTI tracking folders."""
+    from simval.io.kitti import read_seqmap, read_tracking_labels
+    from simval.metrics.kitti_eval import (
+        KITTI_MOT_CLASSES,
+        evaluate_kitti_tracking,
+        identity_metrics,
+        kitti_mot_sequence,
+    )
+
+    t_files, p_files = _pair_files(truth, pred)
+    if seqmap is not None:
+        seqs = read_seqmap(seqmap)
+    else:
+        seqs = []
+        for name, path in t_files.items():
+            frames = read_tracking_labels(path).frame
+            seqs.append((name, int(frames.max()) + 1 if len(frames) else 0))
+    missing = [n for n, _ in seqs if n not in p_files]
+    if missing:
+        raise FileNotFoundError(f"{pred / (missing[0] + '.txt')}: tracker output for sequence {missing[0]} is missing")
+    report = evaluate_kitti_tracking(truth, pred, seqs, iou_threshold)
+    out = report.as_dict()
+    gts = {n: read_tracking_labels(t_files[n]) for n, _ in seqs}
+    trks = {n: read_tracking_labels(p_files[n]) for n, _ in seqs}
+    for cls in KITTI_MOT_CLASSES:
+        sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
+        best = report.per_class[cls].best.threshold  # the tracks the best MOTA was computed on
+        counts, h = identity_metrics(sequences, iou_threshold, min_track_score=best)
+        out["per_class"][cls]["clear_mot"] = counts.as_dict()
+        out["per_class"][cls]["hota"] = h.as_dict()
+    return out
+
+
+def score_trajectories(path: Path) -> dict:
+    """Prediction scores (ground-truth input mode) of an NPZ file, via ``simval.metrics.prediction``."""
+    import numpy as np
+
+    from simval.metrics.prediction import PredictionEvaluator
+
+    if not path.is_file():
+        raise FileNotFoundError(f"trajectory file {path} does not exist")
+    with np.load(path) as z:
+        missing = [k for k in ("trajs", "scores", "gt", "labels") if k not in z]
+        if missing:
+            raise ValueError(f"{path}: missing arrays {', '.join(missing)} (need trajs, scores, gt, labels)")
+        ev = PredictionEvaluator()
+        ev.add(z["trajs"], z["scores"], z["gt"], z["labels"], dt=float(z["dt"]) if "dt" in z else 0.1)
+    return ev.result().to_dict()
+
+
+def _print_detection(result) -> None:
+    from simval.bench.common import print_table
+
+    rows = []
+    for cls, modes in result.iou.items():
+        for mode, diffs in modes.items():
+            rows.append(
+                [cls, mode]
+                + [100 * diffs[d].ap40 for d in diffs]
+                + [100 * diffs[d].ap11 for d in diffs]
+                + [diffs[d].num_gt for d in diffs]
+            )
+    names = list(next(iter(next(iter(result.iou.values())).values())))
+    cols = ["class", "IoU"] + [f"AP40 {d}" for d in names] + [f"AP11 {d}" for d in names] + [f"GT {d}" for d in names]
+    thr = ", ".join(f"{c} {t}" for c, t in result.as_dict()["iou_thresholds"].items())
+    print_table(f"Detection AP (IoU {thr})", cols, rows, width=160)
+    dists = [a.distance for a in next(iter(result.centre.values()))]
+    rows = [[cls] + [100 * a.ap for a in aps] for cls, aps in result.centre.items()]
+    print_table(
+        f"Centre-distance AP (mAP {100 * result.centre_map:.2f})", ["class"] + [f"{d:g} m" for d in dists], rows
+    )
+
+
+def _print_tracking(out: dict, iou: float) -> None:
+    from simval.bench.common import print_table
+
+    rows = []
+    for cls, r in out["per_class"].items():
+        c, h = r["clear_mot"], r["hota"]
+        rows.append(
+            [cls, 100 * r["samota"], 100 * r["amota"], 100 * r["amotp"], 100 * r["mota"], 100 * r["motp"]]
+            + [r["id_switches"], r["fragmentations"], r["fp"], r["fn"], 100 * c["idf1"], 100 * h["hota"]]
+            + [100 * h["deta"], 100 * h["assa"]]
+        )
+    o = out["overall"]
+    rows.append(["overall", 100 * o["samota"], 100 * o["amota"], 100 * o["amotp"], 100 * o["mota"], 100 * o["motp"]])
+    rows[-1] += [o["id_switches"], o["fragmentations"], o["fp"], o["fn"], "", "", "", ""]
+    cols = ["class", "sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN", "IDF1", "HOTA"]
+    print_table(f"Tracking (3D IoU {iou:g})", cols + ["DetA", "AssA"], rows, width=160)
+
+
+def main(args) -> int:
+    import json
+
+    t_files = _label_files(args.truth, "truth")
+    if not t_files:
+        raise ValueError(f"truth folder {args.truth} has no .txt label files")
+    ncol = _columns(next(iter(t_files.values())))
+    payload: dict = {"truth": str(args.truth), "pred": str(args.pred)}
+    if ncol in (15, 16):
+        result = score_detection(args.truth, args.pred, args.iou == LOOSE, args.max_distance)
+        _print_detection(result)
+        payload |= {"kind": "detection", "detection": result.as_dict()}
+    elif ncol in (17, 18):
+        out = score_tracking(args.truth, args.pred, args.track_iou, args.seqmap)
+        _print_tracking(out, args.track_iou)
+        payload |= {"kind": "tracking", "tracking": out}
+    else:
+        first = next(iter(t_files.values()))
+        raise ValueError(f"{first}:1: {ncol} columns is neither a KITTI object (15) nor a tracking (17) label file")
+    if args.trajectories is not None:
+        payload["prediction"] = score_trajectories(args.trajectories)
+        print(json.dumps(payload["prediction"].get("all", {}), indent=1))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(payload, indent=2, default=float) + "\n")
+        print(f"wrote {args.json}")
+    return 0
