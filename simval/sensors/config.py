@@ -1,0 +1,159 @@
+"""The ``[sensors]`` table of a scenario file mapped onto ``SensorRigConfig``. Example::
+
+    [sensors]
+    seed = 0
+    noise = true              # false: ideal sensors
+    visibility = true         # camera visibility truth (extra segmentation renders)
+
+    [sensors.lidar]
+    model = "rs16"            # rs16 | vlp16 | os1_128 (the beam pattern and its defaults)
+    rate_hz = 10.0
+    azimuth_step_deg = 0.2
+    min_range = 0.4           # m
+    max_range = 150.0         # m
+    slices = 10               # azimuth slices per sweep (motion distortion); 1 = snapshot
+    deskew = false
+    range_sigma = 0.02        # m
+    angle_sigma_deg = 0.01
+    drop_rate = 0.0
+    weak_signal = 0.01
+
+    [sensors.camera]
+    enabled = true
+    lighting = "day"          # day | overcast | night
+    exposure = 1.0
+    read_sigma = 0.0          # 8-bit levels
+    calibration_rotation_deg = [0.0, 0.0, 0.0]
+    calibration_translation_m = [0.0, 0.0, 0.0]
+
+Every key is optional; a misspelt key, a wrong type or a bad value is a ValueError naming the file, the field and the
+value.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from simval.sensors.camera import LIGHTING_PRESETS, CalibrationError, CameraConfig, ImageNoise
+from simval.sensors.lidar import LidarConfig, LidarNoise, os1_128_config, vlp16_config
+from simval.sensors.rig import SensorRigConfig
+
+LIDAR_MODELS = {"rs16": LidarConfig, "vlp16": vlp16_config, "os1_128": os1_128_config}  # preset constructors
+
+
+class _Reader:
+    """Typed reads from one table; ``done()`` rejects keys nobody read."""
+
+    def __init__(self, source: str, path: str, table):
+        if not isinstance(table, dict):
+            raise ValueError(f"{source}: {path}: expected a table, got {table!r}")
+        self.source, self.path, self.table, self.read = source, path, table, set()
+
+    def error(self, key: str, msg: str) -> ValueError:
+        return ValueError(f"{self.source}: {self.path}.{key}: {msg}")
+
+    def _get(self, key, default):
+        self.read.add(key)
+        return self.table.get(key, default)
+
+    def number(self, key: str, default: float) -> float:
+        v = self._get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise self.error(key, f"expected a finite number, got {v!r}")
+        return float(v)
+
+    def integer(self, key: str, default: int) -> int:
+        v = self._get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(key, f"expected an integer, got {v!r}")
+        return v
+
+    def boolean(self, key: str, default: bool) -> bool:
+        v = self._get(key, default)
+        if not isinstance(v, bool):
+            raise self.error(key, f"expected true or false, got {v!r}")
+        return v
+
+    def choice(self, key: str, default: str, options) -> str:
+        v = self._get(key, default)
+        if v not in options:
+            raise self.error(key, f"{v!r} is not one of {', '.join(sorted(options))}")
+        return v
+
+    def vec3(self, key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        v = self._get(key, default)
+        ok = isinstance(v, list | tuple) and len(v) == 3
+        if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v):
+            raise self.error(key, f"expected 3 finite numbers, got {v!r}")
+        return (float(v[0]), float(v[1]), float(v[2]))
+
+    def sub(self, key: str) -> _Reader:
+        return _Reader(self.source, f"{self.path}.{key}", self._get(key, {}))
+
+    def done(self) -> None:
+        unknown = sorted(set(self.table) - self.read)
+        if unknown:
+            raise self.error(unknown[0], f"unknown key (known: {', '.join(sorted(self.read))})")
+
+    def build(self, key: str, fn, *args, **kw):
+        """Call a config constructor, re-raising its ValueError with the table's path."""
+        try:
+            return fn(*args, **kw)
+        except ValueError as exc:
+            raise self.error(key, str(exc)) from None
+
+
+def rig_config_from_table(table: dict, source: str = "<scenario>") -> SensorRigConfig:
+    """``SensorRigConfig`` from a scenario's ``[sensors]`` table (a dict from tomllib)."""
+    t = _Reader(source, "sensors", table)
+    lt, ct = t.sub("lidar"), t.sub("camera")
+
+    model = lt.choice("model", "rs16", LIDAR_MODELS)
+    base = LIDAR_MODELS[model]()
+    d = base.noise
+    noise = lt.build(
+        "range_sigma",
+        LidarNoise,
+        range_sigma=lt.number("range_sigma", d.range_sigma),
+        angle_sigma_deg=lt.number("angle_sigma_deg", d.angle_sigma_deg),
+        drop_rate=lt.number("drop_rate", d.drop_rate),
+        weak_signal=lt.number("weak_signal", d.weak_signal),
+    )
+    lidar = lt.build(
+        "model",
+        replace,
+        base,
+        rate_hz=lt.number("rate_hz", base.rate_hz),
+        azimuth_step_deg=lt.number("azimuth_step_deg", base.azimuth_step_deg),
+        min_range=lt.number("min_range", base.min_range),
+        max_range=lt.number("max_range", base.max_range),
+        slices=lt.integer("slices", base.slices),
+        deskew=lt.boolean("deskew", base.deskew),
+        noise=noise,
+    )
+    lt.done()
+
+    camera = None
+    if ct.boolean("enabled", True):
+        cd = CameraConfig()
+        lighting = LIGHTING_PRESETS[ct.choice("lighting", cd.lighting.name, LIGHTING_PRESETS)]
+        image_noise = ct.build(
+            "exposure", ImageNoise, exposure=ct.number("exposure", 1.0), read_sigma=ct.number("read_sigma", 0.0)
+        )
+        calib = CalibrationError(
+            rotation_deg=ct.vec3("calibration_rotation_deg", (0.0, 0.0, 0.0)),
+            translation_m=ct.vec3("calibration_translation_m", (0.0, 0.0, 0.0)),
+        )
+        camera = CameraConfig(lighting=lighting, noise=image_noise, calibration_error=calib)
+    ct.done()
+
+    config = SensorRigConfig(
+        lidar=lidar,
+        camera=camera,
+        noise=t.boolean("noise", True),
+        visibility=t.boolean("visibility", True),
+        seed=t.integer("seed", 0),
+    )
+    t.done()
+    return config
