@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from simval.bench import detector, generate, prediction_ethucy, prediction_sim, predictor
+from simval.bench import detector, generate, prediction_ethucy, prediction_sim, predictor, tracker, tracking_kitti
 
 # Benchmarks in the order `simval bench --help` lists them. Add a module here to add a benchmark.
-BENCH_MODULES: tuple = (detector, generate, prediction_ethucy, prediction_sim, predictor)
+BENCH_MODULES: tuple = (detector, generate, prediction_ethucy, prediction_sim, predictor, tracker, tracking_kitti)
 
 
 def add_parser(sub) -> None:
@@ -34,5 +34,3 @@ def write_json(path: Path | None, payload: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(payload, indent=2, default=float) + "\n")
     print(f"wrote {path}")
-
-

@@ -1,0 +1,362 @@
+"""``simval bench tracking-kitti``: SimpleTrack on KITTI tracking with AB3DMOT's PointRCNN detections.
+
+Runs the batched tracker over the KITTI sequences (``../shared/data/kitti_tracking``: PointRCNN detections, oxts
+poses, calibration), one tracker per class as AB3DMOT does, in the world frame of the oxts poses, writes nothing but
+scores the tracks with the AB3DMOT-compatible evaluation of ``simval.metrics.kitti_eval`` (sAMOTA / AMOTA / MOTA at
+3D IoU 0.25 by default). Frames per second count only ``Tracker.update`` (AB3DMOT's figures also exclude loading),
+on one thread.
+
+PointRCNN scores are logits; the tracker receives ``sigmoid(logit)`` (monotone, so the evaluation's score sweep is
+unchanged) so that its score thresholds are probabilities. Output 2D boxes (used by the evaluation's small-object
+and DontCare rules) are the image projection of the tracked 3D box, clipped to the image.
+
+``--split train`` runs on the ten KITTI tracking training sequences outside the val split; ``--tune`` searches the
+per-class settings there (never on val) and prints the ranking.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+NAME = "tracking-kitti"
+HELP = "SimpleTrack on KITTI val (PointRCNN detections): sAMOTA/MOTA with AB3DMOT's evaluation, and FPS"
+
+# AB3DMOT's published KITTI val figures (PointRCNN, 3D IoU 0.25; its docs/KITTI.md) and speed (its paper, CPU).
+AB3DMOT = {
+    "car": {"samota": 93.34, "mota": 86.47, "fps": 108.7},
+    "pedestrian": {"samota": 82.73, "mota": 73.86, "fps": 119.2},
+    "cyclist": {"samota": 93.78, "mota": 84.79, "fps": 980.7},
+}
+AB3DMOT_OVERALL_SAMOTA = 89.62
+CLASS_KEYS = ("car", "pedestrian", "cyclist")
+IMAGE_SIZE = (1242.0, 375.0)  # px (width, height) of KITTI tracking images; sequences vary by a few pixels
+FRAME_DT = 0.1  # s, KITTI 10 Hz
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--split", choices=("val", "train"), default="val", help="sequences to run (default val)")
+    parser.add_argument(
+        "--config", choices=("kitti", "paper", "simpletrack"), default="kitti", help="tracker preset (default kitti)"
+    )
+    parser.add_argument("--iou", type=float, default=0.25, help="3D IoU threshold of the evaluation (default 0.25)")
+    parser.add_argument("--tune", action="store_true", help="search per-class settings on the train split")
+    parser.add_argument("--data", type=Path, default=None, help="kitti_tracking folder (default ../shared/data/...)")
+
+
+@dataclass
+class KittiSequence:
+    name: str
+    num_frames: int  # frames of the evaluation (seqmap); tracking runs over the frames with a pose
+    calib: object  # simval.io.kitti.KittiCalib
+    poses: np.ndarray  # (F, 4, 4) world-from-LiDAR
+    gt: object  # KittiLabels, label_02
+    detections: object  # KittiLabels, the three PointRCNN files
+
+
+def data_root(path: Path | None = None) -> Path:
+    from simval.paths import shared_data_dir
+
+    root = path or shared_data_dir() / "kitti_tracking"
+    if not (root / "label_02").is_dir():
+        raise FileNotFoundError(f"{root}: KITTI tracking data not found (expected label_02/, calib/, oxts/, ...)")
+    return root
+
+
+def split_sequences(root: Path, split: str) -> list[tuple[str, int]]:
+    """[(sequence, number of frames)] of the val seqmap, or of the label_02 sequences outside it."""
+    from simval.io.kitti import read_oxts, read_seqmap
+
+    val = read_seqmap(root / "evaluate_tracking.seqmap.val")
+    if split == "val":
+        return val
+    val_names = {n for n, _ in val}
+    names = sorted(p.stem for p in (root / "label_02").glob("*.txt") if p.stem not in val_names)
+    return [(n, len(read_oxts(root / "oxts" / f"{n}.txt"))) for n in names]
+
+
+def load_sequence(root: Path, name: str, num_frames: int) -> KittiSequence:
+    from simval.io.kitti import lidar_poses as kitti_lidar_poses
+    from simval.io.kitti import (
+        read_calib,
+        read_oxts,
+        read_pointrcnn_detections,
+        read_tracking_labels,
+    )
+
+    calib = read_calib(root / "calib" / f"{name}.txt")
+    oxts = read_oxts(root / "oxts" / f"{name}.txt")
+    parts = [
+        read_pointrcnn_detections(root / "pointrcnn_val" / f"pointrcnn_{c}_val" / f"{name}.txt")
+        for c in ("Car", "Pedestrian", "Cyclist")
+    ]
+    dets = _concat(parts)
+    # the seqmap counts one frame more than sequence 0001 has (447 oxts packets, labels and detections up to 446)
+    if len(dets) and dets.frame.max() >= len(oxts):
+        raise ValueError(f"{root / 'oxts' / name}.txt: {len(oxts)} poses, detections up to frame {dets.frame.max()}")
+    return KittiSequence(
+        name=name,
+        num_frames=num_frames,
+        calib=calib,
+        poses=kitti_lidar_poses(oxts, calib),
+        gt=read_tracking_labels(root / "label_02" / f"{name}.txt"),
+        detections=dets,
+    )
+
+
+def _concat(parts):
+    from simval.io.kitti import KittiLabels
+
+    fields = ("frame", "track_id", "type_name", "truncation", "occlusion", "alpha", "bbox2d", "boxes_cam", "score")
+    return KittiLabels(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields), source=parts[0].source)
+
+
+def project_2d(boxes_cam: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """(N, 7) KITTI camera boxes -> (N, 4) [x1, y1, x2, y2] bounding boxes of the projected corners, in the image."""
+    from perception.core.boxes import corners_3d
+    from simval.io.kitti import cam_to_upright_boxes
+
+    if len(boxes_cam) == 0:
+        return np.zeros((0, 4))
+    up = corners_3d(cam_to_upright_boxes(boxes_cam))  # (N, 8, 3) in (x_cam, z_cam, -y_cam)
+    cam = np.stack([up[..., 0], -up[..., 2], np.maximum(up[..., 1], 0.1)], axis=-1)  # (N, 8, 3) camera frame
+    uvw = np.c_[cam.reshape(-1, 3), np.ones(cam.shape[0] * 8)] @ P2.T  # (N*8, 3)
+    uv = (uvw[:, :2] / uvw[:, 2:3]).reshape(-1, 8, 2)
+    lo, hi = uv.min(axis=1), uv.max(axis=1)
+    w, h = IMAGE_SIZE
+    return np.stack([lo[:, 0].clip(0, w), lo[:, 1].clip(0, h), hi[:, 0].clip(0, w), hi[:, 1].clip(0, h)], axis=1)
+
+
+def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float]:
+    """Run one tracker over the sequence with the detections of ``classes``. -> (KittiLabels output, update seconds)."""
+    import torch
+
+    from perception.core.boxes import transform_boxes
+    from perception.core.classes import CLASS_NAMES
+    from perception.core.types import Detections
+    from perception.tracking import Tracker
+    from simval.io.kitti import KittiLabels, cam_to_lidar_boxes, lidar_to_cam_boxes
+
+    torch.set_num_threads(1)
+    det = seq.detections
+    keep = np.isin(det.labels, [int(c) for c in classes])
+    frames = det.frame[keep]
+    boxes = cam_to_lidar_boxes(det.boxes_cam[keep], seq.calib).reshape(-1, 7)
+    scores = 1.0 / (1.0 + np.exp(-det.score[keep]))
+    labels = det.labels[keep]
+    order = np.argsort(frames, kind="stable")
+    frames, boxes, scores, labels = frames[order], boxes[order], scores[order], labels[order]
+    n_frames = min(seq.num_frames, len(seq.poses))
+    starts = np.searchsorted(frames, np.arange(n_frames + 1))
+    tracker = Tracker(config)
+    out_frame, out_id, out_label, out_box, out_score = [], [], [], [], []
+    seconds = 0.0
+    for f in range(n_frames):
+        s, e = starts[f], starts[f + 1]
+        dets = Detections(boxes=boxes[s:e], scores=scores[s:e], labels=labels[s:e])
+        t0 = time.perf_counter()
+        tracks = tracker.update(dets, seq.poses[f], f * FRAME_DT)
+        seconds += time.perf_counter() - t0
+        if len(tracks):
+            out_frame.append(np.full(len(tracks), f))
+            out_id.append(tracks.track_ids)
+            out_label.append(tracks.labels)
+            out_box.append(transform_boxes(tracks.boxes, np.linalg.inv(seq.poses[f])))
+            out_score.append(tracks.scores)
+    n = sum(len(x) for x in out_frame)
+    cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731
+    boxes_cam = lidar_to_cam_boxes(cat(out_box, (0, 7)), seq.calib).reshape(-1, 7)
+    label_arr = cat(out_label, (0,)).astype(np.int64)
+    ry = boxes_cam[:, 6]
+    out = KittiLabels(
+        frame=cat(out_frame, (0,)).astype(np.int64),
+        track_id=cat(out_id, (0,)).astype(np.int64),
+        type_name=np.array([CLASS_NAMES[c] for c in label_arr], dtype="<U14"),
+        truncation=np.zeros(n),
+        occlusion=np.zeros(n, dtype=np.int64),
+        alpha=ry - np.arctan2(boxes_cam[:, 0], boxes_cam[:, 2]),
+        bbox2d=project_2d(boxes_cam, seq.calib.P2),
+        boxes_cam=boxes_cam,
+        score=cat(out_score, (0,)),
+        source=f"tracker:{seq.name}",
+    )
+    return out, seconds
+
+
+def _class_of(key: str):
+    from perception.core.classes import ObjectClass
+
+    return {"car": ObjectClass.CAR, "pedestrian": ObjectClass.PEDESTRIAN, "cyclist": ObjectClass.CYCLIST}[key]
+
+
+def evaluate_class(seqs: list[KittiSequence], config, key: str, iou: float) -> tuple[object, float, int]:
+    """Track one class over ``seqs`` and score it. -> (AmotaResult, update seconds, frames)."""
+    from simval.metrics.kitti_eval import kitti_mot_sequence
+    from simval.metrics.tracking import evaluate_amota
+
+    mot, seconds, frames = [], 0.0, 0
+    for seq in seqs:
+        out, s = track_sequence(seq, config, (_class_of(key),))
+        seconds += s
+        frames += seq.num_frames
+        mot.append(kitti_mot_sequence(seq.gt, out, key, seq.num_frames))
+    return evaluate_amota(mot, iou_threshold=iou, mode="3d"), seconds, frames
+
+
+def _preset(name: str):
+    from perception.tracking import kitti_config, paper_diou_config, simpletrack_config
+
+    return {"kitti": kitti_config, "paper": paper_diou_config, "simpletrack": simpletrack_config}[name]()
+
+
+def _search_space():
+    """Values tried for each setting; an association rule is an (affinity, threshold) pair used by both stages."""
+    from perception.tracking import Affinity, Matching
+
+    return {
+        "rule": (
+            (Affinity.DIOU_3D, -0.1),
+            (Affinity.DIOU_3D, -0.2),
+            (Affinity.DIOU_3D, -0.4),
+            (Affinity.DIOU_3D, -0.6),
+            (Affinity.GIOU_3D, -0.2),
+            (Affinity.GIOU_3D, -0.5),
+            (Affinity.IOU_3D, 0.01),
+        ),
+        "score_threshold": (0.3, 0.4, 0.5, 0.6, 0.7),  # 0.3: every PointRCNN detection (lowest logit -0.85)
+        "second_stage_score": (None, 0.0),
+        "max_age": (2, 3, 4, 6, 8),
+        "min_hits": (1, 2, 3),
+        "output_extended": (True, False),
+        "matching": (Matching.HUNGARIAN, Matching.GREEDY),
+    }
+
+
+def _class_config(setting: dict):
+    from perception.tracking import ClassConfig
+
+    affinity, threshold = setting["rule"]
+    second = setting["second_stage_score"]
+    return ClassConfig(
+        affinity=affinity,
+        match_threshold=threshold,
+        second_stage_threshold=threshold,
+        matching=setting["matching"],
+        score_threshold=setting["score_threshold"],
+        second_stage_score=None if second is None else min(second, setting["score_threshold"]),
+        max_age=setting["max_age"],
+        min_hits=setting["min_hits"],
+        output_extended=setting["output_extended"],
+    )
+
+
+def _describe(setting: dict) -> str:
+    affinity, threshold = setting["rule"]
+    parts = [f"{affinity.name}>{threshold}"] + [
+        f"{k}={getattr(v, 'name', v)}" for k, v in setting.items() if k != "rule"
+    ]
+    return " ".join(parts)
+
+
+def tune(seqs: list[KittiSequence], iou: float, passes: int = 2) -> dict:
+    """Coordinate search of each class's settings on ``seqs`` (the train split), by sAMOTA.
+
+    Starts from the paper's settings and changes one setting at a time to its best value, for ``passes`` rounds over
+    all settings. Prints every improvement; returns the trail per class.
+    """
+    from perception.tracking import Affinity, Matching, TrackerConfig
+
+    space = _search_space()
+    start = {
+        "rule": (Affinity.DIOU_3D, -0.2),
+        "score_threshold": 0.5,
+        "second_stage_score": 0.0,
+        "max_age": 4,
+        "min_hits": 2,
+        "output_extended": True,
+        "matching": Matching.HUNGARIAN,
+    }
+    out = {}
+    for key in CLASS_KEYS:
+        cache: dict[str, float] = {}
+
+        def score(setting: dict, key=key, cache=cache) -> float:
+            name = _describe(setting)
+            if name not in cache:
+                tc = TrackerConfig().with_class(_class_of(key), _class_config(setting))
+                res, _, _ = evaluate_class(seqs, tc, key, iou)
+                cache[name] = res.samota * 100
+            return cache[name]
+
+        best = dict(start)
+        best_score = score(best)
+        trail = [(best_score, _describe(best))]
+        print(f"{key}: start {best_score:.2f}  {_describe(best)}", flush=True)
+        for _ in range(passes):
+            improved = False
+            for name, values in space.items():
+                for v in values:
+                    trial = {**best, name: v}
+                    s = score(trial)
+                    if s > best_score + 1e-9:
+                        best, best_score, improved = trial, s, True
+                        trail.append((s, _describe(best)))
+                        print(f"{key}: {s:.2f}  {_describe(best)}", flush=True)
+            if not improved:
+                break
+        out[key] = {"best": _describe(best), "samota": best_score, "trail": trail, "evaluated": len(cache)}
+    return out
+
+
+def main(args) -> int:
+    from simval.bench.common import machine_info, print_table
+    from simval.commands.bench import write_json
+
+    root = data_root(args.data)
+    split = "train" if args.tune else args.split
+    seqs = [load_sequence(root, n, nf) for n, nf in split_sequences(root, split)]
+    if args.tune:
+        payload = {"split": "train", "iou": args.iou, "search": tune(seqs, args.iou), "machine": machine_info()}
+        write_json(args.json, payload)
+        return 0
+    config = _preset(args.config)
+    rows, per_class = [], {}
+    for key in CLASS_KEYS:
+        res, seconds, frames = evaluate_class(seqs, config, key, args.iou)
+        fps = frames / seconds
+        ref = AB3DMOT[key]
+        per_class[key] = {**res.as_dict(), "fps": fps, "frames": frames, "ab3dmot": ref}
+        rows.append(
+            (
+                key,
+                res.samota * 100,
+                ref["samota"],
+                res.amota * 100,
+                res.best.mota * 100,
+                ref["mota"],
+                res.best.id_switches,
+                fps,
+                ref["fps"],
+            )
+        )
+    mean = float(np.mean([per_class[k]["samota"] for k in CLASS_KEYS])) * 100
+    rows.append(("overall (mean)", mean, AB3DMOT_OVERALL_SAMOTA, "", "", "", "", "", ""))
+    print_table(
+        f"SimpleTrack ({config.name}) on KITTI {split}, {len(seqs)} sequences, 3D IoU {args.iou}",
+        ["class", "sAMOTA", "AB3DMOT", "AMOTA", "MOTA", "AB3DMOT", "IDS", "FPS", "AB3DMOT FPS"],
+        rows,
+    )
+    payload = {
+        "split": split,
+        "sequences": [s.name for s in seqs],
+        "config": config.name,
+        "iou": args.iou,
+        "per_class": per_class,
+        "overall_samota": mean,
+        "machine": machine_info(),
+    }
+    write_json(args.json, payload)
+    return 0
