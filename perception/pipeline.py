@@ -6,9 +6,10 @@ Modes (``PerceptionMode``):
 - ``noisy-oracle``: the truth boxes with seeded position / size / yaw noise, misses and false positives.
 
 The pipeline never sees ground truth types from a simulator: the oracle modes take the truth already converted to
-``Detections`` by the caller. Track histories (world xy) are kept here, per track id, and resampled to the
-predictor's step ``dt`` before each prediction. Tracks with fewer observed positions than the predictor needs (new
-tracks) get a constant-velocity prediction from the tracker's velocity, so every reported track has a future.
+``Detections`` by the caller. Track histories (world xy) are kept here, per frame of the predictor's window, and
+resampled to its step ``dt`` before each prediction (``resample``; a frame where a track was not reported is NaN).
+Tracks with fewer observed positions than the predictor needs (new tracks) get a constant-velocity prediction from
+the tracker's velocity, so every reported track has a future.
 
 Any object with ``cfg`` (obs_len, pred_len, dt, min_obs) and ``predict(histories, labels, track_ids, robot_history,
 top_k) -> Predictions`` is a predictor (``perception.prediction.predictor.Predictor`` for RTMCT;
@@ -172,14 +173,18 @@ class ConstantVelocityPredictor:
         hist = np.asarray(histories, dtype=np.float64).reshape(-1, self.obs_len, 2)  # (M, T, 2), NaN = unobserved
         M = len(hist)
         k = top_k or self.num_modes
-        vel = np.zeros((M, 2))
-        t = np.arange(self.obs_len, dtype=np.float64) * self.dt
-        for i in range(M):
-            ok = np.isfinite(hist[i]).all(-1)
-            idx = np.nonzero(ok)[0][-self.fit_frames :]
-            if len(idx) >= 2:
-                tt = t[idx] - t[idx].mean()
-                vel[i] = (tt[:, None] * (hist[i, idx] - hist[i, idx].mean(0))).sum(0) / (tt**2).sum()
+        t = np.arange(self.obs_len, dtype=np.float64) * self.dt  # (T,)
+        valid = np.isfinite(hist).all(-1)  # (M, T)
+        rank = np.cumsum(valid[:, ::-1], axis=1)[:, ::-1]  # valid positions from here to the end
+        w = (valid & (rank <= self.fit_frames)).astype(np.float64)  # the last fit_frames valid positions
+        n = w.sum(1, keepdims=True)  # (M, 1)
+        p = np.nan_to_num(hist)
+        t_mean = (w * t).sum(1, keepdims=True) / np.maximum(n, 1)
+        p_mean = (w[..., None] * p).sum(1) / np.maximum(n, 1)  # (M, 2)
+        dt_ = (t - t_mean) * w  # (M, T)
+        denom = (dt_ * (t - t_mean)).sum(1)  # (M,)
+        vel = (dt_[..., None] * (p - p_mean[:, None])).sum(1) / np.where(denom > 0, denom, 1.0)[:, None]
+        vel[(n[:, 0] < 2) | (denom <= 0)] = 0.0
         offsets = np.concatenate([[0.0], np.repeat(np.linspace(self.spread / max(k // 2, 1), self.spread, k // 2), 2)
                                   * np.tile([1.0, -1.0], k // 2)])[:k]
         c, s = np.cos(offsets), np.sin(offsets)
@@ -217,8 +222,9 @@ class Pipeline:
 
     def reset(self) -> None:
         self.tracker.reset()
-        self.histories: dict[int, list[tuple[float, float, float]]] = {}  # track id -> [(t, x, y)]
-        self.robot_history: list[tuple[float, float, float]] = []
+        self.frame_times: list[float] = []  # s, frames in the history window, oldest first
+        self.frame_tracks: list[dict[int, tuple[float, float]]] = []  # per frame: track id -> world (x, y)
+        self.robot_xy: list[tuple[float, float]] = []  # per frame: the ego position (world xy)
         self.frame_count = 0
 
     def step(self, frame: Frame, oracle: Detections | None = None) -> PipelineOutput:
@@ -248,37 +254,30 @@ class Pipeline:
 
     def _remember(self, tracks: Tracks, frame: Frame) -> None:
         t = float(frame.timestamp)
-        keep_after = t - self.config.history_seconds
-        live = set()
-        for tid, box in zip(tracks.track_ids.tolist(), tracks.boxes, strict=True):
-            h = self.histories.setdefault(tid, [])
-            h.append((t, float(box[0]), float(box[1])))
-            live.add(tid)
-        for tid in list(self.histories):
-            h = self.histories[tid]
-            while h and h[0][0] < keep_after:
-                h.pop(0)
-            if not h:
-                del self.histories[tid]
-        self.robot_history.append((t, float(frame.ego_pose[0, 3]), float(frame.ego_pose[1, 3])))
-        while self.robot_history[0][0] < keep_after:
-            self.robot_history.pop(0)
+        self.frame_times.append(t)
+        self.frame_tracks.append(dict(zip(tracks.track_ids.tolist(), tracks.boxes[:, :2].tolist(), strict=True)))
+        self.robot_xy.append((float(frame.ego_pose[0, 3]), float(frame.ego_pose[1, 3])))
+        # keep what the predictor's window needs (one frame before it for interpolation), at most history_seconds
+        window = min(self.config.history_seconds, self.obs_len * self.dt)
+        while len(self.frame_times) > 2 and self.frame_times[1] < t - window - 1e-6:
+            self.frame_times.pop(0)
+            self.frame_tracks.pop(0)
+            self.robot_xy.pop(0)
 
-    def resampled_history(self, samples: list[tuple[float, float, float]], now: float) -> np.ndarray:
-        """(obs_len, 2) positions at now - (obs_len - 1 - j) * dt, linearly interpolated; NaN outside the samples or
-        across a gap longer than 2.5 dt (one missed frame is bridged)."""
-        arr = np.asarray(samples, dtype=np.float64)  # (S, 3) t x y
-        want = now - (self.obs_len - 1 - np.arange(self.obs_len)) * self.dt
-        out = np.full((self.obs_len, 2), np.nan)
-        ts = arr[:, 0]
-        j = np.searchsorted(ts, want - 1e-6)  # first sample at or after each wanted time
-        for i, (w, jj) in enumerate(zip(want, j, strict=True)):
-            if jj < len(ts) and abs(ts[jj] - w) < 1e-6:
-                out[i] = arr[jj, 1:]
-            elif 0 < jj < len(ts) and ts[jj] - ts[jj - 1] <= 2.5 * self.dt:
-                a = (w - ts[jj - 1]) / (ts[jj] - ts[jj - 1])
-                out[i] = arr[jj - 1, 1:] * (1 - a) + arr[jj, 1:] * a
+    def history_matrix(self, track_ids) -> np.ndarray:
+        """(M, F, 2) world xy of the tracks at the frames of the window; NaN where a track was not reported."""
+        out = np.full((len(track_ids), len(self.frame_times), 2), np.nan)
+        ids = [int(i) for i in track_ids]
+        for f, tracks in enumerate(self.frame_tracks):
+            for m, tid in enumerate(ids):
+                xy = tracks.get(tid)
+                if xy is not None:
+                    out[m, f] = xy
         return out
+
+    def want_times(self, now: float) -> np.ndarray:
+        """(obs_len,) s: the predictor's observation times, oldest first, the last one ``now``."""
+        return now - (self.obs_len - 1 - np.arange(self.obs_len)) * self.dt
 
     def _predict(self, tracks: Tracks, now: float) -> Predictions:
         M, K, T = len(tracks), self.config.top_k, self.pred_len
@@ -286,12 +285,14 @@ class Pipeline:
         scores = np.zeros((M, K))
         if M == 0:
             return Predictions(tracks.track_ids.copy(), tracks.labels.copy(), trajs, scores, self.dt)
-        hist = np.stack([self.resampled_history(self.histories[int(t)], now) for t in tracks.track_ids])  # (M, T, 2)
+        times = np.asarray(self.frame_times)
+        want = self.want_times(now)
+        hist = resample(times, self.history_matrix(tracks.track_ids), want)  # (M, obs_len, 2)
         observed = np.isfinite(hist).all(-1).sum(-1)
         model_ok = (observed >= self.min_obs) & np.isin(tracks.labels, [int(c) for c in self.config.predict_classes])
         idx = np.nonzero(model_ok)[0]
         if len(idx):
-            robot = self.resampled_history(self.robot_history, now)
+            robot = resample(times, np.asarray(self.robot_xy)[None], want)[0]
             robot = robot[np.isfinite(robot).all(-1)]
             p = self.predictor.predict(hist[idx], tracks.labels[idx], tracks.track_ids[idx],
                                        robot_history=robot if len(robot) else None, top_k=K)
@@ -303,3 +304,40 @@ class Pipeline:
             trajs[rest, 1:] = trajs[rest, :1]
             scores[rest, 0] = 1.0
         return Predictions(tracks.track_ids.copy(), tracks.labels.copy(), trajs, scores, self.dt)
+
+
+def resample(times: np.ndarray, positions: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """Positions at other times. times (F,) increasing, positions (M, F, 2) with NaN = not observed, want (T,) ->
+    (M, T, 2): the sample at an exact time, else linear interpolation between the two frames around it (NaN if
+    either is NaN or the time is outside the frames)."""
+    M, F = positions.shape[:2]
+    out = np.full((M, len(want), 2), np.nan)
+    if F == 0:
+        return out
+    j = np.searchsorted(times, want - 1e-6)  # (T,) first frame at or after each wanted time
+    exact = (j < F) & (np.abs(times[np.minimum(j, F - 1)] - want) < 1e-6)
+    between = ~exact & (j > 0) & (j < F)
+    if exact.any():
+        out[:, exact] = positions[:, j[exact]]
+    if between.any():
+        jb = j[between]
+        a = ((want[between] - times[jb - 1]) / (times[jb] - times[jb - 1]))[None, :, None]
+        out[:, between] = positions[:, jb - 1] * (1 - a) + positions[:, jb] * a
+    return out
+
+
+def resample_reference(times, positions, want) -> np.ndarray:
+    """Loop version of ``resample``."""
+    M, F = positions.shape[:2]
+    out = np.full((M, len(want), 2), np.nan)
+    for m in range(M):
+        for i, w in enumerate(want):
+            for f in range(F):
+                if abs(times[f] - w) < 1e-6:
+                    out[m, i] = positions[m, f]
+                    break
+                if f > 0 and times[f - 1] < w < times[f]:
+                    a = (w - times[f - 1]) / (times[f] - times[f - 1])
+                    out[m, i] = positions[m, f - 1] * (1 - a) + positions[m, f] * a
+                    break
+    return out

@@ -164,7 +164,9 @@ class ClosedLoop:
     """One run of a scenario. Build, then ``run()`` (or ``step()`` frame by frame); ``close()`` frees the renderers."""
 
     def __init__(self, scenario: Scenario, config: LoopConfig | None = None, seed: int | None = None,
-                 pipeline: Pipeline | None = None):
+                 pipeline: Pipeline | None = None, costmaps: dict | None = None):
+        """``pipeline``: reuse one (it is reset); ``costmaps``: a dict kept by the caller across runs, holding the
+        cost-to-go maps by static obstacles and goal, so a map is built once."""
         self.scenario = scenario
         self.config = cfg = config or LoopConfig()
         self.world = World(scenario, seed=seed)
@@ -173,9 +175,16 @@ class ClosedLoop:
         else:
             self.notes = [f"perception mode: {pipeline.config.mode.value}"]
         self.pipeline = pipeline
+        pipeline.reset()
         self.planner = SamplingPlanner(cfg.planner)
         self.goal = np.asarray(scenario.robot.goal, dtype=np.float64)
-        self.costmap = costmap_for(self.world, self.goal, cfg.costmap_resolution, cfg.planner.robot_radius)
+        ob = self.world.obstacles
+        key = (ob.boxes.tobytes(), ob.circles.tobytes(), self.goal.tobytes(), cfg.costmap_resolution,
+               cfg.planner.robot_radius)
+        costmaps = {} if costmaps is None else costmaps
+        if key not in costmaps:
+            costmaps[key] = costmap_for(self.world, self.goal, cfg.costmap_resolution, cfg.planner.robot_radius)
+        self.costmap = costmaps[key]  # cost-to-go to the goal around the static obstacles
         self.rig = self.camera = None
         if cfg.sensors:
             from simval.sensors.camera import Camera, CameraConfig
@@ -235,14 +244,22 @@ class ClosedLoop:
             frame.cameras = [make_calib(self.camera.config, frame.ego_pose, cam_pose)]
         return frame, truth
 
-    def step(self) -> FrameRecord:
+    def perceive(self) -> tuple[Frame, Truth, Detections, PipelineOutput, float]:
+        """Advance one frame, observe it and run the pipeline: (frame, truth, oracle input, outputs, sensor ms)."""
         cfg = self.config
-        robot = self.robot_state()
         t0 = time.perf_counter()
         frame, truth = self.sense()
         t1 = time.perf_counter()
         oracle = oracle_detections(truth, cfg.oracle_range, cfg.oracle_min_points if cfg.sensors else None)
         out = self.pipeline.step(frame, oracle=oracle)
+        self._last_frame = frame
+        return frame, truth, oracle, out, (t1 - t0) * 1e3
+
+    def step(self) -> FrameRecord:
+        """One frame of the loop with the planner choosing the command."""
+        cfg = self.config
+        robot = self.robot_state()
+        frame, truth, oracle, out, sensor_ms = self.perceive()
         t2 = time.perf_counter()
         r = self.world.robot
         forecast = forecast_from(out.tracks, out.predictions)
@@ -257,10 +274,9 @@ class ClosedLoop:
             self.world.set_robot_command(plan.v, plan.omega)
         i = len(self.records)
         keep = frame.images or (cfg.keep_points_every > 0 and i % cfg.keep_points_every == 0)
-        rec = FrameRecord(i, float(frame.timestamp), robot, truth, oracle, out, plan, (t3 - t2) * 1e3,
-                          (t1 - t0) * 1e3, frame if keep else None)
+        rec = FrameRecord(i, float(frame.timestamp), robot, truth, oracle, out, plan, (t3 - t2) * 1e3, sensor_ms,
+                          frame if keep else None)
         self.records.append(rec)
-        self._last_frame = frame
         return rec
 
     def run(self, on_frame: Callable[[FrameRecord, Frame], None] | None = None) -> LoopResult:

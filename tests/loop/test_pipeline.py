@@ -10,6 +10,8 @@ from perception.pipeline import (
     Pipeline,
     PipelineConfig,
     perturb_detections,
+    resample,
+    resample_reference,
 )
 
 
@@ -95,11 +97,34 @@ def test_constant_velocity_predictor_is_exact_on_a_line():
 
 
 def test_history_is_resampled_to_the_predictor_step():
-    p = Pipeline(PipelineConfig())
-    samples = [(0.0, 0.0, 0.0), (0.2, 2.0, 0.0), (0.3, 3.0, 1.0)]  # a frame missing at 0.1 s, interpolated
-    h = p.resampled_history(samples, now=0.3)
-    np.testing.assert_allclose(h[-4:], [[0, 0], [1, 0], [2, 0], [3, 1]])
-    assert np.isnan(h[:-4]).all()
+    times = np.array([0.0, 0.2, 0.3])  # 0.1 s missing: interpolated between its neighbours
+    pos = np.array([[[0.0, 0.0], [2.0, 0.0], [3.0, 1.0]], [[0.0, 0.0], [np.nan, np.nan], [3.0, 1.0]]])
+    want = 0.3 - np.arange(8)[::-1] * 0.1
+    h = resample(times, pos, want)
+    np.testing.assert_allclose(h[0, -4:], [[0, 0], [1, 0], [2, 0], [3, 1]])
+    assert np.isnan(h[0, :-4]).all()
+    assert np.isnan(h[1, -3:-1]).all() and np.allclose(h[1, -1], [3, 1]) and np.allclose(h[1, -4], [0, 0])
+
+
+def test_resample_matches_loop_reference():
+    rng = np.random.default_rng(1)
+    times = np.cumsum(rng.uniform(0.05, 0.2, size=12))
+    pos = rng.normal(size=(5, 12, 2))
+    pos[rng.random((5, 12)) < 0.2] = np.nan
+    want = np.concatenate([times[[2, 5, 11]], rng.uniform(times[0] - 0.3, times[-1] + 0.3, size=20)])
+    np.testing.assert_allclose(resample(times, pos, want), resample_reference(times, pos, want), equal_nan=True)
+
+
+def test_constant_velocity_predictor_skips_missing_positions():
+    t = np.arange(8) * 0.1
+    hist = np.stack([1.0 + 2.0 * t, 0.5 * t], -1)[None].copy()  # (1, 8, 2)
+    hist[0, 5] = np.nan
+    hist[0, :2] = np.nan
+    p = ConstantVelocityPredictor().predict(hist, [0])
+    np.testing.assert_allclose(p.trajs[0, 0, 0], hist[0, -1] + 0.1 * np.array([2.0, 0.5]), atol=1e-9)
+    one = np.full((1, 8, 2), np.nan)
+    one[0, -1] = [3.0, 4.0]
+    np.testing.assert_allclose(ConstantVelocityPredictor().predict(one, [0]).trajs[0, 0], np.tile([3.0, 4.0], (12, 1)))
 
 
 def test_bad_input_is_named():

@@ -1,0 +1,190 @@
+"""Gymnasium environment: the wheelchair in a simulated scenario, observing the predicted trajectories of the agents.
+
+Each step applies the action (v m/s, omega rad/s) for one sensor frame (0.1 s at 10 Hz), runs the perception pipeline
+(``oracle`` by default: truth boxes into the tracker and predictor) and returns a Dict observation (``observations``).
+Reward terms (``info["reward_terms"]``): ``progress`` (metres of cost-to-go gained around the static obstacles),
+``goal`` (on arrival), ``collision`` (a new contact with an agent or an obstacle), ``discomfort`` (per second with a
+true clearance below ``discomfort_distance``) and ``intrusion`` (score-weighted intrusion of the robot's position into
+the agents' predicted positions over the horizon, as the planner's cost). The episode terminates at the goal or on a
+collision and is truncated after the scenario's duration (or ``max_steps``).
+
+``reset(seed=...)`` seeds ``self.np_random``; the world's seed (agents' draws) comes from it and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from perception.pipeline import PerceptionMode, Pipeline, PipelineConfig
+from simval.envs.observations import CameraObservation, LidarObservation, PredictionObservation, RobotObservation
+from simval.envs.render import bev_image
+from simval.loop import ClosedLoop, LoopConfig, build_pipeline
+from simval.planner import PlannerConfig, forecast_from
+from simval.planner.obstacles import rect_distance
+from simval.planner.sampling import agent_clearance, intrusion_cost
+from simval.world import WheelchairConfig, load_scenario
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    progress: float = 1.0  # per metre of cost-to-go gained
+    goal: float = 10.0  # on reaching the goal
+    collision: float = -10.0  # on a new contact
+    discomfort: float = -1.0  # per second with a true clearance below discomfort_distance
+    intrusion: float = -0.5  # per unit of discounted expected intrusion into predicted positions
+    discomfort_distance: float = 0.2  # m, CrowdNav's danger zone
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    scenario: str = "crowd"  # scenario name in scenes/scenarios/ or a path
+    perception: PipelineConfig = field(default_factory=PipelineConfig)
+    max_agents: int = 8  # M, agents in the observation (nearest first)
+    max_steps: int | None = None  # truncation; None: the scenario's duration
+    lidar_points: int = 0  # > 0: observe this many LiDAR points (casts a sweep every step)
+    camera: bool = False  # observe the front camera image (renders every step)
+    render_size: int = 256  # px of render()
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # robot radius and intrusion cost shape
+
+    def __post_init__(self):
+        if self.max_agents < 1:
+            raise ValueError(f"EnvConfig.max_agents must be >= 1, got {self.max_agents}")
+        if self.lidar_points < 0:
+            raise ValueError(f"EnvConfig.lidar_points must be >= 0, got {self.lidar_points}")
+        if self.perception.mode is PerceptionMode.FULL and not (self.lidar_points or self.camera):
+            raise ValueError("EnvConfig: perception mode 'full' needs the sensors (lidar_points > 0 or camera)")
+
+
+class WheelchairEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides):
+        self.config = cfg = replace(config or EnvConfig(), **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array'")
+        self.render_mode = render_mode
+        self.scenario = load_scenario(cfg.scenario)
+        self.pipeline: Pipeline
+        self.pipeline, self.notes = build_pipeline(cfg.perception)
+        sensors = cfg.lidar_points > 0 or cfg.camera
+        self.loop_config = LoopConfig(
+            perception=cfg.perception, planner=cfg.planner, sensors=sensors, camera_every=1 if cfg.camera else 0,
+            stop_at_goal=False, keep_points_every=0,
+        )
+        self.obs_types = [RobotObservation(),
+                          PredictionObservation(cfg.max_agents, cfg.perception.top_k, self.pipeline.pred_len)]
+        if cfg.lidar_points:
+            self.obs_types.append(LidarObservation(cfg.lidar_points))
+        if cfg.camera:
+            from simval.sensors.camera import CameraConfig
+
+            intr = CameraConfig().intrinsics
+            self.obs_types.append(CameraObservation(intr.height, intr.width))
+        self.observation_space = spaces.Dict({k: v for o in self.obs_types for k, v in o.space().items()})
+        wc = WheelchairConfig()
+        self.action_space = spaces.Box(
+            np.array([-wc.max_reverse, -wc.max_omega], np.float32), np.array([wc.max_speed, wc.max_omega], np.float32)
+        )
+        self.max_steps = cfg.max_steps or self.scenario.num_frames
+        self.loop: ClosedLoop | None = None
+        self._costmaps: dict = {}  # cost-to-go maps, reused across resets
+
+    # ------------------------------------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if self.loop is not None:
+            self.loop.close()
+        self.world_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self.loop = ClosedLoop(self.scenario, self.loop_config, seed=self.world_seed, pipeline=self.pipeline,
+                               costmaps=self._costmaps)
+        self.steps = 0
+        self._collisions_seen = 0
+        self.frame, self.truth, _, self.output, _ = self.loop.perceive()
+        self._togo = self._cost_to_go()
+        return self._observe(), self._info({}, 0.0)
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be 2 finite numbers (v m/s, omega rad/s), got {np.asarray(action).tolist()}")
+        a = np.clip(a, self.action_space.low, self.action_space.high)
+        world = self.loop.world
+        world.set_robot_command(float(a[0]), float(a[1]))
+        self.frame, self.truth, _, self.output, _ = self.loop.perceive()
+        self.steps += 1
+        rc = self.config.reward
+        togo = self._cost_to_go()
+        new_collisions = len(world.collisions) - self._collisions_seen
+        self._collisions_seen = len(world.collisions)
+        reached = self.loop.planner.reached((world.robot.x, world.robot.y), self.loop.goal)
+        dt = self.scenario.frame_period
+        terms = {
+            "progress": rc.progress * (self._togo - togo),
+            "goal": rc.goal * float(reached),
+            "collision": rc.collision * float(new_collisions > 0),
+            "discomfort": rc.discomfort * dt * float(self._true_clearance() < rc.discomfort_distance),
+            "intrusion": rc.intrusion * self._intrusion(),
+        }
+        self._togo = togo
+        reward = float(sum(terms.values()))
+        terminated = reached or new_collisions > 0
+        truncated = not terminated and self.steps >= self.max_steps
+        return self._observe(), reward, terminated, truncated, self._info(terms, reward)
+
+    def render(self):
+        w = self.loop.world
+        return bev_image(np.array([w.robot.x, w.robot.y, w.robot.yaw]), self.loop.goal, w.obstacles, self.truth,
+                         self.output.predictions, size=self.config.render_size,
+                         robot_radius=self.config.planner.robot_radius)
+
+    def close(self):
+        if self.loop is not None:
+            self.loop.close()
+            self.loop = None
+
+    # ------------------------------------------------------------------------------------------------ internals
+    def _observe(self) -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {}
+        for o in self.obs_types:
+            obs.update(o.observe(self))
+        return obs
+
+    def _info(self, terms: dict, reward: float) -> dict:
+        w = self.loop.world
+        return {
+            "reward_terms": terms,
+            "time": float(w.time),
+            "collisions": len(w.collisions),
+            "distance_to_goal": float(np.hypot(*(self.loop.goal - [w.robot.x, w.robot.y]))),
+        }  # deterministic only (per-stage timings: ``self.output.times``)
+
+    def _cost_to_go(self) -> float:
+        r = self.loop.world.robot
+        return float(self.loop.costmap(np.array([r.x, r.y])))
+
+    def _true_clearance(self) -> float:
+        """m between the robot's circle and the nearest true agent box."""
+        bw = self.truth.boxes_world
+        if not len(bw):
+            return float("inf")
+        r = self.loop.world.robot
+        rects = np.stack([bw[:, 0], bw[:, 1], bw[:, 3] / 2, bw[:, 4] / 2, bw[:, 6]], axis=1)
+        return float(rect_distance(np.array([r.x, r.y]), rects).min() - self.config.planner.robot_radius)
+
+    def _intrusion(self) -> float:
+        """Discounted score-weighted intrusion of the robot's current position into the predicted positions."""
+        f = forecast_from(self.output.tracks, self.output.predictions)
+        if not len(f):
+            return 0.0
+        pc = self.config.planner
+        r = self.loop.world.robot
+        times = np.arange(f.trajs.shape[2]) * f.dt
+        xy = np.broadcast_to(np.array([r.x, r.y]), (1, len(times), 2))
+        clear = agent_clearance(xy, f, times, pc.robot_radius)  # (1, M, K, T)
+        weights = pc.time_discount**times * f.dt
+        return float(intrusion_cost(clear, f.scores, weights, pc.discomfort_distance)[0])
