@@ -29,14 +29,69 @@ def _bytes_per_frame(root: Path, frames: int) -> dict:
     return {k: v / frames for k, v in sorted(sizes.items())} | {"total": sum(sizes.values()) / frames}
 
 
-def _encodings(root: Path, repeats: int = 5) -> list[list]:
-    """Encode and decode the generated images as PNG (levels 1, 3) and JPEG (q 90, 95): size and time."""
+def _stages(suite: str, frames: int, repeats: int) -> tuple[list[list], list]:
+    """Per-frame cost of each stage in one process (median over frames): the rig's parts, then writing.
+
+    Returns the table rows and the rendered images (lossless, for the encoding table)."""
+    import statistics
+
+    import numpy as np
+
+    from perception.core.types import Frame
+    from simval.datasets.generate import RouteFollower
+    from simval.datasets.suites import draw_sequence, load_suite
+    from simval.io.native import SequenceWriter
+    from simval.sensors.camera import make_calib
+    from simval.sensors.rig import SensorRig
+    from simval.world.world import World
+
+    spec = draw_sequence(load_suite(suite), 0, 0, frames)
+    world = World(spec.scenario_obj())
+    follower = RouteFollower(spec.route, spec.robot_speed)
+    times: dict[str, list[float]] = {
+        "lidar sweep (world advanced inside)": [],
+        "camera RGB": [],
+        "visibility truth": [],
+        "write (jpeg)": [],
+    }
+    images = []
+    with tempfile.TemporaryDirectory() as tmp, SensorRig(world, spec.rig_config()) as rig:
+        writer = SequenceWriter(Path(tmp) / "s", image_format="jpeg")
+        for i in range(frames * repeats):
+            world.set_robot_command(*follower.command(world.robot.x, world.robot.y, world.robot.yaw))
+            rng = np.random.default_rng([0, i])
+            t0 = time.perf_counter()
+            sweep = rig.sweep(world, rng)
+            t1 = time.perf_counter()
+            cam_pose = world.site_pose(rig.config.camera_site)
+            image = rig.camera.render_rgb(world.data, cam_pose, rng)
+            t2 = time.perf_counter()
+            truth = world.truth(sweep.ref_pose)
+            rig.fill_visibility(truth, sweep, world, cam_pose)
+            t3 = time.perf_counter()
+            frame = Frame(
+                points=sweep.points,
+                images=[image],
+                cameras=[make_calib(rig.camera.config, sweep.ref_pose, cam_pose)],
+                ego_pose=sweep.ref_pose,
+                timestamp=world.time,
+            )
+            writer.add(frame, truth)
+            t4 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+                times[key].append(dt)
+            if len(images) < 8:
+                images.append(image)
+    rows = [[k, statistics.median(v) * 1e3] for k, v in times.items()]
+    rows.append(["total", sum(r[1] for r in rows)])
+    return rows, images
+
+
+def _encodings(images: list, repeats: int = 5) -> list[list]:
+    """Encode and decode rendered images as PNG (levels 1, 3) and JPEG (q 90, 95): size, time and error."""
     import cv2
     import numpy as np
 
-    from perception.data.native import read_image
-
-    images = [read_image(p) for p in sorted(root.rglob("image_0/*.*"))[:8]]
     rows = []
     for label, ext, params in (
         ("png level 1", ".png", [cv2.IMWRITE_PNG_COMPRESSION, 1]),
@@ -103,7 +158,8 @@ def main(args) -> int:
                 }
             )
         sizes = _bytes_per_frame(last, frames_total)
-        enc = _encodings(last)
+    stages, images = _stages(args.suite, args.frames, 1)
+    enc = _encodings(images)
     base = results[0]["frames_per_s"]
     print_table(
         f"generate {args.suite}: {args.sequences} sequences x {args.frames} frames, median of {args.repeats} "
@@ -112,8 +168,9 @@ def main(args) -> int:
         [[r["workers"], r["median_s"], r["frames_per_s"], r["frames_per_s"] / base] for r in results],
     )
     print_table("bytes per frame (kB)", ["part", "kB"], [[k, v / 1e3] for k, v in sizes.items()])
+    print_table(f"per-frame stages in one process (median of {args.frames} frames)", ["stage", "ms"], stages)
     print_table(
-        "image encodings of the generated frames (640x480 RGB, OpenCV)",
+        "image encodings of rendered frames (640x480 RGB, lossless originals, OpenCV)",
         ["encoding", "kB", "encode ms", "decode ms", "mean abs error"],
         enc,
     )
@@ -127,6 +184,7 @@ def main(args) -> int:
             "repeats": args.repeats,
             "runs": results,
             "bytes_per_frame": sizes,
+            "stages_ms": {r[0]: r[1] for r in stages},
             "image_encodings": [
                 dict(zip(["encoding", "kB", "encode_ms", "decode_ms", "mean_abs_error"], r, strict=True)) for r in enc
             ],

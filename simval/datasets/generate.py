@@ -103,24 +103,24 @@ def gl_renderer() -> str:
 def simulate_sequence(spec: SequenceSpec, out: Path, image_format: str = "jpeg", on_frame=None) -> dict:
     """Simulate and write one sequence into ``out / spec.name``; returns its done.json content (+ GL renderer)."""
     from simval.sensors.rig import SensorRig
-    from simval.world.world import World
+    from simval.world.simulation import Simulation
 
     final = Path(out) / spec.name
     partial = Path(out) / f".{spec.name}{PARTIAL_SUFFIX}"
     shutil.rmtree(partial, ignore_errors=True)
-    scenario = spec.scenario_obj()
-    world = World(scenario)
+    sim = Simulation(spec.scenario_obj())
+    world, robot = sim.world, sim.world.robot
     follower = RouteFollower(spec.route, spec.robot_speed)
-    period = scenario.frame_period
-    for _ in range(int(round(spec.warmup / period))):
-        world.step(period, command=follower.command(world.robot.x, world.robot.y, world.robot.yaw))
-    meta = {"spec": spec.to_json(), "scenario_name": spec.name}
+    period = sim.scenario.frame_period
+    for _ in range(int(round(spec.warmup / period))):  # agents under way before the first frame
+        world.step(period, command=follower.command(robot.x, robot.y, robot.yaw))
+    meta = {"spec": spec.to_json()}
     with SensorRig(world, spec.rig_config()) as rig:
+        sim.rig = rig
         renderer = gl_renderer()
         writer = SequenceWriter(partial, name=spec.name, image_format=image_format, extra_meta=meta)
         for _ in range(spec.frames):
-            world.set_robot_command(*follower.command(world.robot.x, world.robot.y, world.robot.yaw))
-            frame, truth = rig.capture(world)
+            frame, truth = sim.step(command=follower.command(robot.x, robot.y, robot.yaw))
             frame.sequence = spec.name
             writer.add(frame, truth)
             if on_frame is not None:
