@@ -137,6 +137,7 @@ def main(args) -> int:
         f"{lidar.num_rays} rays/sweep, {points} points, cores={args.cores or 'all'}",
         ["row", "median ms", "cpu ms", "min ms", "per s", "target ms", "loop / this"],
         table,
+        width=140,
     )
     write_json(
         args.json,

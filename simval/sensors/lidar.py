@@ -267,12 +267,14 @@ class Lidar:
         cfg, noise = self.config, self.config.noise
         n = self.num_rays
         # Draws first, for every ray, independent of what is hit.
-        jitter = rng.standard_normal((n, 2)) * np.deg2rad(noise.angle_sigma_deg) if noise.angle_sigma_deg else None
+        jitter = rng.standard_normal((n, 2)) * np.deg2rad(noise.angle_sigma_deg)
         range_eps = rng.standard_normal(n) * noise.range_sigma
         drop_u = rng.random(n)
-        inten_eps = rng.standard_normal(n) * noise.intensity_sigma
+        inten_eps = rng.standard_normal(n) * noise.intensity_sigma if noise.intensity_sigma > 0 else None
 
-        true_dirs = self.dirs if jitter is None else _unit(self.azimuth + jitter[:, 0], self.elevation + jitter[:, 1])
+        true_dirs = self.dirs  # (R, 3) where each beam really goes (jittered), LiDAR frame
+        if noise.angle_sigma_deg > 0:
+            true_dirs = _unit(self.azimuth + jitter[:, 0], self.elevation + jitter[:, 1])
         slices = cfg.slices if advance is not None else 1
         bounds = self.slice_bounds(slices)
         dist = np.empty(n)
@@ -295,30 +297,31 @@ class Lidar:
                 advance(cfg.period / slices)
         ref = poses[-1]
 
-        hit = (geom >= 0) & (dist >= cfg.min_range)
-        r_meas = dist + range_eps
-        # incidence: angle between the beam and the surface normal (both world frame)
-        cos_inc = np.abs(np.einsum("ni,ni->n", d_world, normal))
-        refl = scene.geom_reflectivity[np.where(geom >= 0, geom, 0)]
-        r_safe = np.maximum(dist, 1e-3)
-        signal = refl * cos_inc * (noise.reference_range / r_safe) ** 2
+        # the measurement model, on the rays that hit something in range
+        hit = np.flatnonzero((geom >= 0) & (dist >= cfg.min_range))  # (H,)
+        d_hit, g_hit = dist[hit], geom[hit]
+        r_meas = d_hit + range_eps[hit]
+        cos_inc = np.abs(np.einsum("ni,ni->n", d_world[hit], normal[hit]))  # beam vs surface normal, world frame
+        refl = scene.geom_reflectivity[g_hit]
+        signal = refl * cos_inc * (noise.reference_range / np.maximum(d_hit, 1e-3)) ** 2
         p_drop = noise.drop_rate + (1.0 - noise.drop_rate) * (
             np.exp(-signal / noise.weak_signal) if noise.weak_signal > 0 else 0.0
         )
-        keep = hit & (drop_u >= p_drop) & (r_meas > 0)
-        idx = np.nonzero(keep)[0]
+        keep = (drop_u[hit] >= p_drop) & (r_meas > 0)
+        idx = hit[keep]  # (N,) kept rays, in firing order
 
-        local = self.dirs[idx] * r_meas[idx, None]  # (N, 3) reported: nominal direction times measured range
+        local = self.dirs[idx] * r_meas[keep, None]  # (N, 3) reported: nominal direction times measured range
         if cfg.deskew and len(poses) > 1:
             P = np.stack(poses)[slice_of[idx]]  # (N, 4, 4) LiDAR pose at each point's firing slice
             world = np.einsum("nij,nj->ni", P[:, :3, :3], local) + P[:, :3, 3]
             local = (world - ref[:3, 3]) @ ref[:3, :3]
-        intensity = np.clip(refl[idx] * cos_inc[idx] * np.exp(-noise.attenuation * dist[idx]) + inten_eps[idx], 0, 1)
-        t_offset = self.fire_time[idx] - cfg.period
+        intensity = refl[keep] * cos_inc[keep] * np.exp(-noise.attenuation * d_hit[keep])
+        if noise.intensity_sigma > 0:
+            intensity = intensity + inten_eps[idx]
         points = np.empty((len(idx), 5), dtype=np.float32)
         points[:, :3] = local
-        points[:, 3] = intensity
-        points[:, 4] = t_offset
+        points[:, 3] = np.clip(intensity, 0.0, 1.0)
+        points[:, 4] = self.fire_time[idx] - cfg.period
         g = geom[idx]
         return LidarSweep(
             points=points,
