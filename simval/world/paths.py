@@ -24,10 +24,19 @@ class DrivingConfig:
     look_ahead: float  # m, farthest distance checked for things to yield to
 
 
+def stack_configs(configs: list[DrivingConfig]) -> DrivingConfig:
+    """One config whose fields are (K,) arrays, one entry per follower (the functions here broadcast over them)."""
+    names = DrivingConfig.__dataclass_fields__
+    return DrivingConfig(**{n: np.array([getattr(c, n) for c in configs], dtype=np.float64) for n in names})
+
+
 CYCLIST_DRIVING = DrivingConfig(
     accel=1.0, decel=2.5, lateral_accel=1.5, min_gap=1.5, corridor_margin=0.6, look_ahead=15.0
 )
 CAR_DRIVING = DrivingConfig(accel=1.5, decel=3.5, lateral_accel=2.0, min_gap=2.5, corridor_margin=0.7, look_ahead=25.0)
+
+
+_CURVE_PROBES = np.linspace(0.0, 1.0, 9)  # fractions of the look-ahead distance where the curvature is sampled
 
 
 class Path:
@@ -65,11 +74,11 @@ class Path:
         heading = np.interp(s, self.s, self.heading)
         return np.stack([x, y], axis=1), (heading + np.pi) % (2 * np.pi) - np.pi
 
-    def curve_speed(self, s: np.ndarray, distance: np.ndarray, lateral_accel: float) -> np.ndarray:
-        """Lowest curve speed limit over [s, s + distance] (sampled at 9 points). (K,)."""
-        probes = s[:, None] + distance[:, None] * np.linspace(0.0, 1.0, 9)[None, :]  # (K, 9)
+    def curve_speed(self, s: np.ndarray, distance: np.ndarray, lateral_accel) -> np.ndarray:
+        """Lowest curve speed limit over [s, s + distance] (9 samples); lateral_accel a float or (K,). (K,)."""
+        probes = s[:, None] + distance[:, None] * _CURVE_PROBES[None, :]  # (K, 9)
         kappa = np.interp(self.wrap(probes), self.s, self.curvature)
-        return np.sqrt(lateral_accel / kappa).min(axis=1)
+        return np.sqrt(np.reshape(lateral_accel, (-1, 1)) / kappa).min(axis=1)
 
     def remaining(self, s: np.ndarray) -> np.ndarray:
         """Distance to the end of an open path (infinite on loops). (K,)."""
@@ -143,7 +152,7 @@ def _chaikin(pts: np.ndarray, loop: bool) -> np.ndarray:
 
 
 def yield_speed(
-    cfg: DrivingConfig,
+    cfg: DrivingConfig,  # fields are floats or (K,) arrays (stack_configs)
     pos: np.ndarray,  # (K, 2) followers
     heading: np.ndarray,  # (K,)
     half_length: np.ndarray,  # (K,) m
@@ -163,8 +172,9 @@ def yield_speed(
     fwd = d[..., 0] * c + d[..., 1] * s
     lat = -d[..., 0] * s + d[..., 1] * c
     gap = fwd - half_length[:, None] - others_radius[None, :]
-    ahead = (fwd > 0) & (np.abs(lat) < half_width[:, None] + others_radius[None, :] + cfg.corridor_margin)
-    ahead &= gap < cfg.look_ahead
+    margin, look_ahead = np.asarray(cfg.corridor_margin), np.asarray(cfg.look_ahead)
+    ahead = (fwd > 0) & (np.abs(lat) < half_width[:, None] + others_radius[None, :] + margin.reshape(-1, 1))
+    ahead &= gap < look_ahead.reshape(-1, 1)
     valid = self_index >= 0
     ahead[np.arange(k)[valid], self_index[valid]] = False
     # break mutual yields between followers: the lower index goes first

@@ -76,20 +76,23 @@ class DiffDrive:
         )
 
     def step(self, dt: float) -> None:
-        """Advance dt seconds: accelerate towards the command within the limits, then integrate exactly."""
+        """Advance dt seconds: accelerate towards the command within the limits, then move along the arc of the
+        step's mean (v, omega), which makes the result nearly independent of how time is sliced."""
         c = self.config
         v_cmd, w_cmd = self.command
+        v0, w0 = self.v, self.omega
         self.v += min(max(v_cmd - self.v, -c.max_accel * dt), c.max_accel * dt)
         self.omega += min(max(w_cmd - self.omega, -c.max_alpha * dt), c.max_alpha * dt)
-        if abs(self.omega) > 1e-9:  # arc
-            yaw1 = self.yaw + self.omega * dt
-            r = self.v / self.omega
+        v, w = 0.5 * (v0 + self.v), 0.5 * (w0 + self.omega)
+        if abs(w) > 1e-9:  # arc
+            yaw1 = self.yaw + w * dt
+            r = v / w
             self.x += r * (math.sin(yaw1) - math.sin(self.yaw))
             self.y -= r * (math.cos(yaw1) - math.cos(self.yaw))
             self.yaw = yaw1
         else:
-            self.x += self.v * dt * math.cos(self.yaw)
-            self.y += self.v * dt * math.sin(self.yaw)
+            self.x += v * dt * math.cos(self.yaw)
+            self.y += v * dt * math.sin(self.yaw)
         self.yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
 
     @property

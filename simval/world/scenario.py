@@ -125,15 +125,39 @@ class Scenario:
         return sum(g.count for g in self.agents)
 
 
+SCENARIO_KEYS = ("map", "name", "duration", "sensor_rate", "physics_dt", "behaviour_dt", "seed", "robot", "agents")
+ROBOT_KEYS = ("start", "goal", "command")
+GROUP_KEYS = (
+    "class",
+    "behaviour",
+    "count",
+    "spawn",
+    "goal",
+    "positions",
+    "goals",
+    "path",
+    "loop",
+    "speed",
+    "group_size",
+)
+REGION_KEYS = ("center", "size")
+
+
 class _Table:
     """Reads one TOML table, checking types and ranges, and rejects keys nobody read."""
 
-    def __init__(self, file: str, path: str, table: object):
+    def __init__(self, file: str, path: str, table: object, keys: tuple[str, ...] | None = None):
         self.file, self.path = file, path
         if not isinstance(table, dict):
             raise self.error("", f"expected a table, got {table!r}")
         self.table = table
         self.read: set[str] = set()
+        if keys is not None:  # unknown keys first: a misspelt key is a clearer message than the missing one
+            unknown = sorted(set(table) - set(keys))
+            if unknown:
+                raise self.error(
+                    unknown[0], f"unknown key (value {table[unknown[0]]!r}); known keys: {', '.join(keys)}"
+                )
 
     def error(self, key: str, problem: str) -> ValueError:
         where = f"{self.path}.{key}" if self.path and key else (self.path or key or "<top level>")
@@ -228,20 +252,20 @@ class _Table:
             out.append(self.vector(f"{key}[{i}]", n, value=item if isinstance(item, list) else [item]))
         return tuple(out)
 
-    def sub(self, key: str) -> _Table | None:
+    def sub(self, key: str, keys: tuple[str, ...] | None = None) -> _Table | None:
         value = self._take(key)
         if value is None:
             return None
-        return _Table(self.file, f"{self.path}.{key}" if self.path else key, value)
+        return _Table(self.file, f"{self.path}.{key}" if self.path else key, value, keys)
 
-    def subs(self, key: str) -> list[_Table]:
+    def subs(self, key: str, keys: tuple[str, ...] | None = None) -> list[_Table]:
         value = self._take(key)
         if value is None:
             return []
         if not isinstance(value, list):
             raise self.error(key, f"expected an array of tables ([[{key}]]), got {value!r}")
         prefix = f"{self.path}.{key}" if self.path else key
-        return [_Table(self.file, f"{prefix}[{i}]", v) for i, v in enumerate(value)]
+        return [_Table(self.file, f"{prefix}[{i}]", v, keys) for i, v in enumerate(value)]
 
     def finish(self) -> None:
         unknown = sorted(set(self.table) - self.read)
@@ -283,8 +307,8 @@ def _agent_group(t: _Table) -> AgentGroup:
             f"{beh_name!r} is not possible for class {cls_name!r}; allowed: {', '.join(b.value for b in allowed)}",
         )
 
-    spawn = _region(t.sub("spawn"))
-    goal = _region(t.sub("goal"))
+    spawn = _region(t.sub("spawn", REGION_KEYS))
+    goal = _region(t.sub("goal", REGION_KEYS))
     positions = tuple((p[0], p[1], p[2] if len(p) == 3 else math.nan) for p in t.vectors("positions", (2, 3)))
     goals = tuple((g[0], g[1]) for g in t.vectors("goals", (2,)))
     path = tuple((p[0], p[1]) for p in t.vectors("path", (2,)))
@@ -333,7 +357,7 @@ def _agent_group(t: _Table) -> AgentGroup:
 
 def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario") -> Scenario:
     """Build a Scenario from a parsed TOML document (a dict). Raises ValueError naming source, field and value."""
-    t = _Table(source, "", data)
+    t = _Table(source, "", data, SCENARIO_KEYS)
     map_name = t.string("map")
     if not (MAPS_DIR / f"{map_name}.xml").is_file():
         known = sorted(p.stem for p in MAPS_DIR.glob("*.xml"))
@@ -354,7 +378,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
         raise t.error("behaviour_dt", f"must be a whole number of physics steps ({physics_dt} s), got {behaviour_dt}")
 
     robot = RobotSpec()
-    rt = t.sub("robot")
+    rt = t.sub("robot", ROBOT_KEYS)
     if rt is not None:
         robot = RobotSpec(
             start=rt.vector("start", 3, robot.start),
@@ -362,7 +386,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
             command=rt.vector("command", 2, robot.command),
         )
         rt.finish()
-    agents = tuple(_agent_group(a) for a in t.subs("agents"))
+    agents = tuple(_agent_group(a) for a in t.subs("agents", GROUP_KEYS))
     t.finish()
     return Scenario(
         map=map_name,

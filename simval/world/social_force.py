@@ -169,31 +169,41 @@ def desired_force(cfg, pos, vel, goal, v0) -> np.ndarray:
     return (desired - vel) / cfg.tau
 
 
+NEGLIGIBLE = -9.2  # exp(-9.2) = 1e-4: pairs whose exp(-d / B) is below this are skipped (force < 5e-4 m/s^2)
+
+
 def _pair_forces(cfg, dx, dy, dvx, dvy) -> tuple[np.ndarray, np.ndarray]:
     """Moussaid (2009) force components on i from j for flat arrays of pairs: position difference
-    ``p_i - p_j`` and velocity difference ``v_j - v_i``."""
+    ``p_i - p_j`` and velocity difference ``v_j - v_i``. The angular terms are only evaluated for pairs whose
+    distance factor ``exp(-d / B)`` is not negligible (both exponentials are bounded by it)."""
+    fx, fy = np.zeros(len(dx)), np.zeros(len(dx))
     dist = np.sqrt(dx * dx + dy * dy)  # (np.hypot is several times slower)
     inv = 1.0 / np.maximum(dist, 1e-12)
     ex, ey = dx * inv, dy * inv
     ix = cfg.lambda_importance * dvx + ex  # interaction vector
     iy = cfg.lambda_importance * dvy + ey
     ilen = np.sqrt(ix * ix + iy * iy)
+    B = np.maximum(cfg.gamma * ilen, 1e-9)
+    base = -dist / B
+    keep = np.flatnonzero(base > NEGLIGIBLE)
+    ex, ey, ix, iy, ilen, B, base = ex[keep], ey[keep], ix[keep], iy[keep], ilen[keep], B[keep], base[keep]
     iinv = 1.0 / np.maximum(ilen, 1e-12)
     ix *= iinv
     iy *= iinv
     theta = np.arctan2(ex * iy - ey * ix, ex * ix + ey * iy)  # angle from e to the interaction direction
-    B = np.maximum(cfg.gamma * ilen, 1e-9)
-    base = -dist / B
     bt = B * theta
     f_vel = np.exp(base - (cfg.n_prime * bt) ** 2)
     f_ang = -np.sign(theta) * np.exp(base - (cfg.n * bt) ** 2)
-    return f_vel * ix - f_ang * iy, f_vel * iy + f_ang * ix  # left normal of (ix, iy) is (-iy, ix)
+    fx[keep] = f_vel * ix - f_ang * iy  # left normal of (ix, iy) is (-iy, ix)
+    fy[keep] = f_vel * iy + f_ang * ix
+    return fx, fy
 
 
 def social_force(cfg, pos, vel, src_pos, src_vel, cutoff: float = np.inf) -> np.ndarray:
     """Moussaid (2009) force on each walker from every other walker and source, summed. (N, 2).
 
-    Same result as ``social_force_reference`` when ``cutoff`` is infinite. Walker pairs farther apart than
+    Same result as ``social_force_reference`` (within 5e-4 m/s^2 per pair, see ``NEGLIGIBLE``) when ``cutoff`` is
+    infinite. Walker pairs farther apart than
     ``cutoff`` (m) are skipped, found with a k-d tree: for walking speeds their force is below a few hundredths of
     m/s^2 at 10 m (two walkers closing at 2.6 m/s: 5.1 exp(-10 / 2.2) = 0.05), and skipping them makes the cost
     grow with the local density instead of with N^2. Sources (robot, vehicles, standing people) are always all
@@ -213,15 +223,16 @@ def social_force(cfg, pos, vel, src_pos, src_vel, cutoff: float = np.inf) -> np.
         fx += np.bincount(i, weights=px, minlength=n)
         fy += np.bincount(i, weights=py, minlength=n)
     if m:
-        px, py = _pair_forces(
-            cfg,
-            pos[:, 0, None] - src_pos[None, :, 0],
-            pos[:, 1, None] - src_pos[None, :, 1],
-            src_vel[None, :, 0] - vel[:, 0, None],
-            src_vel[None, :, 1] - vel[:, 1, None],
-        )
-        fx += px.sum(axis=1)
-        fy += py.sum(axis=1)
+        # only pairs that can pass the NEGLIGIBLE test: d / B < -NEGLIGIBLE with B <= gamma (lambda (|v_i| + |v_j|) + 1)
+        walker_speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2).max()
+        src_speed = np.sqrt(src_vel[:, 0] ** 2 + src_vel[:, 1] ** 2)
+        reach = -NEGLIGIBLE * cfg.gamma * (cfg.lambda_importance * (walker_speed + src_speed) + 1.0)  # (M,) m
+        dx = pos[:, 0, None] - src_pos[None, :, 0]  # (N, M)
+        dy = pos[:, 1, None] - src_pos[None, :, 1]
+        i, j = np.nonzero(dx * dx + dy * dy < reach * reach)
+        px, py = _pair_forces(cfg, dx[i, j], dy[i, j], src_vel[j, 0] - vel[i, 0], src_vel[j, 1] - vel[i, 1])
+        fx += np.bincount(i, weights=px, minlength=n)
+        fy += np.bincount(i, weights=py, minlength=n)
     return cfg.social_factor * np.stack([fx, fy], axis=1)
 
 

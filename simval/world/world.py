@@ -27,7 +27,7 @@ from perception.core.classes import ObjectClass
 from perception.core.types import Truth
 from simval.world.agents import AgentState, sample_agents, sample_look
 from simval.world.materials import reflectivity_of
-from simval.world.paths import CAR_DRIVING, CYCLIST_DRIVING, PathSet, yield_speed
+from simval.world.paths import CAR_DRIVING, CYCLIST_DRIVING, PathSet, stack_configs, yield_speed
 from simval.world.robot import DiffDrive, WheelchairConfig
 from simval.world.scenario import Behaviour, Scenario
 from simval.world.scene import COLLISION_BIT, ROBOT_PREFIX, agent_prefix, build_scene
@@ -40,6 +40,13 @@ GAIT_STRIDE = 1.5  # m per gait cycle at the nominal height of 1.75 m
 LIMB_JOINTS = ("hip_left", "hip_right", "shoulder_left", "shoulder_right")
 LIMB_PHASE_SIGN = np.array([1.0, -1.0, -0.7, 0.7])  # (4,) opposite legs, arms against legs
 REACH_MARGIN = 0.3  # m, added to the conservative radii when deciding what could touch the robot
+
+
+def _compact(idx: np.ndarray) -> np.ndarray | slice:
+    """A contiguous index array as a slice (views, in-place updates), anything else unchanged."""
+    if len(idx) and idx[-1] - idx[0] == len(idx) - 1:
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
 
 
 @dataclass(frozen=True)
@@ -66,8 +73,12 @@ class World:
         seed: int | None = None,
         wheelchair: WheelchairConfig | None = None,
         social: SocialForceConfig | None = None,
+        lazy_contacts: bool = True,
     ):
+        """``lazy_contacts=False`` is the reference stepping: kinematics and collision detection of every agent at
+        every physics substep (what the lazy path must reproduce; tests compare the two)."""
         self.scenario = scenario
+        self.lazy_contacts = lazy_contacts
         self.seed = scenario.seed if seed is None else int(seed)
         self.wheelchair = wheelchair or WheelchairConfig()
         self.social = social or SocialForceConfig()
@@ -88,10 +99,21 @@ class World:
         self._walk = np.array([b is Behaviour.WALK for b in beh], dtype=bool)
         self._path = np.array([b is Behaviour.PATH for b in beh], dtype=bool)
         self._parked = np.array([b is Behaviour.PARKED for b in beh], dtype=bool)
-        self._walk_idx, self._path_idx = np.flatnonzero(self._walk), np.flatnonzero(self._path)
-        self._moving_idx = np.flatnonzero(self._walk | self._path)
-        self._limb_idx = np.flatnonzero(self._walk & (self._limb_qpos[:, 0] >= 0))
+        # index sets as slices where contiguous (the usual case: groups are contiguous), which numpy updates in place
+        moving = np.flatnonzero(self._walk | self._path)
+        self._n_path = int(self._path.sum())
+        self._walk_idx, self._path_idx = _compact(np.flatnonzero(self._walk)), _compact(np.flatnonzero(self._path))
+        self._moving_idx, self._moving_mocap = _compact(moving), _compact(self._mocap[moving])
+        self._limb_idx = _compact(np.flatnonzero(self._walk & (self._limb_qpos[:, 0] >= 0)))
+        self._n_limbs = int((self._walk & (self._limb_qpos[:, 0] >= 0)).sum())
+        self._limb_qpos_flat = _compact(self._limb_qpos[self._limb_idx].ravel())  # (4 W,) qpos addresses
         self._paths = PathSet(self.state.paths)
+        path_agents = np.flatnonzero(self._path)
+        self._driving = stack_configs(
+            [CYCLIST_DRIVING if self.state.cls[a] == ObjectClass.CYCLIST else CAR_DRIVING for a in path_agents]
+        )
+        pidx = self.state.path_index[path_agents]
+        self._path_members = [(int(p), np.flatnonzero(pidx == p)) for p in np.unique(pidx)]  # (path, followers)
         self._yaw_rate = np.zeros(len(beh))
         self._path_speed = np.where(self._path, self.state.speed_pref, 0.0)
         self._gait_phase = self.rng.uniform(0, 2 * np.pi, len(beh))
@@ -232,7 +254,7 @@ class World:
             if self.time >= self._next_behaviour - eps:
                 self._update_behaviours()
                 self._next_behaviour += self.scenario.behaviour_dt
-                self._quiet = self._nothing_within_reach(self.scenario.behaviour_dt)
+                self._quiet = self.lazy_contacts and self._nothing_within_reach(self.scenario.behaviour_dt)
             seg_end = min(end, self._next_behaviour, self._next_sample)
             if self._quiet:  # no contact possible before the next behaviour update: one stride for the agents
                 h = seg_end - self.time
@@ -243,14 +265,14 @@ class World:
                 self._tick += pieces
                 self.time = seg_end
                 self._contacts = set()
-                self._write_state(self._mocap[self._moving_idx], self._moving_idx)
+                self._kinematics_stale = True
             else:
                 h = min(self.scenario.physics_dt, seg_end - self.time)
                 self._integrate_agents(h)
                 self.robot.step(h)
                 self._tick += 1
                 self.time = seg_end if seg_end - self.time - h < eps else self.time + h
-                self._write_state(self._mocap[self._moving_idx], self._moving_idx)
+                self._kinematics_stale = True
                 self._collide()
             self.data.time = self.time
             if self.time >= self._next_sample - eps:
@@ -398,7 +420,7 @@ class World:
         st = self.state
         pos, vel = [st.pos[mask & ~self._parked]], [st.vel[mask & ~self._parked]]
         p = self._path_idx
-        if len(p):
+        if self._n_path:
             axis = np.stack([np.cos(st.yaw[p]), np.sin(st.yaw[p])], axis=1) * (0.66 * 0.5 * self._box_size[p, :1])
             pos += [st.pos[p] - axis, st.pos[p] + axis]
             vel += [st.vel[p], st.vel[p]]
@@ -408,41 +430,31 @@ class World:
         return np.concatenate(pos), np.concatenate(vel)
 
     def _update_path_speeds(self, robot_xy: np.ndarray, dt: float) -> None:
+        """Target speeds of the path followers (cruise, curves, end of an open path, what is ahead), reached
+        within their acceleration and braking limits."""
         st = self.state
+        idx, cfg = self._path_idx, self._driving
         movers = np.flatnonzero(~self._parked)
         others_pos = np.concatenate([st.pos[movers], robot_xy[None]])
         radius = np.where(self._path, 0.5 * self._box_size[:, 0], 0.35)[movers]
         others_radius = np.concatenate([radius, [0.6]])
         where_in_others = np.full(len(st.pos), -1)
         where_in_others[movers] = np.arange(len(movers))
-        for cls, cfg in ((ObjectClass.CYCLIST, CYCLIST_DRIVING), (ObjectClass.CAR, CAR_DRIVING)):
-            idx = np.flatnonzero(self._path & (st.cls == int(cls)))
-            if len(idx) == 0:
-                continue
-            v = self._path_speed[idx]
-            target = st.speed_pref[idx].copy()
-            stop_dist = v * v / (2 * cfg.decel) + 2.0
-            for pi in np.unique(st.path_index[idx]):
-                on = st.path_index[idx] == pi
-                path = st.paths[pi]
-                target[on] = np.minimum(target[on], path.curve_speed(st.s[idx[on]], stop_dist[on], cfg.lateral_accel))
-                target[on] = np.minimum(
-                    target[on], np.sqrt(2 * cfg.decel * np.maximum(path.remaining(st.s[idx[on]]), 0))
-                )
-            target = np.minimum(
-                target,
-                yield_speed(
-                    cfg,
-                    st.pos[idx],
-                    st.yaw[idx],
-                    0.5 * self._box_size[idx, 0],
-                    0.5 * self._box_size[idx, 1],
-                    others_pos,
-                    others_radius,
-                    where_in_others[idx],
-                ),
-            )
-            self._path_speed[idx] = v + np.clip(target - v, -cfg.decel * dt, cfg.accel * dt)
+        v = self._path_speed[idx]
+        target = st.speed_pref[idx].copy()
+        stop_dist = v * v / (2 * cfg.decel) + 2.0
+        s_now = st.s[idx]
+        for pi, on in self._path_members:
+            path = st.paths[pi]
+            limit = path.curve_speed(s_now[on], stop_dist[on], cfg.lateral_accel[on])
+            limit = np.minimum(limit, np.sqrt(2 * cfg.decel[on] * np.maximum(path.remaining(s_now[on]), 0)))
+            target[on] = np.minimum(target[on], limit)
+        half_l, half_w = 0.5 * self._box_size[idx, 0], 0.5 * self._box_size[idx, 1]
+        ahead = yield_speed(
+            cfg, st.pos[idx], st.yaw[idx], half_l, half_w, others_pos, others_radius, where_in_others[idx]
+        )
+        target = np.minimum(target, ahead)
+        self._path_speed[idx] = v + np.clip(target - v, -cfg.decel * dt, cfg.accel * dt)
 
     def _integrate_agents(self, h: float) -> None:
         """Advance every agent by h seconds at its current velocity (path followers at their current speed)."""
@@ -450,7 +462,7 @@ class World:
         walk = self._walk_idx
         st.pos[walk] += st.vel[walk] * h
         st.yaw[walk] = wrap_angle(st.yaw[walk] + self._yaw_rate[walk] * h)
-        if len(self._path_idx):
+        if self._n_path:
             idx = self._path_idx
             pidx = st.path_index[idx]
             st.s[idx] = self._paths.wrap(pidx, st.s[idx] + self._path_speed[idx] * h)
@@ -469,16 +481,17 @@ class World:
         d.mocap_quat[mocap, 0] = np.cos(half)
         d.mocap_quat[mocap, 3] = np.sin(half)
         limbs = self._limb_idx
-        if len(limbs):
+        if self._n_limbs:
             speed = np.hypot(st.vel[limbs, 0], st.vel[limbs, 1])
             amp = np.minimum(GAIT_AMPLITUDE, 0.3 * speed)  # (W,) rad
-            d.qpos[self._limb_qpos[limbs]] = (amp * np.sin(self._gait_phase[limbs]))[:, None] * LIMB_PHASE_SIGN
+            d.qpos[self._limb_qpos_flat] = ((amp * np.sin(self._gait_phase[limbs]))[:, None] * LIMB_PHASE_SIGN).ravel()
         d.qpos[self._robot_qpos] = (self.robot.x, self.robot.y, self.robot.yaw)
         self._kinematics_stale = True
 
     def _refresh_kinematics(self) -> None:
         """Poses of bodies, geoms, sites and cameras for the current state (what sensors read)."""
         if self._kinematics_stale:
+            self._write_state(self._moving_mocap, self._moving_idx)
             mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
         self._kinematics_stale = False
@@ -493,7 +506,7 @@ class World:
         self._agent_bodies = [np.unique(m.geom_bodyid[g]) for g in self._agent_geoms]
         self._enabled = np.zeros(len(self._agent_geoms), dtype=bool)
         for a in range(len(self._agent_geoms)):
-            self._enable_agent(a, False)
+            self._enable_agent(a, not self.lazy_contacts)
         self._static_check_xy = np.array([np.inf, np.inf])
         self._static_clearance = 0.0
         self._quiet = False
@@ -533,10 +546,13 @@ class World:
         """Contact detection for the robot against whatever is within reach; records new collisions."""
         st = self.state
         robot_xy = np.array([self.robot.x, self.robot.y])
-        near = np.hypot(st.pos[:, 0] - robot_xy[0], st.pos[:, 1] - robot_xy[1]) < self._agent_reach + self._robot_reach
+        near = np.hypot(st.pos[:, 0] - robot_xy[0], st.pos[:, 1] - robot_xy[1]) < self._agent_reach + self._robot_extent
+        if not self.lazy_contacts:
+            near[:] = True
         for a in np.flatnonzero(near != self._enabled):
             self._enable_agent(int(a), bool(near[a]))
-        if near.any() or self._static_near(robot_xy):
+        if not self.lazy_contacts or near.any() or self._static_near(robot_xy):
+            self._write_state(self._moving_mocap, self._moving_idx)
             mujoco.mj_kinematics(self.model, self.data)
             self._kinematics_stale = False
             self._update_contacts()
