@@ -1,7 +1,7 @@
 """Torch Dataset of (augmented Frame, target boxes) for detector training, over any source of (Frame, Truth) pairs.
 
 A source is anything with ``len()`` and ``src[i] -> (Frame, Truth)``: a ``perception.data.native.NativeSequence``,
-``simval.datasets.kitti_frames.KittiObjectFrames`` or a list. Items are augmented with a generator drawn from
+``perception.data.kitti_source.KittiObjectFrames`` or a list. Items are augmented with a generator drawn from
 ``(seed, epoch, index)``, so an epoch is reproducible whatever the number of DataLoader workers. Batches keep Frames
 (``perception.detection.inputs.frames_to_inputs`` turns them into model tensors).
 """
