@@ -8,10 +8,28 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from simval.bench import detector, generate, prediction_ethucy, prediction_sim, predictor, tracker, tracking_kitti
+from simval.bench import (
+    detector,
+    generate,
+    metrics,
+    prediction_ethucy,
+    prediction_sim,
+    predictor,
+    tracker,
+    tracking_kitti,
+)
 
 # Benchmarks in the order `simval bench --help` lists them. Add a module here to add a benchmark.
-BENCH_MODULES: tuple = (detector, generate, prediction_ethucy, prediction_sim, predictor, tracker, tracking_kitti)
+BENCH_MODULES: tuple = (
+    detector,
+    generate,
+    metrics,
+    prediction_ethucy,
+    prediction_sim,
+    predictor,
+    tracker,
+    tracking_kitti,
+)
 
 
 def add_parser(sub) -> None:
