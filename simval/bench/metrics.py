@@ -87,7 +87,9 @@ def main(args) -> int:
     data = synthetic_detection_set(args.frames, args.boxes, rng)
     n_gt, n_det = len(data.gt_boxes), len(data.det_boxes)
     det_t = _time(lambda: evaluate_detection(data), args.repeats)
+    cpu0 = time.process_time()
     result = evaluate_detection(data)
+    det_cpu_s = time.process_time() - cpu0  # CPU time of one run: less sensitive to other load on the machine
 
     # baseline: the per-frame reference matching (one class, one metric) on a slice, scaled to all frames and the
     # 3 x 2 x 3 + 3 x 4 matchings evaluate_detection performs
@@ -112,6 +114,7 @@ def main(args) -> int:
             det_t.min_s,
             det_t.max_s,
         ],
+        ["detection AP, CPU time of one run", "same", det_cpu_s, float("nan"), float("nan")],
         [
             "baseline: per-frame reference matching",
             f"{nf} frames x1 class, scaled",
@@ -130,6 +133,7 @@ def main(args) -> int:
             "min_s": det_t.min_s,
             "max_s": det_t.max_s,
             "repeats": det_t.repeats,
+            "cpu_s_one_run": det_cpu_s,
             "reference_scaled_s": ref_full_s,
             "speedup_vs_reference": ref_full_s / det_t.median_s,
             "context_python_kitti_eval_s_per_300_boxes": PYTHON_KITTI_EVAL_S_PER_300_BOXES,
