@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import torch
 
-from perception.core.boxes import wrap_angle
-
 
 def encode_boxes(boxes: torch.Tensor) -> torch.Tensor:  # (N, 7) -> (N, 8)
     return torch.cat([boxes[:, :3], boxes[:, 3:6].clamp(min=1e-3).log(), boxes[:, 6:7].sin(), boxes[:, 6:7].cos()], 1)
 
 
 def decode_boxes(code: torch.Tensor) -> torch.Tensor:  # (..., 8) -> (..., 7)
-    yaw = wrap_angle(torch.atan2(code[..., 6], code[..., 7]))
+    yaw = torch.atan2(code[..., 6], code[..., 7])  # [-pi, pi]
+    yaw = torch.where(yaw <= -torch.pi, yaw + 2 * torch.pi, yaw)  # (-pi, pi]
     return torch.cat([code[..., :3], code[..., 3:6].exp(), yaw[..., None]], -1)

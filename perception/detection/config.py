@@ -11,6 +11,7 @@ Sizes follow the released configs (``../shared/reference/seed_code_facts.md``). 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -195,9 +196,9 @@ class UniMTConfig:
         nx, ny, nz = self.encoder_grid
         if nz < self.bev.z_cells:
             raise ValueError(f"{self.name}: encoder z cells {nz} fewer than BEV z_cells {self.bev.z_cells}")
-        s = self.bev.stride
+        s = math.prod(self.bev.second_strides)
         if nx % s or ny % s:
-            raise ValueError(f"{self.name}: encoder grid {(nx, ny)} not divisible by the BEV stride {s}")
+            raise ValueError(f"{self.name}: encoder grid {(nx, ny)} not divisible by the SECOND strides' product {s}")
         h, w = self.image.image_hw
         if h % 32 or w % 32:
             raise ValueError(f"{self.name}: image_hw {self.image.image_hw} must be multiples of 32")

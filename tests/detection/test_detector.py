@@ -1,0 +1,128 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from perception.core.boxes import wrap_angle
+from perception.core.classes import ObjectClass
+from perception.detection.config import Fusion, ablation, tiny, wheelchair, wheelchair_cpu
+from perception.detection.detector import Detector, TrainBatch
+from perception.detection.synthetic import synthetic_frame
+
+
+def _frames(n, cfg, seed=0, agents=3):
+    rng = np.random.default_rng(seed)
+    out = [
+        synthetic_frame(
+            rng,
+            cfg.voxel.point_range,
+            num_agents=agents,
+            image_hw=(96, 128),
+            num_cameras=cfg.image.num_cameras,
+            azimuth_step_deg=0.8,
+        )
+        for _ in range(n)
+    ]
+    return [f for f, _ in out], [t for _, t in out]
+
+
+def test_detector_returns_detections_in_the_box_convention():
+    cfg = tiny()
+    frames, _ = _frames(1, cfg)
+    det = Detector(cfg, seed=0)(frames[0])
+    assert det.boxes.shape == (len(det), 7) and len(det) == cfg.post.top_k
+    assert np.all(det.boxes[:, 3:6] > 0)
+    np.testing.assert_allclose(wrap_angle(det.boxes[:, 6]), det.boxes[:, 6])
+    assert set(det.labels.tolist()) <= {int(c) for c in cfg.classes}
+    assert np.all((det.scores >= 0) & (det.scores <= 1))
+
+
+def test_same_seed_same_model_and_output():
+    cfg = tiny()
+    frames, _ = _frames(1, cfg)
+    a, b = Detector(cfg, seed=3)(frames[0]), Detector(cfg, seed=3)(frames[0])
+    np.testing.assert_array_equal(a.boxes, b.boxes)
+    c = Detector(cfg, seed=4)(frames[0])
+    assert not np.array_equal(a.scores, c.scores)
+
+
+def test_bad_inputs_are_named():
+    cfg = tiny()
+    frames, _ = _frames(1, cfg)
+    det = Detector(cfg)
+    bad = dataclasses.replace(frames[0], points=np.zeros((10, 2), np.float32))
+    with pytest.raises(ValueError, match=r"frames\[0\]\.points"):
+        det(bad)
+    with pytest.raises(ValueError, match="expects 1 camera"):
+        det(dataclasses.replace(frames[0], images=[], cameras=[]))
+    with pytest.raises(ValueError, match="uint8"):
+        det(dataclasses.replace(frames[0], images=[frames[0].images[0].astype(np.float32)]))
+    with pytest.raises(ValueError, match="SECOND strides"):
+        dataclasses.replace(cfg, voxel=dataclasses.replace(cfg.voxel, voxel_size=(0.8, 0.15, 0.2))).validate()
+    with pytest.raises(ValueError, match="multiples of 32"):
+        dataclasses.replace(cfg, image=dataclasses.replace(cfg.image, image_hw=(100, 128))).validate()
+
+
+def test_forward_train_losses_and_gradients():
+    cfg = tiny()
+    frames, truths = _frames(2, cfg)
+    det = Detector(cfg, seed=0)
+    losses = det.forward_train(TrainBatch(frames, truths), torch.Generator().manual_seed(0))
+    n_layers = cfg.decoder.num_layers
+    assert {f"layer{i}.{k}" for i in range(n_layers) for k in ("cls", "l1", "dn_cls", "dn_l1")} < set(losses)
+    assert torch.isfinite(losses["loss"])
+    losses["loss"].backward()
+    grads = {n: p.grad for n, p in det.model.named_parameters()}
+    for prefix in ("vfe", "sparse", "image", "mme.l2i_layers", "mme.down", "mme.final", "bev", "decoder"):
+        with_grad = [n for n, g in grads.items() if n.startswith(prefix) and g is not None and g.abs().sum() > 0]
+        assert with_grad, f"no gradient reaches {prefix}"
+
+
+@pytest.mark.parametrize(
+    "variant",
+    [
+        {"l2i": False, "i2l": False},
+        {"l2i": True, "i2l": False},
+        {"l2i": False, "i2l": True},
+        {"fusion": Fusion.GLOBAL},
+        {"fusion": Fusion.BILINEAR},
+        {"multi_scale": False},
+        {"lidar_only": True},
+    ],
+)
+def test_ablation_variants_run(variant):
+    cfg = ablation(tiny(), **variant)
+    frames, truths = _frames(1, cfg)
+    det = Detector(cfg, seed=0)
+    assert len(det(frames[0])) == cfg.post.top_k
+    loss = det.forward_train(TrainBatch(frames, truths))["loss"]
+    assert torch.isfinite(loss)
+    if variant.get("lidar_only"):
+        assert det.model.image is None and det.model.mme is None
+    if variant == {"l2i": False, "i2l": False}:
+        assert det.model.mme is None
+
+
+def test_configs_validate():
+    w, c = wheelchair(), wheelchair_cpu()
+    assert w.voxel.grid_size == (192, 256, 36) and w.encoder_grid == (48, 64, 8)
+    assert w.image.image_hw == (480, 640) and w.decoder.num_queries == 150 and w.post.top_k == 50
+    assert c.image.num_cameras == 1 and ObjectClass.PEDESTRIAN in c.classes
+
+
+def test_tiny_model_overfits_a_few_synthetic_frames():
+    cfg = dataclasses.replace(tiny(), decoder=dataclasses.replace(tiny().decoder, dn_groups=0))
+    frames, truths = _frames(2, cfg, seed=1, agents=2)
+    det = Detector(cfg, seed=0)
+    opt = torch.optim.AdamW(det.model.parameters(), lr=2e-3, weight_decay=0.0)
+    batch = TrainBatch(frames, truths)
+    history = []
+    for _ in range(30):
+        opt.zero_grad()
+        loss = det.forward_train(batch)["loss"]
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(det.model.parameters(), 35.0)
+        opt.step()
+        history.append(loss.item())
+    assert min(history[-5:]) < 0.3 * history[0], history
