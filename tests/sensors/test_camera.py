@@ -5,7 +5,7 @@ import sys
 import mujoco
 import numpy as np
 import pytest
-from conftest import SceneWorld, ground_spec, pose
+from sensor_scenes import SceneWorld, ground_spec, pose
 
 from simval.sensors.camera import (
     D435I_640,

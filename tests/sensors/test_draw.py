@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import pose
+from sensor_scenes import pose
 
 from simval.sensors.camera import CameraConfig, make_calib
 from simval.sensors.draw import bev_image, bev_pixels, overlay_points, project_points

@@ -3,7 +3,7 @@ from dataclasses import replace
 import mujoco
 import numpy as np
 import pytest
-from conftest import SceneWorld, add_agent, ground_spec, pose
+from sensor_scenes import SceneWorld, add_agent, ground_spec, pose
 
 from simval.sensors.lidar import (
     NO_NOISE,

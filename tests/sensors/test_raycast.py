@@ -1,7 +1,7 @@
 import mujoco
 import numpy as np
 import pytest
-from conftest import SceneWorld, add_agent, ground_spec
+from sensor_scenes import SceneWorld, add_agent, ground_spec
 
 from simval.sensors.raycast import RaycastScene, SplitCaster, cast_rays
 

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import pose
+from sensor_scenes import pose
 
 from perception.core.boxes import points_in_boxes
 from perception.core.types import Truth
