@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-import simval  # noqa: F401, I001  (sets MUJOCO_GL before mujoco is imported)
+import simval  # noqa: F401  (environment defaults; the root conftest imports it before mujoco)
 from simval.sensors.raycast import RaycastScene
 
 
