@@ -682,3 +682,70 @@ def evaluate_amota(
         best=best,
         curve=tuple(curve),
     )
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# helpers for simulator outputs
+
+
+def track_truth_matches(
+    gt_ids: np.ndarray,
+    gt_boxes: np.ndarray,
+    trk_ids: np.ndarray,
+    trk_boxes: np.ndarray,
+    min_iou: float = 0.25,
+    mode: str = "bev",
+) -> dict[int, int]:
+    """One frame: {track id: truth id} of the Hungarian matching on IoU >= ``min_iou`` (most matches, then the
+    smallest 1 - IoU). Used by the end-to-end prediction metrics (``PredictionEvaluator.add_frame``)."""
+    from simval.metrics.overlap import pair_iou
+
+    gt_boxes = np.asarray(gt_boxes, np.float64).reshape(-1, 7)
+    trk_boxes = np.asarray(trk_boxes, np.float64).reshape(-1, 7)
+    if len(gt_boxes) != len(gt_ids) or len(trk_boxes) != len(trk_ids):
+        raise ValueError(
+            f"track_truth_matches: {len(gt_ids)} truth ids for {len(gt_boxes)} boxes, "
+            f"{len(trk_ids)} track ids for {len(trk_boxes)} boxes"
+        )
+    n, m = len(gt_boxes), len(trk_boxes)
+    ia, ib = np.repeat(np.arange(n), m), np.tile(np.arange(m), n)
+    iou = pair_iou(gt_boxes[ia], trk_boxes[ib], mode).reshape(n, m)
+    cost = np.where(iou >= min_iou, 1.0 - iou, np.nan)
+    rows, cols = _big_m_assignment(cost)
+    return {int(trk_ids[c]): int(gt_ids[r]) for r, c in zip(rows, cols, strict=True)}
+
+
+def mot_sequence_from_frames(truths: Sequence, tracks: Sequence, label: int) -> MotSequence:
+    """A ``MotSequence`` of one class from per-frame ``Truth`` and ``Tracks`` (world-frame boxes).
+
+    Truth that no sensor sees is ignored (a track on it is neither TP nor FP); nothing else is ignored.
+    """
+    if len(truths) != len(tracks):
+        raise ValueError(f"got {len(truths)} truth frames but {len(tracks)} track frames")
+    g_parts, t_parts = [], []
+    for i, (t, k) in enumerate(zip(truths, tracks, strict=True)):
+        boxes = t.boxes_world if len(t.boxes_world) == len(t.boxes) else t.boxes
+        sel = np.asarray(t.labels) == label
+        unseen = t.unseen if len(t.visible) == len(t.boxes) else np.asarray(t.num_points) == 0
+        g_parts.append((np.full(int(sel.sum()), i), np.asarray(t.track_ids)[sel], np.asarray(boxes)[sel], unseen[sel]))
+        ks = np.asarray(k.labels) == label
+        scores = np.asarray(k.scores)[ks] if len(k.scores) == len(k.boxes) else np.ones(int(ks.sum()))
+        t_parts.append((np.full(int(ks.sum()), i), np.asarray(k.track_ids)[ks], np.asarray(k.boxes)[ks], scores))
+
+    def cat(parts, j, shape=(-1,), dtype=np.float64):
+        arrs = [np.asarray(p[j], dtype).reshape(shape) for p in parts]
+        return np.concatenate(arrs) if arrs else np.zeros((0,) + shape[1:], dtype)
+
+    n_trk = sum(len(p[0]) for p in t_parts)
+    return MotSequence(
+        num_frames=len(truths),
+        gt_frame=cat(g_parts, 0, dtype=np.int64),
+        gt_id=cat(g_parts, 1, dtype=np.int64),
+        gt_boxes=cat(g_parts, 2, (-1, 7)),
+        gt_ignored=cat(g_parts, 3, dtype=bool),
+        trk_frame=cat(t_parts, 0, dtype=np.int64),
+        trk_id=cat(t_parts, 1, dtype=np.int64),
+        trk_boxes=cat(t_parts, 2, (-1, 7)),
+        trk_score=cat(t_parts, 3),
+        trk_ignorable=np.zeros(n_trk, bool),
+    )

@@ -153,3 +153,31 @@ def test_mot_sequence_checks_lengths():
             s.trk_score[:3],
             s.trk_ignorable,
         )
+
+
+def test_track_truth_matches_and_sequence_from_frames():
+    from perception.core.types import Tracks, Truth
+    from simval.metrics.tracking import mot_sequence_from_frames, track_truth_matches
+
+    box = np.array([[5.0, 0, 0.8, 4.2, 1.8, 1.5, 0.0], [5.0, 6.0, 0.8, 4.2, 1.8, 1.5, 0.0]])
+    m = track_truth_matches([7, 8], box, [30, 31, 32], box[[1, 0, 0]] + [0.2, 0, 0, 0, 0, 0, 0], min_iou=0.5)
+    assert m in ({31: 7, 30: 8}, {32: 7, 30: 8})
+    truths = [
+        Truth(
+            boxes=box,
+            boxes_world=box,
+            labels=np.array([1, 1]),
+            track_ids=np.array([7, 8]),
+            num_points=np.array([50, 50]),
+            visible=np.ones(2),
+        )
+        for _ in range(5)
+    ]
+    tracks = [
+        Tracks(boxes=box, track_ids=np.array([1, 2]), labels=np.array([1, 1]), scores=np.ones(2)) for _ in range(5)
+    ]
+    seq = mot_sequence_from_frames(truths, tracks, label=1)
+    r = evaluate_amota([seq], iou_threshold=0.5)
+    assert r.best.mota == 1.0 and r.best.id_switches == 0 and len(seq.gt_boxes) == 10
+    with pytest.raises(ValueError, match="got 5 truth frames but 4 track frames"):
+        mot_sequence_from_frames(truths, tracks[:4], label=1)
