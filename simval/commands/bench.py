@@ -15,6 +15,7 @@ from simval.bench import (
     prediction_ethucy,
     prediction_sim,
     predictor,
+    sim,
     tracker,
     tracking_kitti,
 )
@@ -29,6 +30,7 @@ BENCH_MODULES: tuple = (
     predictor,
     tracker,
     tracking_kitti,
+    sim,
 )
 
 
