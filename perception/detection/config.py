@@ -221,19 +221,21 @@ def wheelchair() -> UniMTConfig:
 def wheelchair_cpu() -> UniMTConfig:
     """Wheelchair setting sized for real time on a 2-core CPU (measured by ``simval bench detector``).
 
-    Coarser voxels (0.15 x 0.15 x 0.2 m), a 240x320 image with a ConvNeXtV2-atto-like backbone, one down level in the
-    MME, smaller Mamba groups, 3 decoder layers with 100 queries.
+    Both MME branches and every stage are kept; sizes are cut where the CPU time went: 0.15 x 0.15 x 0.2 m voxels,
+    one SparseBasicBlock per stage, a 192x256 image with a ConvNeXtV2-atto-like backbone, Mamba expand 1 with one
+    MM-Layer per branch (no down level), a narrower SECOND, 3 decoder layers with 100 queries and 8 points.
     """
     return UniMTConfig(
         name="wheelchair_cpu",
         voxel=VoxelConfig(voxel_size=(0.15, 0.15, 0.2), max_points_per_voxel=10, max_voxels_test=40_000),
         sparse=SparseEncoderConfig(channels=(16, 32, 64, 128), blocks_per_stage=1),
         bev=BEVConfig(second_channels=(64, 64, 128), second_layers=(1, 1, 1), fpn_channels=(64, 64, 64)),
-        image=ImageConfig(image_hw=(256, 320), depths=(2, 2, 2, 2), dims=(32, 64, 128, 256), drop_path=0.0),
+        image=ImageConfig(image_hw=(192, 256), depths=(2, 2, 2, 2), dims=(32, 64, 128, 256), drop_path=0.0),
         mme=MMEConfig(
+            expand=1,
             i2l_window=(13, 13, 4),
             i2l_group=256,
-            i2l_down_scales=((2, 2, 2),),
+            i2l_down_scales=(),
             final_layers=0,
             l2i_group=256,
             drop_path=0.1,

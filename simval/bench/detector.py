@@ -18,7 +18,7 @@ DEFAULT_CONFIGS = ("wheelchair_cpu", "wheelchair")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--configs", nargs="+", default=list(DEFAULT_CONFIGS), help="settings from CONFIGS")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = all cores)")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to measure")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-cuda", action="store_true", help="skip CUDA even when available")
 
@@ -26,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _measure(name: str, device: str, repeats: int, threads: int, seed: int) -> dict:
     import os
     import resource
+    import statistics
+    import time
 
     import numpy as np
     import torch
@@ -48,34 +50,44 @@ def _measure(name: str, device: str, repeats: int, threads: int, seed: int) -> d
     m = det.model.eval()
     sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
 
-    def timed(fn):
+    cpu_ms: dict[str, float] = {}
+
+    def timed(fn, key: str | None = None):
         def run():
             out = fn()
             sync()
             return out
 
-        return time_call(run, repeats=repeats, warmup=1)
+        wall = time_call(run, repeats=repeats, warmup=1)
+        if key is not None:  # process CPU time: on a loaded shared machine it tracks the quiet-machine latency
+            samples = []
+            for _ in range(repeats):
+                t0 = time.process_time()
+                run()
+                samples.append(time.process_time() - t0)
+            cpu_ms[key] = statistics.median(samples) * 1e3
+        return wall
 
     stages: dict[str, float] = {}
     with torch.no_grad():
         inputs = frames_to_inputs([frame], cfg, device)
         vf, vc = m.voxel_features(inputs)
-        stages["voxel_vfe"] = timed(lambda: m.voxel_features(inputs)).median_ms
+        stages["voxel_vfe"] = timed(lambda: m.voxel_features(inputs), "voxel_vfe").median_ms
         sf, sc = m.sparse_features(vf, vc, 1)
-        stages["sparse_conv"] = timed(lambda: m.sparse_features(vf, vc, 1)).median_ms
+        stages["sparse_conv"] = timed(lambda: m.sparse_features(vf, vc, 1), "sparse_conv").median_ms
         imgs = m.image_features(inputs)
-        stages["image_backbone"] = timed(lambda: m.image_features(inputs)).median_ms if cfg.use_camera else 0.0
+        stages["image_backbone"] = timed(lambda: m.image_features(inputs), "image_backbone").median_ms
         fv, fc, fi = m.fuse(sf, sc, imgs, inputs.lidar2img, 1)
-        stages["mme"] = timed(lambda: m.fuse(sf, sc, imgs, inputs.lidar2img, 1)).median_ms if m.mme else 0.0
+        stages["mme"] = timed(lambda: m.fuse(sf, sc, imgs, inputs.lidar2img, 1), "mme").median_ms
         bev = m.bev_features(fv, fc, 1)
-        stages["bev"] = timed(lambda: m.bev_features(fv, fc, 1)).median_ms
+        stages["bev"] = timed(lambda: m.bev_features(fv, fc, 1), "bev").median_ms
 
         def decode():
             logits, code = m.decoder(bev, fi, inputs.lidar2img)[-1]
             return decode_detections(logits[0], code[0], cfg.classes, cfg.post)
 
-        stages["decoder"] = timed(decode).median_ms
-        e2e = timed(lambda: det(frame))
+        stages["decoder"] = timed(decode, "decoder").median_ms
+        e2e = timed(lambda: det(frame), "end_to_end")
     peak = torch.cuda.max_memory_allocated() / 2**20 if device == "cuda" else None
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
@@ -88,6 +100,7 @@ def _measure(name: str, device: str, repeats: int, threads: int, seed: int) -> d
         "mme_tokens": int(len(fv)),
         "params_m": sum(p.numel() for p in m.parameters()) / 1e6,
         "stages_ms": stages,
+        "cpu_time_ms": cpu_ms,
         "end_to_end_ms": e2e.median_ms,
         "end_to_end_min_ms": e2e.min_s * 1e3,
         "peak_rss_mb": rss / 1024.0,
@@ -112,16 +125,27 @@ def main(args: argparse.Namespace) -> int:
     results = []
     for device in devices:
         for name in args.configs:
-            with ctx.Pool(1) as pool:
-                results.append(pool.apply(_measure, (name, device, args.repeats, args.threads, args.seed)))
-    stage_names = list(results[0]["stages_ms"])
-    rows = [
-        [r["config"], r["device"], r["threads"], r["voxels"], r["mme_tokens"], round(r["params_m"], 2)]
-        + [round(r["stages_ms"][s], 1) for s in stage_names]
-        + [round(r["end_to_end_ms"], 1), round(r["peak_rss_mb"])]
-        for r in results
+            for threads in args.threads if device == "cpu" else [0]:
+                with ctx.Pool(1) as pool:
+                    results.append(pool.apply(_measure, (name, device, args.repeats, threads, args.seed)))
+    # one column per (config, device, threads); rows are the measured quantities
+    cols = ["quantity"] + [f"{r['config']} {r['device']} x{r['threads']}" for r in results]
+    rows = [[f"{s} ms"] + [round(r["stages_ms"][s], 1) for r in results] for s in results[0]["stages_ms"]]
+    rows += [
+        ["sum of stages ms"] + [round(sum(r["stages_ms"].values()), 1) for r in results],
+        ["end-to-end ms (median)"] + [round(r["end_to_end_ms"], 1) for r in results],
+        ["end-to-end ms (min)"] + [round(r["end_to_end_min_ms"], 1) for r in results],
+        ["end-to-end CPU-time ms"] + [round(r["cpu_time_ms"]["end_to_end"], 1) for r in results],
     ]
-    cols = ["config", "device", "thr", "voxels", "tokens", "params M"] + [f"{s} ms" for s in stage_names]
-    print_table("UniMT latency (median ms)", cols + ["e2e ms", "peak RSS MB"], rows)
+    rows += [[f"{s} CPU-time ms"] + [round(r["cpu_time_ms"][s], 1) for r in results] for s in results[0]["stages_ms"]]
+    rows += [
+        ["points / voxels"] + [f"{r['points']} / {r['voxels']}" for r in results],
+        ["encoder / MME tokens"] + [f"{r['encoder_tokens']} / {r['mme_tokens']}" for r in results],
+        ["parameters M"] + [round(r["params_m"], 2) for r in results],
+        ["peak RSS MB"] + [round(r["peak_rss_mb"]) for r in results],
+    ]
+    if any(r["cuda_peak_mb"] is not None for r in results):
+        rows.append(["CUDA peak MB"] + [r["cuda_peak_mb"] or "-" for r in results])
+    print_table("UniMT detector latency (median of repeats)", cols, rows)
     write_json(args.json, {"machine": machine_info(), "results": results})
     return 0
