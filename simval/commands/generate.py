@@ -53,6 +53,14 @@ def main(args) -> int:
         image_format=args.image_format,
     )
     manifest = generate(cfg)
+    from perception.prediction.config import WHEELCHAIR
+    from simval.datasets.summary import print_summary, summarize
+
+    try:
+        print_summary(summarize(args.out, rtmct_configs=(WHEELCHAIR,)))
+    except ValueError as exc:  # sequences too short for trajectory samples: counts without them
+        print(f"({exc})")
+        print_summary(summarize(args.out))
     if args.kitti is not None:
         from simval.datasets.export import export_kitti
 

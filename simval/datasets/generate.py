@@ -137,10 +137,13 @@ def simulate_sequence(spec: SequenceSpec, out: Path, image_format: str = "jpeg",
 _QUEUE = None
 
 
-def _init_worker(queue) -> None:
+def _init_worker(queue, gl_threads: int) -> None:
     global _QUEUE
     _QUEUE = queue
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # llvmpipe renders with one thread per core by default: W workers each with all cores oversubscribe the CPU.
+    # Pixels do not depend on it (measured byte-identical across LP_NUM_THREADS); set before the GL driver loads.
+    os.environ.setdefault("LP_NUM_THREADS", str(gl_threads))
 
 
 def _worker(spec: SequenceSpec, out: str, image_format: str) -> dict:
@@ -272,8 +275,10 @@ def _run(
             return
         ctx = mp.get_context("spawn")
         queue = ctx.Queue()
+        workers = min(cfg.workers, len(todo))
+        gl_threads = max(1, (os.cpu_count() or 1) // workers)
         with ProcessPoolExecutor(
-            max_workers=min(cfg.workers, len(todo)), mp_context=ctx, initializer=_init_worker, initargs=(queue,)
+            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, gl_threads)
         ) as pool:
             futures = {pool.submit(_worker, spec, str(out), cfg.image_format): spec for spec in todo}
             pending = set(futures)

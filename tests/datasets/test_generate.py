@@ -142,3 +142,28 @@ def test_cli_reports_bad_suite(capsys, tmp_path):
 
     assert main(["generate", "--suite", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown suite 'nope'" in capsys.readouterr().err
+
+
+def test_summary_and_kitti_export_of_a_run(one_worker, tmp_path):
+    from perception.core.boxes import wrap_angle
+    from simval.datasets.export import export_kitti
+    from simval.datasets.summary import summarize
+    from simval.io.kitti import cam_to_lidar_boxes, read_calib, read_tracking_labels
+    from simval.io.kitti_export import camera_objects
+
+    out, _ = one_worker
+    s = summarize(out)
+    assert s["sequences"] == 2 and s["frames"] == 2 * FRAMES and s["bytes"] > 0
+    assert s["objects"]["Pedestrian"] >= 2 * FRAMES
+    assert export_kitti(out, tmp_path) == 2 * FRAMES
+    seq = open_dataset(out)[1]
+    calib = read_calib(tmp_path / "tracking" / "calib" / "0001.txt")
+    labels = read_tracking_labels(tmp_path / "tracking" / "label_02" / "0001.txt")
+    for f in range(FRAMES):
+        frame, truth = seq[f]
+        rows = labels.select(labels.frame == f)
+        kept = camera_objects(truth, frame.cameras[0]).index
+        np.testing.assert_array_equal(rows.track_id, truth.track_ids[kept])
+        boxes = cam_to_lidar_boxes(rows.boxes_cam, calib)
+        np.testing.assert_allclose(boxes[:, :6], truth.boxes[kept, :6], atol=1e-4)
+        assert np.abs(wrap_angle(boxes[:, 6] - truth.boxes[kept, 6])).max(initial=0) < 1e-4
