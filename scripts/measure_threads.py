@@ -10,20 +10,10 @@ predictor) per thread count. The result chose the defaults of ``perception.runti
 from __future__ import annotations
 
 import os
-import statistics
-import time
 
 import torch
 
-
-def _median(fn, repeats: int = 7) -> float:
-    fn()
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - t0)
-    return statistics.median(samples)
+from simval.bench.common import time_call
 
 
 def main() -> None:
@@ -35,8 +25,8 @@ def main() -> None:
     for threads in (1, 2):
         torch.set_num_threads(threads)
         with torch.no_grad():
-            t_conv = _median(lambda: convs(image))
-            t_mm = _median(lambda: torch.bmm(a, b))
+            t_conv = time_call(lambda: convs(image), repeats=7).median_s
+            t_mm = time_call(lambda: torch.bmm(a, b), repeats=7).median_s
         print(f"OMP_WAIT_POLICY={policy:8s} threads={threads}  conv {t_conv * 1e3:7.1f} ms   bmm {t_mm * 1e3:7.1f} ms")
 
 
