@@ -29,7 +29,7 @@ import numpy as np
 
 from perception.core.classes import CLASS_NAMES, ObjectClass
 from perception.core.types import Detections, Truth
-from simval.metrics.overlap import may_reach_iou, pair_iou_bev_3d, same_frame_pairs
+from simval.metrics.overlap import may_reach_iou, nearby_same_frame_pairs, pair_iou_bev_3d
 
 # IoU thresholds per ObjectClass index (Pedestrian, Car, Cyclist): the paper's (KITTI) and the loose set.
 STRICT_IOU: tuple[float, float, float] = (0.5, 0.7, 0.5)
@@ -196,7 +196,10 @@ def _match_pairs(ig, idt, quality, gt_ignored, rank, num_gt, num_det, det_ignora
 
 def _iou_candidates(gt_frame, gt_boxes, det_frame, det_boxes, min_iou):
     """Same-frame pairs that can reach ``min_iou``, with their BEV and 3D IoU: ig, idt, {'bev': (K,), '3d': (K,)}."""
-    ig, idt = same_frame_pairs(gt_frame, det_frame)
+    if len(gt_boxes) == 0 or len(det_boxes) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), {"bev": np.zeros(0), "3d": np.zeros(0)}
+    reach = 0.5 * (np.hypot(gt_boxes[:, 3], gt_boxes[:, 4]).max() + np.hypot(det_boxes[:, 3], det_boxes[:, 4]).max())
+    ig, idt = nearby_same_frame_pairs(gt_frame, gt_boxes[:, :2], det_frame, det_boxes[:, :2], reach * (1 + 1e-9))
     ok = may_reach_iou(gt_boxes, det_boxes, ig, idt, min_iou)
     ig, idt = ig[ok], idt[ok]
     bev, iou3 = pair_iou_bev_3d(gt_boxes[ig], det_boxes[idt])
@@ -225,7 +228,7 @@ def match_detections(
     det_scores = np.asarray(det_scores, np.float64)
     gt_ignored = np.asarray(gt_ignored, bool)
     if metric == "centre":
-        ig, idt = same_frame_pairs(gt_frame, det_frame)
+        ig, idt = nearby_same_frame_pairs(gt_frame, gt_boxes[:, :2], det_frame, det_boxes[:, :2], threshold)
         dist = np.hypot(gt_boxes[ig, 0] - det_boxes[idt, 0], gt_boxes[ig, 1] - det_boxes[idt, 1])
         ok = dist < threshold
         ig, idt, quality = ig[ok], idt[ok], -dist[ok]
@@ -464,7 +467,7 @@ def evaluate_detection(
             loosest = base_ignored | (data.gt_level[g] >= max(len(difficulties), 1))
         else:
             loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
-        cg, cd = same_frame_pairs(gf, df)
+        cg, cd = nearby_same_frame_pairs(gf, gb[:, :2], df, db[:, :2], max(centre_distances, default=0.0))
         dist = np.hypot(gb[cg, 0] - db[cd, 0], gb[cg, 1] - db[cd, 1])
         result.centre[name] = []
         for dmax in centre_distances:

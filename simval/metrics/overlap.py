@@ -41,6 +41,43 @@ def reference_same_frame_pairs(frame_a: np.ndarray, frame_b: np.ndarray) -> tupl
     return arr[:, 0], arr[:, 1]
 
 
+def nearby_same_frame_pairs(
+    frame_a: np.ndarray, xy_a: np.ndarray, frame_b: np.ndarray, xy_b: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Same-frame pairs whose BEV centres are closer than ``radius``: (ia, ib), each (K,).
+
+    Equal to ``same_frame_pairs`` filtered by distance, but only the 3 x 3 neighbouring cells of a grid of cell size
+    ``radius`` are paired, so crowded frames do not cost N x M.
+    """
+    xy_a = np.asarray(xy_a, np.float64).reshape(-1, 2)
+    xy_b = np.asarray(xy_b, np.float64).reshape(-1, 2)
+    if len(xy_a) == 0 or len(xy_b) == 0 or not np.isfinite(radius) or radius <= 0:
+        ia, ib = same_frame_pairs(frame_a, frame_b)
+        if np.isfinite(radius) and len(ia):
+            keep = np.hypot(*(xy_a[ia] - xy_b[ib]).T) < radius
+            ia, ib = ia[keep], ib[keep]
+        return ia, ib
+    ca = np.floor(xy_a / radius).astype(np.int64)
+    cb = np.floor(xy_b / radius).astype(np.int64)
+    lo = np.minimum(ca.min(0), cb.min(0)) - 1
+    size = np.maximum(ca.max(0), cb.max(0)) + 2 - lo  # cells per axis, with a margin for the neighbour offsets
+    fa, fb = np.asarray(frame_a, np.int64), np.asarray(frame_b, np.int64)
+
+    def key(frame, cells):
+        c = cells - lo
+        return (frame * size[0] + c[:, 0]) * size[1] + c[:, 1]
+
+    kb = key(fb, cb)
+    parts_a, parts_b = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            ia, ib = same_frame_pairs(key(fa, ca + [dx, dy]), kb)
+            keep = np.hypot(xy_a[ia, 0] - xy_b[ib, 0], xy_a[ia, 1] - xy_b[ib, 1]) < radius
+            parts_a.append(ia[keep])
+            parts_b.append(ib[keep])
+    return np.concatenate(parts_a), np.concatenate(parts_b)
+
+
 def pair_iou(boxes_a: np.ndarray, boxes_b: np.ndarray, mode: str = "3d") -> np.ndarray:
     """IoU of aligned pairs (K, 7), (K, 7) -> (K,) float64; pairs that cannot overlap get 0 without clipping."""
     boxes_a = np.asarray(boxes_a, dtype=np.float64)

@@ -4,6 +4,7 @@ from perception.core.iou import reference_iou
 from simval.metrics.overlap import (
     box_iou_2d,
     may_reach_iou,
+    nearby_same_frame_pairs,
     pair_iou,
     pair_iou_bev_3d,
     reference_same_frame_pairs,
@@ -59,3 +60,16 @@ def test_box_iou_2d():
     a = np.array([[0, 0, 10, 10]])
     b = np.array([[5, 0, 15, 10], [20, 20, 30, 30], [0, 0, 10, 10]])
     np.testing.assert_allclose(box_iou_2d(a, b), [[50 / 150, 0.0, 1.0]])
+
+
+def test_nearby_pairs_equal_filtered_same_frame_pairs():
+    rng = np.random.default_rng(4)
+    fa, fb = rng.integers(0, 8, 400), rng.integers(0, 8, 300)
+    xa, xb = rng.uniform(-20, 20, (400, 2)), rng.uniform(-20, 20, (300, 2))
+    for radius in (0.5, 3.0, 50.0):
+        ia, ib = nearby_same_frame_pairs(fa, xa, fb, xb, radius)
+        ra, rb = same_frame_pairs(fa, fb)
+        keep = np.hypot(*(xa[ra] - xb[rb]).T) < radius
+        assert sorted(zip(ia.tolist(), ib.tolist(), strict=True)) == sorted(
+            zip(ra[keep].tolist(), rb[keep].tolist(), strict=True)
+        )
