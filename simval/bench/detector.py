@@ -21,6 +21,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to measure")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-cuda", action="store_true", help="skip CUDA even when available")
+    parser.add_argument("--no-scan", action="store_true", help="skip the selective-scan kernel comparison")
+
+
+SCAN_SIZES = ((6, 512), (10, 1024), (8, 4096))  # (groups, length) at D = 256 channels, N = 16 states
+
+
+def _scan_fwd_bwd(u, dt, a, b, c) -> None:
+    from perception.ops.selective_scan import selective_scan_cpu
+
+    selective_scan_cpu(u, dt, a, b, c).sum().backward()
+
+
+def _scan_bench(repeats: int, threads: int) -> list[dict]:
+    """Selective scan: readable reference vs fused C++ (forward; forward + backward) at the sizes of an MME block."""
+    from functools import partial
+
+    import torch
+
+    from perception.ops.selective_scan import selective_scan_cpu
+    from perception.ops.selective_scan_ref import selective_scan_ref
+    from simval.bench.common import time_call
+
+    torch.set_num_threads(threads)
+    g = torch.Generator().manual_seed(0)
+    out = []
+    for k, length in SCAN_SIZES:
+        u = torch.randn(k, 256, length, generator=g)
+        dt = torch.rand(k, 256, length, generator=g) * 0.1
+        a = -torch.rand(256, 16, generator=g) - 0.5
+        b, c = torch.randn(k, 16, length, generator=g), torch.randn(k, 16, length, generator=g)
+        row = {"groups": k, "length": length, "threads": threads}
+        with torch.no_grad():
+            row["cpp_fwd_ms"] = time_call(partial(selective_scan_cpu, u, dt, a, b, c), repeats).median_ms
+            if length <= 1024:
+                ref = partial(selective_scan_ref, u, dt, a, b, c)
+                row["ref_fwd_ms"] = time_call(ref, max(1, repeats // 2)).median_ms
+        fb = partial(_scan_fwd_bwd, u.clone().requires_grad_(), dt, a, b, c)
+        row["cpp_fwd_bwd_ms"] = time_call(fb, repeats).median_ms
+        out.append(row)
+    return out
 
 
 def _measure(name: str, device: str, repeats: int, threads: int, seed: int) -> dict:
@@ -147,5 +187,24 @@ def main(args: argparse.Namespace) -> int:
     if any(r["cuda_peak_mb"] is not None for r in results):
         rows.append(["CUDA peak MB"] + [r["cuda_peak_mb"] or "-" for r in results])
     print_table("UniMT detector latency (median of repeats)", cols, rows)
-    write_json(args.json, {"machine": machine_info(), "results": results})
+    scan = []
+    if not args.no_scan:
+        for threads in args.threads:
+            scan += _scan_bench(args.repeats, threads)
+        print_table(
+            "Selective scan D=256 N=16 (median ms; reference forward only up to length 1024)",
+            ["groups x length", "threads", "reference fwd", "C++ fwd", "C++ fwd+bwd", "speed-up fwd"],
+            [
+                [
+                    f"{r['groups']} x {r['length']}",
+                    r["threads"],
+                    round(r.get("ref_fwd_ms", float("nan")), 1),
+                    round(r["cpp_fwd_ms"], 1),
+                    round(r["cpp_fwd_bwd_ms"], 1),
+                    round(r.get("ref_fwd_ms", float("nan")) / r["cpp_fwd_ms"], 1),
+                ]
+                for r in scan
+            ],
+        )
+    write_json(args.json, {"machine": machine_info(), "results": results, "selective_scan": scan})
     return 0
