@@ -74,6 +74,13 @@ def kitti_mot_sequence(gt: KittiLabels, trk: KittiLabels, cls: str, num_frames: 
     dc = gt.select(gt.is_dontcare)
     g = gt.select(_class_mask(gt, cls) & ~gt.is_dontcare & (gt.track_id != -1))
     t = trk.select(_class_mask(trk, cls) & ~trk.is_dontcare & (trk.track_id != -1))
+    for labels, what in ((t, "tracker output"), (g, "truth")):
+        if len(labels) and labels.frame.max() >= num_frames:
+            row = int(np.argmax(labels.frame >= num_frames))
+            raise ValueError(
+                f"{labels.source}: {what} frame {int(labels.frame[row])} (object {row + 1} of the class) is beyond the "
+                f"{num_frames} frames of the sequence"
+            )
     if len(t) and np.isnan(t.score).any():
         raise ValueError(f"{trk.source}: tracker output needs a score column (18 columns)")
     nb = _NEIGHBOUR[cls]

@@ -78,3 +78,18 @@ def test_score_bad_input(tmp_path, capsys):
     assert "3 columns is neither" in capsys.readouterr().err
     assert main(["score", "--truth", str(tmp_path / "nope"), "--pred", str(pred)]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_score_tracking_frames_beyond_the_sequence(tmp_path, shared_data, capsys):
+    truth, pred = tmp_path / "truth", tmp_path / "pred"
+    truth.mkdir()
+    pred.mkdir()
+    src = shared_data / "kitti_tracking" / "label_02" / "0012.txt"
+    (truth / "0012.txt").write_text(src.read_text())
+    (pred / "0012.txt").write_text("500 1 Car 0 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57 0.9\n")
+    seqmap = tmp_path / "seqmap.txt"
+    seqmap.write_text("0012 empty 000000 000077\n")
+    assert main(["score", "--truth", str(truth), "--pred", str(pred), "--seqmap", str(seqmap)]) == 2
+    assert (
+        "0012.txt: tracker output frame 500 (object 1 of the class) is beyond the 78 frames" in capsys.readouterr().err
+    )
