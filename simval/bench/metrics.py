@@ -146,7 +146,9 @@ def main(args) -> int:
     if tracks.is_dir():
         args_t = (kt / "label_02", tracks, kt / "evaluate_tracking.seqmap.val", 0.25)
         trk_t = _time(lambda: evaluate_kitti_tracking(*args_t), args.repeats)
+        cpu0 = time.process_time()
         report = evaluate_kitti_tracking(*args_t)
+        trk_cpu_s = time.process_time() - cpu0
         rows.append(
             ["tracking: AB3DMOT eval (3 classes)", "KITTI val, 11 seqs", trk_t.median_s, trk_t.min_s, trk_t.max_s]
         )
@@ -168,6 +170,7 @@ def main(args) -> int:
         )
         payload["tracking"] = {
             "ab3dmot_eval_median_s": trk_t.median_s,
+            "ab3dmot_eval_cpu_s_one_run": trk_cpu_s,
             "identity_hota_median_s": id_t.median_s,
             "repeats": trk_t.repeats,
             "samota": {c: r.samota for c, r in report.per_class.items()},
