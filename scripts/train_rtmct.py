@@ -52,6 +52,9 @@ def parse_args(argv=None):
     p.add_argument("--out", type=Path, required=True, help="run folder: log, last.pt, best.pt")
     p.add_argument("--export", type=Path, help="write the best weights here (+ .json beside)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument(
+        "--stop-after", type=int, default=0, help="stop after this epoch (the schedule still spans --epochs; 0: never)"
+    )
     return p.parse_args(argv)
 
 
@@ -113,7 +116,8 @@ def main(argv=None) -> int:
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()]
     with Progress(*columns, TextColumn("{task.fields[info]}")) as progress:
         task = progress.add_task("train", total=steps * args.epochs, completed=steps * start, info="")
-        for epoch in range(start, args.epochs):
+        last_epoch = min(args.epochs, args.stop_after) if args.stop_after else args.epochs
+        for epoch in range(start, last_epoch):
             losses = []
             for idx in epoch_batches(train, args.batch_size, rng, args.steps_per_epoch or None):
                 parts = train_step(model, opt, train.tensors(idx), augment=True, gen=gen)
@@ -150,16 +154,20 @@ def main(argv=None) -> int:
         model.load_state_dict(ck["model"])
         best_epoch = ck["epoch"]
         meta = {
-            "command": "python scripts/train_rtmct.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+            # the from-scratch command (a resumed run continues exactly where the checkpoint left it)
+            "command": "python scripts/train_rtmct.py "
+            + " ".join(a for a in (argv if argv is not None else sys.argv[1:]) if a != "--resume"),
+            "resumed": args.resume,
             "config": cfg.to_dict(),
             "seed": args.seed,
             "epochs": args.epochs,
+            "epochs_trained": len(history),
             "best_epoch": best_epoch,
             "data": data_desc,
             "train_samples": len(train),
             "val_samples": len(val),
             "val": history[best_epoch - 1]["val"],
-            "train_seconds": round(time.time() - t0),
+            "seconds_this_invocation": round(time.time() - t0),
         }
         args.export.parent.mkdir(parents=True, exist_ok=True)
         export_weights(args.export, model, meta)
