@@ -56,11 +56,15 @@ def test_generated_sequences_hold_sensor_data_and_truth(one_worker):
 
 
 def test_resume_generates_only_what_is_missing(one_worker, tmp_path):
-    _, m1 = one_worker
-    generate(GenerateConfig("smoke", tmp_path, sequences=1, frames=FRAMES, seed=5), progress=False)
+    import shutil
+
+    src, m1 = one_worker
+    # an interrupted run: sequence 0 complete, sequence 1 half-written
+    shutil.copytree(src / "smoke_0000", tmp_path / "smoke_0000")
+    shutil.copy(src / "run.json", tmp_path / "run.json")
     first = tmp_path / "smoke_0000" / "done.json"
     stamp = first.stat().st_mtime_ns
-    partial = tmp_path / ".smoke_0001.partial"  # what an interrupted run leaves behind
+    partial = tmp_path / ".smoke_0001.partial"
     (partial / "lidar").mkdir(parents=True)
     (partial / "lidar" / "000000.bin").write_bytes(b"\0" * 7)
     m = generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=5), progress=False)
