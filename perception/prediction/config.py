@@ -46,6 +46,10 @@ class RTMCTConfig:
     # code). Same capacity; converges faster on a CPU budget: zara1 val after 300 steps, best-of-20 ADE/FDE
     # 0.335/0.514 with offsets vs 0.383/0.663 absolute. False restores the released behaviour.
     residual: bool = True
+    # Neighbour reciprocal values are clipped to +-reciprocal_max (0: no clip, as in the paper). A neighbour coordinate
+    # near 0 (straight ahead, beside) gives 1/1e-4 = 1e4 otherwise, which swamps the attention memory.
+    reciprocal_max: float = 0.0
+    smooth_l1_beta: float = 1.0  # metres, SmoothL1 transition of the trajectory loss (PyTorch default)
 
     def __post_init__(self):
         n = len(self.classes)
@@ -102,6 +106,8 @@ class RTMCTConfig:
             "dropout": self.dropout,
             "sentinel": self.sentinel,
             "residual": self.residual,
+            "reciprocal_max": self.reciprocal_max,
+            "smooth_l1_beta": self.smooth_l1_beta,
         }
 
     @classmethod
@@ -153,10 +159,12 @@ ETH_UCY = RTMCTConfig(
     speed_scale=(0.4,),
 )
 
-# The simulator: the wheelchair horizon (8 / 12 at 10 Hz) with all three simulated classes; radii as in CODa, speed
-# scales as on the wheelchair with the CODa car scale. Half the paper's width (d_model 64, FFN 128): the paper's 4.3 ms
-# was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x 49 modes is ~1.6 GFLOP per frame, several
-# times the 5 ms budget, and d_model 64 cuts it ~4x (see `simval bench predictor`).
+# The simulator: the wheelchair horizon (8 / 12 at 10 Hz) with all three simulated classes, radii as in CODa. Speed
+# scales from the simulated agents: the mean step of the training recordings, 0.09 / 0.35 / 0.21 m per frame for
+# pedestrians / cars / cyclists, rounded, so speed factors 0..2 span 0..2x the typical speed. Half the paper's width
+# (d_model 64, FFN 128): the paper's 4.3 ms was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x
+# 49 modes is ~1.6 GFLOP per frame, and d_model 64 cuts that ~4x (see `simval bench predictor`). Agents here move
+# centimetres per frame, so the reciprocal inputs are clipped and the SmoothL1 turns linear at 0.1 m.
 SIM = RTMCTConfig(
     name="sim",
     obs_len=8,
@@ -165,9 +173,11 @@ SIM = RTMCTConfig(
     classes=(P, C, Y),
     radii=(2.0, 5.0, 3.0),
     robot_radius=2.0,
-    speed_scale=(0.2, 0.6, 0.6),
+    speed_scale=(0.1, 0.35, 0.2),
     d_model=64,
     ffn_dim=128,
+    reciprocal_max=10.0,
+    smooth_l1_beta=0.1,
 )
 
 CONFIGS: tuple[RTMCTConfig, ...] = (CODA, WHEELCHAIR, ETH_UCY, SIM)

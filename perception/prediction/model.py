@@ -79,7 +79,10 @@ class RTMCT(nn.Module):
         refs = self.references[cls]  # (B, n, T_pred, 2)
         queries = self.encode_self(obs, cls)  # (B, n, d)
         K = nbr.shape[1]
-        memory = self.neighbor_encoder(reciprocal(nbr).reshape(B, K, 1, -1), nbr_cls).reshape(B, K, -1)  # (B, K, d)
+        rec = reciprocal(nbr)  # (B, K, T_obs, 2)
+        if self.cfg.reciprocal_max > 0:
+            rec = rec.clamp(-self.cfg.reciprocal_max, self.cfg.reciprocal_max)
+        memory = self.neighbor_encoder(rec.reshape(B, K, 1, -1), nbr_cls).reshape(B, K, -1)  # (B, K, d)
         memory = torch.cat([self.null_neighbor.expand(B, 1, -1), memory], dim=1)  # (B, 1 + K, d)
         pad = torch.cat([nbr_mask.new_zeros(B, 1), ~nbr_mask], dim=1)  # (B, 1 + K) True = ignore
         out = self.decoder(queries, memory, memory_key_padding_mask=pad)  # (B, n, d)
@@ -126,7 +129,8 @@ def rtmct_loss(
     """
     win = winner_modes(model.references, cls, fut)  # (B,)
     idx = torch.arange(len(cls), device=cls.device)
-    reg = F.smooth_l1_loss(trajs[idx, win], fut, reduction="none").mean(dim=(1, 2))  # (B,)
+    beta = model.cfg.smooth_l1_beta
+    reg = F.smooth_l1_loss(trajs[idx, win], fut, reduction="none", beta=beta).mean(dim=(1, 2))  # (B,)
     score = F.binary_cross_entropy(scores[idx, win].clamp(1e-6, 1.0), torch.ones_like(reg), reduction="none")
     total = trajs.new_zeros(())
     parts: dict[str, float] = {}
