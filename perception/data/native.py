@@ -120,7 +120,7 @@ def read_image(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: PNG without its end chunk (truncated)")
     if path.suffix == ".jpg" and buf[-2:].tobytes() != b"\xff\xd9":
         raise ValueError(f"{path}: JPEG without its end marker (truncated)")
-    return np.ascontiguousarray(img[:, :, ::-1])
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)  # a SIMD channel swap (a reversed-stride copy is ~10x slower)
 
 
 def _matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:

@@ -43,7 +43,7 @@ def encode_image(img: np.ndarray, image_format: str) -> bytes:
     img = np.asarray(img)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError(f"image: expected (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
-    bgr = np.ascontiguousarray(img[:, :, ::-1])
+    bgr = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR)
     if image_format == "png":
         ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
     elif image_format == "jpeg":
@@ -58,7 +58,7 @@ def encode_image(img: np.ndarray, image_format: str) -> bytes:
 def decode_image(data: bytes) -> np.ndarray:
     import cv2
 
-    return np.ascontiguousarray(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1])
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 class SequenceWriter:
