@@ -30,6 +30,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats (median reported)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--reference-frames", type=int, default=50, help="frames given to the per-frame reference")
+    parser.add_argument("--skip-tracking", action="store_true", help="only the detection timing")
 
 
 def synthetic_detection_set(n_frames: int, per_class: int, rng: np.random.Generator):
@@ -143,7 +144,9 @@ def main(args) -> int:
 
     kt = shared_data_dir() / "kitti_tracking"
     tracks = kt / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
-    if tracks.is_dir():
+    if args.skip_tracking:
+        pass
+    elif tracks.is_dir():
         args_t = (kt / "label_02", tracks, kt / "evaluate_tracking.seqmap.val", 0.25)
         trk_t = _time(lambda: evaluate_kitti_tracking(*args_t), args.repeats)
         cpu0 = time.process_time()

@@ -202,3 +202,24 @@ def test_bad_input_is_named():
         DetectionSet.from_frames([truth], [det, det])
     with pytest.raises(ValueError, match=r"metric must be"):
         match_detections([0], boxes[:1], [False], [0], boxes[:1], [1.0], 0.5, "giou")
+
+
+def test_empty_classes_and_frames():
+    truth, boxes = perfect(3)
+    empty = Detections()
+    r = evaluate_detection(DetectionSet.from_frames([truth, Truth()], [empty, empty]))
+    assert r.ap("Car") == 0.0 and r.iou["Car"]["3d"]["hard"].num_gt == 3
+    assert r.iou["Pedestrian"]["bev"]["easy"].num_gt == 0 and r.ap("Pedestrian") == 0.0
+    assert r.centre_map == 0.0  # only Car has truth, and nothing was detected
+
+
+def test_bench_metrics_smoke(tmp_path):
+    import json
+
+    from simval.cli import main
+
+    out = tmp_path / "bench.json"
+    args = ["bench", "metrics", "--frames", "20", "--boxes", "3", "--repeats", "1", "--reference-frames", "5"]
+    assert main(args + ["--skip-tracking", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())["detection"]
+    assert d["truth_boxes"] == 20 * 3 * 3 and d["median_s"] > 0 and d["speedup_vs_reference"] > 1
