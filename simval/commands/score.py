@@ -25,7 +25,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "score",
         help="score KITTI-format detections or tracks against KITTI-format truth",
-        description=__doc__.split("\n\n", 1)[0],
+        description="Score KITTI-format predictions against KITTI-format truth. Per-frame object label folders "
+        "(label_2, predictions with a score column) give KITTI-style AP11 / AP_R40 (BEV, 3D) and centre-distance AP; "
+        "per-sequence tracking folders (label_02, tracker output with a score column) give AB3DMOT's sAMOTA / AMOTA / "
+        "MOTA table, IDF1 and HOTA.",
     )
     p.add_argument("--truth", type=Path, required=True, metavar="DIR", help="truth folder (label_2 or label_02)")
     p.add_argument("--pred", type=Path, required=True, metavar="DIR", help="prediction folder, same file names")
