@@ -157,6 +157,7 @@ def _range(t: _Table, key: str, default: Range, lo: float = 0.0, integer: bool =
         t.read.add(key)
         return default
     raw = t.table[key]
+    t.read.add(key)
     if isinstance(raw, int | float) and not isinstance(raw, bool):
         v = t.vector(key, 2, value=[raw, raw])
     else:

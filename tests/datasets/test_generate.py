@@ -111,6 +111,9 @@ def test_suite_errors_name_file_and_field():
         ]
     }
     parse_suite(good, "s.toml", "s")
+    const = json.loads(json.dumps(good))
+    const["templates"][0]["lidar_range_sigma"] = 0.05  # a number is a constant range
+    assert parse_suite(const, "s.toml", "s").templates[0].lidar_range_sigma.lo == 0.05
     bad = json.loads(json.dumps(good))
     bad["templates"][0]["lighting"] = ["dusk"]
     with pytest.raises(ValueError, match=r"s\.toml: templates\[0\]\.lighting"):
