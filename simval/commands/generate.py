@@ -53,11 +53,11 @@ def main(args) -> int:
         image_format=args.image_format,
     )
     manifest = generate(cfg)
-    from perception.prediction.config import WHEELCHAIR
+    from perception.prediction.config import SIM, WHEELCHAIR
     from simval.datasets.summary import print_summary, summarize
 
     try:
-        print_summary(summarize(args.out, rtmct_configs=(WHEELCHAIR,)))
+        print_summary(summarize(args.out, rtmct_configs=(WHEELCHAIR, SIM)))
     except ValueError as exc:  # sequences too short for trajectory samples: counts without them
         print(f"({exc})")
         print_summary(summarize(args.out))
