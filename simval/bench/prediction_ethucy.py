@@ -110,7 +110,7 @@ def main(args) -> int:
         + [f"RTMCT K={k}" for k in KS]
         + ["CV", "CV-sampled K=20", "S-GAN K=20 (pub.)", "CV (pub.)"]
     )
-    print_table("ETH/UCY ADE/FDE [m] (best of K)", cols, rows)
+    print_table("ETH/UCY ADE/FDE in m (best of K)", cols, rows, width=200)
     a20 = avg["rtmct"][20]
     goal = {
         "beats_social_gan": bool(a20[0] < sg[0] and a20[1] < sg[1]),

@@ -91,7 +91,7 @@ def main(args) -> int:
             goal[c] = bool(reduction >= GOAL_REDUCTION)
         out[c] = {"minADE_5_reduction_vs_cv": reduction}
     cols = ["class", "samples"] + [f"RTMCT K={k}" for k in KS] + ["CV", "CV-sampled K=5", "minADE_5 vs CV"]
-    print_table(f"Held-out simulated sequences, minADE/minFDE [m] over {T * cfg.dt:.1f} s", cols, rows)
+    print_table(f"Held-out simulated sequences, minADE/minFDE in m over {T * cfg.dt:.1f} s", cols, rows, width=200)
     print(f"minADE_5 >= {GOAL_REDUCTION:.0%} below CV for every class: {all(goal.values())} ({goal})")
     write_json(
         args.json,

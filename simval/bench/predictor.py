@@ -90,9 +90,10 @@ def main(args) -> int:
             "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
         }
     print_table(
-        f"RTMCT predictor latency [ms], median of {args.repeats} ({args.threads} thread(s), top-5 modes)",
+        f"RTMCT predictor latency in ms, median of {args.repeats} ({args.threads} thread(s), top-5 modes)",
         ["agents", "total", "pre-process", "forward", "min", "max"],
         rows,
+        width=160,
     )
     goal = out.get(50, {}).get("total_ms")
     if goal is not None:
