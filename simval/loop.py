@@ -31,11 +31,11 @@ from perception.pipeline import (
 )
 from simval.paths import WEIGHTS_DIR
 from simval.planner import CostToGo, Plan, PlannerConfig, SamplingPlanner, forecast_from
-from simval.world import Scenario, World
+from simval.world import Scenario, Simulation, World
 
 RTMCT_WEIGHTS = WEIGHTS_DIR / "rtmct" / "sim.pt"  # the shipped RTMCT of the simulator set-up (8 / 12 frames, 10 Hz)
 UNIMT_WEIGHTS = WEIGHTS_DIR / "unimt" / "wheelchair_cpu.pt"  # the shipped UniMT (CPU-sized wheelchair config)
-LIDAR_SITE, CAMERA_SITE = "robot/lidar", "robot/camera"
+CAMERA_SITE = "robot/camera"
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,15 @@ class ClosedLoop:
         cost-to-go maps by static obstacles and goal, so a map is built once."""
         self.scenario = scenario
         self.config = cfg = config or LoopConfig()
-        self.world = World(scenario, seed=seed)
+        rig_cfg = None
+        if cfg.sensors:
+            from simval.sensors.camera import CameraConfig
+            from simval.sensors.rig import SensorRigConfig
+
+            rig_cfg = SensorRigConfig(camera=CameraConfig() if cfg.camera_every == 1 else None,
+                                      seed=scenario.seed if seed is None else int(seed))
+        self.sim = Simulation(scenario, seed=seed, sensors=rig_cfg)
+        self.world: World = self.sim.world
         if pipeline is None:
             pipeline, self.notes = build_pipeline(cfg.perception)
         else:
@@ -185,23 +193,17 @@ class ClosedLoop:
         if key not in costmaps:
             costmaps[key] = costmap_for(self.world, self.goal, cfg.costmap_resolution, cfg.planner.robot_radius)
         self.costmap = costmaps[key]  # cost-to-go to the goal around the static obstacles
-        self.rig = self.camera = None
-        if cfg.sensors:
+        self.camera = None  # the camera of the periodic snapshots (the rig renders when camera_every == 1)
+        if cfg.sensors and cfg.camera_every > 1:
             from simval.sensors.camera import Camera, CameraConfig
-            from simval.sensors.rig import SensorRig, SensorRigConfig
 
-            every_frame = cfg.camera_every == 1
-            rig_cfg = SensorRigConfig(camera=CameraConfig() if every_frame else None, seed=self.world.seed)
-            self.rig = SensorRig(self.world, rig_cfg)
-            if cfg.camera_every > 1:
-                self.camera = Camera(self.world.model, CameraConfig())
+            self.camera = Camera(self.world.model, CameraConfig())
         self.records: list[FrameRecord] = []
         self.reached_goal = False
         self.goal_time: float | None = None
 
     def close(self) -> None:
-        if self.rig is not None:
-            self.rig.close()
+        self.sim.close()
         if self.camera is not None:
             self.camera.close()
 
@@ -227,14 +229,7 @@ class ClosedLoop:
         """Advance the world one frame period and observe it."""
         cfg, world = self.config, self.world
         i = len(self.records)
-        if self.rig is None:
-            world.step(self.scenario.frame_period)
-            ego = world.site_pose(LIDAR_SITE)
-            frame = Frame(points=np.zeros((0, 5), np.float32), ego_pose=ego, timestamp=float(world.time),
-                          frame_index=i, sequence=self.scenario.name)
-            return frame, world.truth(ego)
-        frame, truth = self.rig.capture(world)
-        frame.sequence = self.scenario.name
+        frame, truth = self.sim.step()  # without sensors: truth in the LiDAR site's frame, no points
         if self.camera is not None and i % cfg.camera_every == 0:
             from simval.sensors.camera import make_calib
 
@@ -252,7 +247,7 @@ class ClosedLoop:
         t1 = time.perf_counter()
         oracle = oracle_detections(truth, cfg.oracle_range, cfg.oracle_min_points if cfg.sensors else None)
         out = self.pipeline.step(frame, oracle=oracle)
-        self._last_frame = frame
+        self.last_frame = frame  # the full frame of the last step (records keep only some)
         return frame, truth, oracle, out, (t1 - t0) * 1e3
 
     def step(self) -> FrameRecord:
@@ -285,7 +280,7 @@ class ClosedLoop:
         while not self.done:
             rec = self.step()
             if on_frame is not None:
-                on_frame(rec, self._last_frame)
+                on_frame(rec, self.last_frame)
         return self.result(time.perf_counter() - t0)
 
     def result(self, wall_s: float = 0.0) -> LoopResult:

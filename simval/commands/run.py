@@ -1,14 +1,21 @@
-"""``simval run [SCENARIO]``: the simulator on a scenario with ground-truth perception, a progress bar, a summary
-table and a preview (BEV plot PNG and a JSON summary) in ``--out`` (default ``runs/latest``).
+"""``simval run [SCENARIO]``: the main job. The closed loop (world, LiDAR + camera, perception pipeline, avoidance
+planner) on a scenario (default: ``default``) with the shipped weights; a progress bar; tables of detection,
+tracking, prediction, navigation and latency; a report (``report.json``, ``report.md``, figures), a ground-truth BEV
+(``bev.png``), a short ``summary.json`` and a rerun recording, in ``--out`` (default ``runs/latest``).
 
-The wheelchair drives to the scenario's goal with ``goal_command``: steer towards the goal, slow down for anything
-whose ground-truth box is close ahead, stop at the goal.
+Perception modes (``--perception``): ``oracle`` (default: truth boxes into the tracker and predictor), ``noisy-oracle``
+(truth with noise, misses and false positives), ``full`` (UniMT on the sensor frames; no detector weights are shipped
+yet, so it runs untrained weights and says so: its detection scores mean nothing until a trained model is shipped).
+Without shipped RTMCT weights the predictor is the constant-velocity baseline (the report's notes say which ran).
+
+``--fail-under METRIC=VALUE`` (repeatable) makes the exit status 1 when a gate fails, for CI. "At least" for scores
+(``det.mAP=70``: mAP >= 70 %), "at most" for counts, errors, times and latencies (``nav.collisions=0``,
+``pred.minADE5=0.5``, ``lat.perception_ms=100``); ``report.json`` lists every metric name.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -16,128 +23,149 @@ import numpy as np
 
 DEFAULT_SCENARIO = "default"
 DEFAULT_OUT = Path("runs/latest")
-GOAL_TOLERANCE = 0.5  # m
-CRUISE_SPEED = 1.0  # m/s
-SLOW_DISTANCE = (1.0, 3.0)  # m: stop at the first, full speed beyond the second (gap ahead to a box)
+MODES = ("oracle", "noisy-oracle", "full")
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "run",
-        help="run the simulator on a scenario (ground-truth perception) and write a preview",
-        description="Simulate a scenario with ground-truth perception: the wheelchair drives to its goal, slowing for "
-        "what is ahead. Prints a summary table and writes bev.png and summary.json to --out.",
+        help="the closed loop on a scenario: perception, planner, scores, report and recording",
+        description=__doc__.split("\n\n", 1)[0],
     )
-    p.add_argument(
-        "scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or TOML path (default: default)"
-    )
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="frames to run (default: the whole scenario)")
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                   help="scenario name or TOML path (default: default)")
+    p.add_argument("--perception", choices=MODES, default="oracle", help="perception mode (default: oracle)")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="frames to run (default: to the goal or the "
+                   "end of the scenario)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default runs/latest)")
+    p.add_argument("--record", type=Path, default=None, metavar="PATH.rrd",
+                   help="rerun recording (default OUT/recording.rrd)")
+    p.add_argument("--no-record", action="store_true", help="write no rerun recording")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed (default: the scenario's)")
+    p.add_argument("--camera-every", type=int, default=10, metavar="N",
+                   help="render the camera every N frames (default 10; 'full' renders every frame)")
+    p.add_argument("--fail-under", action="append", default=[], metavar="METRIC=VALUE",
+                   help="CI gate, e.g. det.mAP=70 or nav.collisions=0 (repeatable)")
     p.set_defaults(func=main)
 
 
-def goal_command(world, truth) -> tuple[float, float]:
-    """(v, omega) towards the scenario goal from ground truth: heading error -> omega, boxes ahead -> slower."""
-    pose = world.robot_pose()
-    x, y, yaw = pose[0, 3], pose[1, 3], math.atan2(pose[1, 0], pose[0, 0])
-    gx, gy = world.scenario.robot.goal
-    dist = math.hypot(gx - x, gy - y)
-    if dist < GOAL_TOLERANCE:
-        return 0.0, 0.0
-    err = (math.atan2(gy - y, gx - x) - yaw + math.pi) % (2 * math.pi) - math.pi
-    omega = 1.5 * err
-    v = min(CRUISE_SPEED, 0.6 * dist) * max(0.0, math.cos(err))
-    if len(truth):  # the ego frame has x forward: boxes in a corridor ahead slow the chair down
-        b = truth.boxes
-        ahead = (b[:, 0] > 0) & (np.abs(b[:, 1]) < 0.5 * world.wheelchair.width + 0.5 * b[:, 4] + 0.4)
-        if ahead.any():
-            gap = float((b[ahead, 0] - 0.5 * np.maximum(b[ahead, 3], b[ahead, 4])).min())
-            lo, hi = SLOW_DISTANCE
-            v *= min(max((gap - lo) / (hi - lo), 0.0), 1.0)
-    return v, omega
+def run_scenario(scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True,
+                 **options) -> dict:
+    """``run_and_report`` returning only the summary (``summary.json``)."""
+    return run_and_report(scenario, frames, out, seed=seed, progress=progress, **options)[0]
 
 
-def run_scenario(scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True) -> dict:
-    """Simulate ``frames`` frames (default: the scenario's duration) with ground-truth perception; write the
-    preview to ``out``; return the summary."""
+def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True,
+                   perception: str = "oracle", record: Path | None = None, camera_every: int = 10,
+                   gates: tuple[str, ...] = ()):
+    """Run the closed loop, write the report into ``out``; return (summary dict, RunScores, failed gate messages)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from perception.core.classes import CLASS_NAMES
-    from simval.world import Simulation
+    from perception.pipeline import PerceptionMode, PipelineConfig
+    from simval.loop import ClosedLoop, LoopConfig
+    from simval.report import check_gates, parse_gate, score_run, write_report
     from simval.world.preview import plot_bev
 
-    n = scenario.num_frames if frames is None else frames
-    if n <= 0:
-        raise ValueError(f"--frames: must be > 0, got {n}")
-    sim = Simulation(scenario, seed=seed)
-    world = sim.world
-    truth = world.truth()
-    min_gap = math.inf
+    parsed = [parse_gate(g) for g in gates]  # bad gates fail before the run
+    if frames is not None and frames <= 0:
+        raise ValueError(f"--frames: must be > 0, got {frames}")
+    if camera_every < 0:
+        raise ValueError(f"--camera-every: must be >= 0, got {camera_every}")
+    mode = PerceptionMode.parse(perception)
+    if mode is PerceptionMode.FULL:
+        camera_every = 1
+    cfg = LoopConfig(perception=PipelineConfig(mode=mode), frames=frames, camera_every=camera_every)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
+               TimeElapsedColumn(), TimeRemainingColumn())
     t0 = time.perf_counter()
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} frames"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, disable=not progress, transient=False) as bar:
-        task = bar.add_task(f"simulating {scenario.name}", total=n)
-        for _ in range(n):
-            _, truth = sim.step(goal_command(world, truth))
-            if len(truth):
-                centre = np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]) - 0.5 * np.hypot(
-                    truth.boxes[:, 3], truth.boxes[:, 4]
-                )
-                min_gap = min(min_gap, float(centre.min()))
-            bar.advance(task)
-    wall = time.perf_counter() - t0
-    pose = world.robot_pose()
+    with ClosedLoop(scenario, cfg, seed=seed) as loop:
+        recorder = None
+        if record is not None:
+            from simval.record import Recorder
+
+            recorder = Recorder(record, loop.world)
+        with Progress(*columns, disable=not progress, transient=False) as bar:
+            task = bar.add_task(f"{scenario.name} ({mode.value})", total=loop.num_frames)
+            while not loop.done:
+                rec = loop.step()
+                if recorder is not None:
+                    recorder(rec, loop.last_frame)
+                bar.advance(task)
+            bar.update(task, total=len(loop.records))
+        if recorder is not None:
+            recorder.close()
+        result = loop.result(time.perf_counter() - t0)
+    scores = score_run(result)
+    failed = check_gates(parsed, scores.flat())
+    write_report(out, result, scores, failed)
+    world = result.world
+    plot_bev(world, out / "bev.png", title=f"{scenario.name}: closed loop ({mode.value}), t = {world.time:.1f} s")
     gx, gy = scenario.robot.goal
-    to_goal = math.hypot(gx - pose[0, 3], gy - pose[1, 3])
-    counts = {name: int(np.sum(truth.labels == k)) for k, name in enumerate(CLASS_NAMES)}
+    to_goal = float(np.hypot(gx - world.robot.x, gy - world.robot.y))
     hist = world.robot_history
+    nav = scores.navigation
     summary = {
         "scenario": scenario.name,
         "map": scenario.map,
         "seed": world.seed,
-        "frames": n,
+        "perception": mode.value,
+        "frames": len(result.records),
         "sim_time_s": round(world.time, 6),
-        "wall_time_s": round(wall, 3),
-        "real_time_factor": round(world.time / wall, 2) if wall > 0 else None,
-        "agents": counts,
-        "collisions": [
-            {"time": round(c.time, 3), "other": c.other, "robot_geom": c.robot_geom} for c in world.collisions
-        ],
-        "goal_reached": to_goal < GOAL_TOLERANCE,
+        "wall_time_s": round(result.wall_s, 3),
+        "real_time_factor": round(world.time / result.wall_s, 2) if result.wall_s > 0 else None,
+        "agents": {name: int(sum(a.cls == k for a in world.agents)) for k, name in enumerate(CLASS_NAMES)},
+        "collisions": [{"time": round(c.time, 3), "other": c.other, "robot_geom": c.robot_geom}
+                       for c in world.collisions],
+        "goal_reached": bool(result.reached_goal),
+        "time_to_goal_s": result.goal_time,
         "distance_to_goal_m": round(to_goal, 3),
         "path_length_m": round(float(np.hypot(*np.diff(hist[:, 1:3], axis=0).T).sum()), 3),
-        "min_clearance_m": round(min_gap, 3) if math.isfinite(min_gap) else None,
+        "min_clearance_m": None if not np.isfinite(nav["min_separation"]) else round(nav["min_separation"], 3),
         "state_hash": world.state_hash(),
+        "recording": None if record is None else str(record),
+        "gates_failed": failed,
     }
-    out.mkdir(parents=True, exist_ok=True)
-    plot_bev(world, out / "bev.png", title=f"{scenario.name}: ground-truth run, t = {world.time:.1f} s")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+    return summary, scores, failed
 
 
-def main(args) -> int:
+def _print_tables(summary: dict, scores) -> None:
     from simval.bench.common import print_table
-    from simval.world import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    s = run_scenario(scenario, args.frames, args.out, seed=args.seed)
+    s = summary
     rows = [
-        ("scenario", f"{s['scenario']} ({s['map']}, seed {s['seed']})"),
+        ("scenario", f"{s['scenario']} ({s['map']}, seed {s['seed']}), perception {s['perception']}"),
         ("frames / sim time", f"{s['frames']} / {s['sim_time_s']:.1f} s"),
         ("wall time / real-time factor", f"{s['wall_time_s']:.2f} s / {s['real_time_factor']}x"),
         ("agents", ", ".join(f"{v} {k}" for k, v in s["agents"].items())),
         ("goal reached / distance left", f"{s['goal_reached']} / {s['distance_to_goal_m']:.2f} m"),
-        ("path length", f"{s['path_length_m']:.2f} m"),
-        ("min clearance (box surface, approx.)", f"{s['min_clearance_m']} m"),
         ("collisions", str(len(s["collisions"]))),
     ]
-    print_table("simval run (ground-truth perception)", ("", "value"), rows)
-    print(f"wrote {args.out / 'bev.png'} and {args.out / 'summary.json'}")
-    return 0
+    print_table("simval run", ("", "value"), rows)
+    for title, d in (("navigation", scores.navigation), ("detection (AP_R40 3D moderate, %)", scores.detection),
+                     ("tracking (3D IoU 0.25)", scores.tracking), ("prediction (matched tracks, m)", scores.prediction),
+                     ("latency (ms per frame)", scores.latency)):
+        print_table(title, ("metric", "value"), [(k, v) for k, v in d.items()])
+
+
+def main(args) -> int:
+    from simval.world import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    record = None if args.no_record else (args.record or args.out / "recording.rrd")
+    summary, scores, failed = run_and_report(scenario, args.frames, args.out, seed=args.seed,
+                                             perception=args.perception, record=record,
+                                             camera_every=args.camera_every, gates=tuple(args.fail_under))
+    _print_tables(summary, scores)
+    notes = json.loads((args.out / "report.json").read_text())["notes"]
+    for n in notes:
+        print(f"note: {n}")
+    print(f"wrote report.md, report.json, figures, bev.png and summary.json in {args.out}")
+    if record is not None:
+        print(f"wrote the rerun recording {record} (open it with: rerun {record})")
+    for msg in failed:
+        print(f"simval run: gate failed: {msg}")
+    return 1 if failed else 0

@@ -189,21 +189,23 @@ class SamplingPlanner:
         steps = max(1, int(round(c.horizon / c.rollout_dt)))
         traj = rollout(pose, v, w, steps, c.rollout_dt)  # (S, T + 1, 3)
         times = np.arange(steps + 1) * c.rollout_dt
-        end = traj[:, -1]
-
         # progress: approach to the goal, measured at the closest point of the rollout so a rollout through the goal
-        # is not charged for overshooting it
+        # is not charged for overshooting it; heading: at the rollout's end, or at its closest point to the goal when
+        # it passes within 2 m of it (a rollout through the goal is not charged for pointing away from it afterwards)
         gdist = np.linalg.norm(traj[..., :2] - goal, axis=-1)  # (S, T + 1)
         if costmap is None:
             togo, togo0 = gdist, goal_dist0
-            to_goal = np.arctan2(goal[1] - end[:, 1], goal[0] - end[:, 0])
         else:
             togo, togo0 = costmap(traj[..., :2]), float(costmap(pose[:2]))
-            to_goal = np.where(gdist[:, -1] < 2.0, np.arctan2(goal[1] - end[:, 1], goal[0] - end[:, 0]),
-                               costmap.heading(end[:, :2]))
+        near = gdist.min(axis=1) < 2.0
+        at = np.where(near, gdist.argmin(axis=1), steps)
+        ref = traj[np.arange(len(v)), at]  # (S, 3)
+        to_goal = np.arctan2(goal[1] - ref[:, 1], goal[0] - ref[:, 0])
+        if costmap is not None:
+            to_goal = np.where(near, to_goal, costmap.heading(ref[:, :2]))
         progress = (togo.min(axis=1) - togo0) / (c.v_max * c.horizon)
-        heading = np.abs(wrap_angle(to_goal - end[:, 2])) / np.pi
-        heading = np.where(gdist[:, -1] < c.goal_tolerance, 0.0, heading)
+        heading = np.abs(wrap_angle(to_goal - ref[:, 2])) / np.pi
+        heading = np.where(gdist.min(axis=1) < c.goal_tolerance, 0.0, heading)
         speed = np.abs(v_cap - v) / c.v_max
 
         reach = c.v_max * c.horizon + c.robot_radius + c.static_margin  # m, farthest a rollout point can matter

@@ -1,0 +1,229 @@
+"""Scores of one closed-loop run: detection, tracking, prediction, navigation and latency, from a ``LoopResult``.
+
+What is scored: the truth the sensors could see (``LoopConfig.oracle_min_points`` LiDAR points or camera visibility)
+within ``oracle_range`` of the LiDAR, the same set the oracle modes are given.
+
+- detection: KITTI AP_R40 (3D, moderate difficulty) per class and their mean ``det.mAP`` (%), and the centre-distance
+  mAP (%), from ``simval.metrics.detection``;
+- tracking: CLEAR MOT / IDF1 (3D IoU >= 0.25, as AB3DMOT) and HOTA of the world-frame tracks,
+  ``simval.metrics.tracking``;
+- prediction: minADE_K / minFDE_K / miss rate of the tracks matched to a truth agent in their frame (centre distance
+  <= ``match_distance``) against that agent's true future, by horizon, ``simval.metrics.prediction``;
+- navigation: success, collisions (the simulator's contact onsets), time to goal, path length, minimum separation and
+  discomfort time, ``simval.metrics.navigation``; discs: the planner's robot radius, agents sqrt(l w) / 2;
+- latency: per-stage median and 90th percentile (ms) of the pipeline, the planner and the sensors.
+
+``flat()`` gives the names used by ``--fail-under`` (``det.mAP``, ``nav.collisions``, ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from perception.core.classes import CLASS_NAMES
+from perception.core.types import Truth
+from simval.loop import LoopResult
+from simval.metrics.detection import DetectionSet, RangeFilter, evaluate_detection
+from simval.metrics.navigation import NavigationConfig, navigation_metrics
+from simval.metrics.prediction import DEFAULT_KS, PredictionEvaluator
+from simval.metrics.tracking import clear_mot, frames_from_boxes, hota
+
+TRACK_MIN_IOU = 0.25  # 3D IoU of a track-truth match (AB3DMOT's KITTI setting)
+
+
+@dataclass
+class RunScores:
+    detection: dict = field(default_factory=dict)
+    tracking: dict = field(default_factory=dict)
+    prediction: dict = field(default_factory=dict)
+    navigation: dict = field(default_factory=dict)
+    latency: dict = field(default_factory=dict)
+    pr_curves: dict = field(default_factory=dict)  # class -> (recall (41,), precision (41,)) of the 3D moderate AP
+    ade_by_horizon: dict = field(default_factory=dict)  # K -> (seconds (T,), minADE (T,))
+
+    def flat(self) -> dict[str, float]:
+        """Every scalar score by its gate name."""
+        out = {}
+        for group, d in (("det", self.detection), ("trk", self.tracking), ("pred", self.prediction),
+                         ("nav", self.navigation), ("lat", self.latency)):
+            for k, v in d.items():
+                if isinstance(v, int | float | bool | np.integer | np.floating):
+                    out[f"{group}.{k}"] = float(v)
+        return out
+
+    def as_dict(self) -> dict:
+        return {"detection": self.detection, "tracking": self.tracking, "prediction": self.prediction,
+                "navigation": self.navigation, "latency": self.latency}
+
+
+def scored_truth(truth: Truth, max_range: float, min_points: int | None) -> np.ndarray:
+    """(N,) bool: the truth the sensors could see within range (every box in range without sensors)."""
+    keep = np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]) <= max_range
+    if min_points is not None:
+        seen = truth.num_points >= min_points
+        if len(truth.visible) == len(truth):
+            seen |= truth.visible > 0
+        keep &= seen
+    return keep
+
+
+def _pct(x: float) -> float:
+    return float(100.0 * x) if np.isfinite(x) else float("nan")
+
+
+def detection_scores(result: LoopResult, scores: RunScores) -> None:
+    cfg = result.config
+    truths = [r.truth for r in result.records]
+    dets = [r.output.detections for r in result.records]
+    if not cfg.sensors:  # no LiDAR counts: every box in range is scored
+        truths = [Truth(**{**vars(t), "num_points": np.full(len(t), 10**6), "visible": np.ones(len(t))})
+                  for t in truths]
+    res = evaluate_detection(DetectionSet.from_frames(truths, dets), range_filter=RangeFilter(
+        max_distance=cfg.oracle_range))
+    aps = {}
+    for name in CLASS_NAMES:
+        curve = res.iou[name]["3d"]["moderate"]
+        if curve.num_gt > 0:
+            aps[name] = _pct(curve.ap40)
+            scores.pr_curves[name] = (np.linspace(0, 1, len(curve.precision)), curve.precision)
+    scores.detection = {f"AP.{k}": v for k, v in aps.items()}
+    scores.detection["mAP"] = float(np.mean(list(aps.values()))) if aps else float("nan")
+    scores.detection["centre_mAP"] = _pct(res.centre_map)
+    scores.detection["frames"] = len(truths)
+
+
+def _truth_sets(result: LoopResult):
+    cfg = result.config
+    min_pts = cfg.oracle_min_points if cfg.sensors else None
+    return [scored_truth(r.truth, cfg.oracle_range, min_pts) for r in result.records]
+
+
+def tracking_scores(result: LoopResult, scores: RunScores) -> None:
+    keeps = _truth_sets(result)
+    recs = result.records
+    gt_frame = np.concatenate([np.full(int(k.sum()), i) for i, k in enumerate(keeps)] or [np.zeros(0)])
+    gt_ids = np.concatenate([r.truth.track_ids[k] for r, k in zip(recs, keeps, strict=True)] or [np.zeros(0)])
+    gt_boxes = np.concatenate([r.truth.boxes_world[k] for r, k in zip(recs, keeps, strict=True)] or [np.zeros((0, 7))])
+    hyp_frame = np.concatenate([np.full(len(r.output.tracks), i) for i, r in enumerate(recs)] or [np.zeros(0)])
+    hyp_ids = np.concatenate([r.output.tracks.track_ids for r in recs] or [np.zeros(0)])
+    hyp_boxes = np.concatenate([r.output.tracks.boxes for r in recs] or [np.zeros((0, 7))])
+    mot_in, hota_in = frames_from_boxes(gt_frame, gt_ids, gt_boxes, hyp_frame, hyp_ids, hyp_boxes,
+                                        min_iou=TRACK_MIN_IOU, mode="3d")
+    mot = clear_mot(mot_in)
+    h = hota(hota_in)
+    scores.tracking = {
+        "MOTA": _pct(mot.mota), "MOTP": float(mot.motp), "IDF1": _pct(mot.idf1), "HOTA": _pct(h.hota),
+        "DetA": _pct(h.deta), "AssA": _pct(h.assa), "id_switches": int(mot.num_switches),
+        "false_positives": int(mot.num_false_positives), "misses": int(mot.num_misses),
+        "mostly_tracked": int(mot.mostly_tracked), "truth_objects": int(mot.num_unique_objects),
+    }
+
+
+def true_futures(result: LoopResult, times: float, ids, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, steps, 2) true world xy of agents ``ids`` at ``times + dt * (1..steps)`` and (N, steps) validity."""
+    hist = result.world.history
+    want = times + dt * np.arange(1, steps + 1)
+    fut = np.zeros((len(ids), steps, 2))
+    valid = np.zeros((len(ids), steps), bool)
+    for n, tid in enumerate(ids):
+        h = hist[int(tid)]  # (F, 4) t x y yaw
+        ok = want <= h[-1, 0] + 1e-6
+        fut[n, :, 0] = np.interp(want, h[:, 0], h[:, 1])
+        fut[n, :, 1] = np.interp(want, h[:, 0], h[:, 2])
+        valid[n] = ok
+    return fut, valid
+
+
+def prediction_scores(result: LoopResult, scores: RunScores, match_distance: float = 1.0) -> None:
+    keeps = _truth_sets(result)
+    first = next((r.output.predictions for r in result.records if len(r.output.predictions)), None)
+    if first is None:
+        scores.prediction = {"samples": 0}
+        return
+    K, T, dt = first.trajs.shape[1], first.trajs.shape[2], first.dt
+    ks = tuple(k for k in DEFAULT_KS if k <= K)
+    ev = PredictionEvaluator(ks=ks, horizons=tuple(range(1, T + 1)))
+    for r, keep in zip(result.records, keeps, strict=True):
+        p, tr = r.output.predictions, r.output.tracks
+        if not len(p) or not keep.any():
+            continue
+        gt_xy = r.truth.boxes_world[keep, :2]
+        gt_ids = r.truth.track_ids[keep]
+        d = np.linalg.norm(tr.boxes[:, None, :2] - gt_xy[None], axis=-1)  # (M, G)
+        rows, cols = linear_sum_assignment(np.where(d <= match_distance, d, 1e6))
+        ok = d[rows, cols] <= match_distance
+        matched = {int(tr.track_ids[a]): int(gt_ids[b]) for a, b in zip(rows[ok], cols[ok], strict=True)}
+        fut, valid = true_futures(result, r.time, gt_ids, T, dt)
+        ev.add_frame(p, matched, gt_ids, fut, valid)
+    res = ev.result()
+    if "all" not in res.scores:
+        scores.prediction = {"samples": 0}
+        return
+    out = {}
+    for k in ks:
+        s = res.get("all", T, k)
+        out[f"minADE{k}"], out[f"minFDE{k}"], out[f"miss_rate{k}"] = s.min_ade, s.min_fde, s.miss_rate
+        for name in CLASS_NAMES:
+            if name in res.scores:
+                out[f"minADE{k}.{name}"] = res.get(name, T, k).min_ade
+        scores.ade_by_horizon[k] = (np.arange(1, T + 1) * dt, np.array([res.get("all", h, k).min_ade
+                                                                        for h in range(1, T + 1)]))
+    out["samples"] = res.get("all", T, ks[0]).count
+    out["horizon_s"] = T * dt
+    scores.prediction = out
+
+
+def navigation_scores(result: LoopResult, scores: RunScores) -> None:
+    world = result.world
+    robot = world.robot_history  # (F, 4) t x y yaw at every sensor frame
+    hist = world.history
+    ids = [a.track_id for a in world.agents]
+    agents = np.stack([hist[i][:, 1:3] for i in ids], axis=1) if ids else np.zeros((len(robot), 0, 2))
+    radii = np.array([0.5 * np.sqrt(a.size[0] * a.size[1]) for a in world.agents])
+    flags = np.zeros(len(robot), bool)
+    for c in world.collisions:
+        flags[min(int(np.searchsorted(robot[:, 0], c.time - 1e-9)), len(robot) - 1)] = True
+    pc = result.config.planner
+    cfg = NavigationConfig(goal_radius=pc.goal_tolerance, robot_radius=pc.robot_radius,
+                           discomfort_distance=pc.discomfort_distance)
+    nav = navigation_metrics(robot[:, 0], robot[:, 1:3], agents, np.asarray(result.scenario.robot.goal), cfg,
+                             agent_radii=radii, collisions=flags)
+    scores.navigation = {
+        "success": float(nav.success), "reached_goal": float(nav.reached_goal),
+        "collisions": int(len(world.collisions)), "time_to_goal": nav.time_to_goal, "path_length": nav.path_length,
+        "min_separation": nav.min_separation, "discomfort_time": nav.discomfort_time, "duration": nav.duration,
+        "infeasible_plans": int(sum(not r.plan.feasible for r in result.records)),
+    }
+
+
+def latency_scores(result: LoopResult, scores: RunScores) -> None:
+    recs = result.records
+    series = {
+        "detect": [r.output.times.detect for r in recs],
+        "track": [r.output.times.track for r in recs],
+        "predict": [r.output.times.predict for r in recs],
+        "perception": [r.output.times.total for r in recs],
+        "plan": [r.plan_ms for r in recs],
+        "sensors": [r.sensor_ms for r in recs],
+    }
+    out = {}
+    for name, v in series.items():
+        out[f"{name}_ms"] = float(np.median(v)) if v else float("nan")
+        out[f"{name}_p90_ms"] = float(np.percentile(v, 90)) if v else float("nan")
+    out["loop_fps"] = len(recs) / result.wall_s if result.wall_s > 0 else float("nan")
+    scores.latency = out
+
+
+def score_run(result: LoopResult) -> RunScores:
+    if not result.records:
+        raise ValueError("score_run: the run has no frames")
+    s = RunScores()
+    detection_scores(result, s)
+    tracking_scores(result, s)
+    prediction_scores(result, s)
+    navigation_scores(result, s)
+    latency_scores(result, s)
+    return s
