@@ -99,3 +99,26 @@ def test_motmetrics_tud(shared_data):
         got = counts.as_dict()
         for column, value in zip(expected["columns"], expected[name], strict=True):
             assert got[column] == pytest.approx(value, abs=1e-3), (name, column)
+
+
+# HOTA of the same TUD files computed by TrackEval's HOTA class (trackeval 1.3.0 from PyPI; IoU similarity of the
+# MOTChallenge boxes, alpha 0.05..0.95). TrackEval is not a dependency (it pulls a GUI OpenCV build); the figures
+# below were produced with it on these files.
+TRACKEVAL_HOTA = {
+    "TUD-Campus": {"hota": 0.3913974378, "deta": 0.4180470301, "assa": 0.3691206812, "loca": 0.7700522270},
+    "TUD-Stadtmitte": {"hota": 0.3978490170, "deta": 0.3922675724, "assa": 0.4088407518, "loca": 0.7375211772},
+}
+
+
+def test_hota_matches_trackeval_on_tud(shared_data):
+    from simval.metrics.tracking import hota
+
+    root = shared_data / "motmetrics_tud"
+    for name, expected in TRACKEVAL_HOTA.items():
+        gt = read_motchallenge(root / name / "gt.txt")
+        dt = read_motchallenge(root / name / "test.txt")
+        full = []
+        for f in np.union1d(gt.frame, dt.frame):
+            g, h = gt.frame == f, dt.frame == f
+            full.append(FrameMatchInput(gt.track_id[g], dt.track_id[h], box_iou_2d(gt.xyxy[g], dt.xyxy[h])))
+        assert hota(full).as_dict() == pytest.approx(expected, abs=1e-9), name
