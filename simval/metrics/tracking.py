@@ -526,13 +526,12 @@ class _PreparedSequence:
 def _score_pass(preps: list[_PreparedSequence], threshold: float, recall_target: float, collect_scores: bool):
     tp = fp = fn = n_gt = ids = frag = mt = pt = ml = 0
     n_traj = n_traj_ignored = 0
-    n_frames = 0
     total_iou = 0.0
     matched_scores: list[float] = []
     for p in preps:
         s = p.seq
         # per-track mean score (re-averaged every pass, as the reference mutates its objects)
-        means = np.array([sum([v for v in sc]) / float(n) for sc, n in zip(p.track_scores, p.track_len, strict=True)])
+        means = np.array([sum(sc) / float(n) for sc, n in zip(p.track_scores, p.track_len, strict=True)])
         p.track_scores = [[m] * n for m, n in zip(means.tolist(), p.track_len, strict=True)]
         kept_track = ~(means < threshold)
         kept = kept_track[p.trk_track]
@@ -560,7 +559,6 @@ def _score_pass(preps: list[_PreparedSequence], threshold: float, recall_target:
         fp += int(kept.sum()) - int(is_match.sum()) - int(ignored_trk.sum()) + n_pairs_ignored
         n_gt += int(np.sum(~gt_ign))
         total_iou += float(np.sum(1.0 - match_cost[is_match]))
-        n_frames += s.num_frames
         if collect_scores:
             matched_scores.extend(trk_score[match[is_match]].tolist())
         # trajectories: ID switches, fragmentations, MT / PT / ML
