@@ -47,6 +47,7 @@ def parse_args(argv=None):
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--steps-per-epoch", type=int, default=0, help="cap on optimiser steps per epoch (0: a full epoch)")
     p.add_argument("--val-max", type=int, default=4000, help="validation samples used (a fixed random subset)")
+    p.add_argument("--truncate-prob", type=float, default=0.0, help="fraction of histories cut short (augmentation)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, required=True, help="run folder: log, last.pt, best.pt")
@@ -120,7 +121,7 @@ def main(argv=None) -> int:
         for epoch in range(start, last_epoch):
             losses = []
             for idx in epoch_batches(train, args.batch_size, rng, args.steps_per_epoch or None):
-                parts = train_step(model, opt, train.tensors(idx), augment=True, gen=gen)
+                parts = train_step(model, opt, train.tensors(idx), True, gen, args.truncate_prob)
                 sched.step()
                 losses.append(parts["loss"])
                 progress.update(task, advance=1, info=f"epoch {epoch + 1} loss {np.mean(losses[-50:]):.4f}")

@@ -176,3 +176,28 @@ def samples_from_tracks(
         if part is not None:
             parts.append(part)
     return TrajectorySamples.concat(parts) if parts else None
+
+
+def truncate_histories(obs, nbr, fut, length, sentinel: float):
+    """Augmentation for flexible-length histories (torch): keep only the last ``length[i]`` observed positions of
+    sample ``i``, pad with the earliest kept one (as the pre-processing pads a short track) and re-normalise: rotate
+    sample, neighbours and future so the new earliest point lies on +x. obs (B, T, 2), nbr (B, K, T, 2),
+    fut (B, Tp, 2), length (B,) in [1, T]. Neighbour sentinels stay sentinels.
+    """
+    B, T = obs.shape[:2]
+    first = (T - length).clamp(0, T - 1)  # (B,) index of the earliest kept slot
+    t = torch.arange(T, device=obs.device)[None, :]  # (1, T)
+    src = torch.maximum(t, first[:, None])  # (B, T): slots before `first` take its value
+    obs = torch.gather(obs, 1, src[..., None].expand(-1, -1, 2))
+    head = obs[:, 0]  # (B, 2) the new earliest point (the last one is still the origin)
+    angle = torch.where(head.norm(dim=-1) > 1e-9, torch.atan2(head[:, 1], head[:, 0]), torch.zeros_like(head[:, 0]))
+    c, s_ = torch.cos(angle), torch.sin(angle)
+    rot = torch.stack([torch.stack([c, s_], -1), torch.stack([-s_, c], -1)], -2)  # (B, 2, 2) rotation by -angle
+
+    def turn(x):  # (B, ..., 2)
+        flat = x.reshape(B, -1, 2)
+        return torch.einsum("bij,bnj->bni", rot, flat).reshape(x.shape)
+
+    missing = nbr.abs() >= sentinel / 2  # (B, K, T, 2)
+    nbr = torch.where(missing, nbr.new_tensor(sentinel), turn(torch.where(missing, torch.zeros_like(nbr), nbr)))
+    return turn(obs), nbr, turn(fut)

@@ -8,19 +8,36 @@ import numpy as np
 import torch
 
 from perception.prediction.baselines import constant_velocity
-from perception.prediction.data import TrajectorySamples, class_balanced_indices, mirror
+from perception.prediction.data import TrajectorySamples, class_balanced_indices, mirror, truncate_histories
 from perception.prediction.metrics import summarize
 from perception.prediction.model import RTMCT, rtmct_loss
 
 
-def train_step(model: RTMCT, opt: torch.optim.Optimizer, batch: tuple[torch.Tensor, ...], augment: bool, gen) -> dict:
-    """One optimiser step on (obs, cls, nbr, nbr_cls, nbr_mask, fut). Returns the loss parts."""
+def train_step(
+    model: RTMCT,
+    opt: torch.optim.Optimizer,
+    batch: tuple[torch.Tensor, ...],
+    augment: bool,
+    gen,
+    truncate_prob: float = 0.0,
+) -> dict:
+    """One optimiser step on (obs, cls, nbr, nbr_cls, nbr_mask, fut). Returns the loss parts.
+
+    augment: mirror half of the batch; truncate_prob: fraction of samples whose history is cut to a random length in
+    [T_min, T_obs - 1] (:func:`~perception.prediction.data.truncate_histories`).
+    """
     obs, cls, nbr, nbr_cls, nbr_mask, fut = batch
     if augment:  # mirror half of the batch
         flip = torch.rand(len(obs), generator=gen) < 0.5
         mo, mn, mf = mirror(obs[flip], nbr[flip], fut[flip])
         obs, nbr, fut = obs.clone(), nbr.clone(), fut.clone()
         obs[flip], nbr[flip], fut[flip] = mo, mn, mf
+    if truncate_prob > 0:
+        T, lo = obs.shape[1], model.cfg.min_obs
+        cut = torch.rand(len(obs), generator=gen) < truncate_prob
+        length = torch.randint(lo, T, (len(obs),), generator=gen)
+        length = torch.where(cut, length, torch.full_like(length, T))
+        obs, nbr, fut = truncate_histories(obs, nbr, fut, length, model.cfg.sentinel)
     model.train()
     trajs, scores = model(obs, cls, nbr, nbr_cls, nbr_mask)
     loss, parts = rtmct_loss(model, trajs, scores, cls, fut)

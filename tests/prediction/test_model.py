@@ -112,3 +112,31 @@ def test_split_self_encoding_equals_concatenation():
         model = RTMCT(cfg)
         obs, cls, *_ = _random_inputs(cfg, 7, 5)
         torch.testing.assert_close(model.encode_self(obs, cls), model.encode_self_reference(obs, cls))
+
+
+def test_truncation_augmentation_equals_preprocessing_a_short_history():
+    """Cutting a normalised sample to its last L positions gives what the pre-processing gives for that short track."""
+    from perception.prediction.data import truncate_histories
+
+    cfg = CODA
+    rng = np.random.default_rng(0)
+    T = cfg.obs_len
+    world = np.cumsum(rng.normal(0.0, 0.3, size=(2, T + cfg.pred_len, 2)), axis=1)  # target + neighbour
+    world[1, :3] = np.nan  # the neighbour appears late
+    full = build_agent_batch(cfg, world[:1, :T], np.zeros(1, dtype=np.int64), world[1:, :T], [0])
+    fut = to_local(world[:1, T:], full.origin, full.angle)
+    L = 4
+    short_hist = world[:1, :T].copy()
+    short_hist[:, : T - L] = np.nan
+    short = build_agent_batch(cfg, short_hist, np.zeros(1, dtype=np.int64), world[1:, :T], [0])
+    obs, nbr, fut_t = truncate_histories(
+        torch.as_tensor(full.obs),
+        torch.as_tensor(full.nbr),
+        torch.as_tensor(fut, dtype=torch.float32),
+        torch.tensor([L]),
+        cfg.sentinel,
+    )
+    torch.testing.assert_close(obs, torch.as_tensor(short.obs), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(nbr, torch.as_tensor(short.nbr), atol=1e-4, rtol=1e-5)
+    expected = torch.as_tensor(to_local(world[:1, T:], short.origin, short.angle), dtype=torch.float32)
+    torch.testing.assert_close(fut_t, expected, atol=1e-4, rtol=1e-5)
