@@ -21,7 +21,7 @@ from torch import nn
 
 from perception.detection.config import MMEConfig, UniMTConfig
 from perception.detection.mamba import MambaLayer
-from perception.detection.projection import cell_centres, i2l_assign, project, with_neighbours
+from perception.detection.projection import cell_centres, i2l_assign, l2i_assign, project, with_neighbours
 from perception.detection.serialization import Partition, group_indices, serialization_index
 
 
@@ -163,11 +163,7 @@ class MultiModalMambaEncoder(nn.Module):
         j = bj // batch_size
         h_img, w_img = h16 * self.stride, w16 * self.stride
         centres = cell_centres(xyz, self.cfg.voxel.point_range, self.cfg.encoder_grid)
-        uv, depth = project(centres, lidar2img[batch])  # (N, J, 2), (N, J)
-        ok = (depth > 1e-3) & (uv[..., 0] >= 0) & (uv[..., 0] < w_img) & (uv[..., 1] >= 0) & (uv[..., 1] < h_img)
-        vi, vj = torch.nonzero(ok, as_tuple=True)
-        pu = (uv[vi, vj, 0] / self.stride).long().clamp(max=w16 - 1)
-        pv = (uv[vi, vj, 1] / self.stride).long().clamp(max=h16 - 1)
+        vi, vj, pu, pv = l2i_assign(centres, lidar2img[batch], (h_img, w_img), self.stride)
         # patch tokens: all patches of all cameras
         patches = img16.permute(0, 2, 3, 1).reshape(-1, c)  # (B*J*H*W, C)
         cam = torch.arange(bj, device=vox.device)

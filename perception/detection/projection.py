@@ -99,3 +99,22 @@ def i2l_assign(
     first[1:] = patch[n2][1:] != patch[n2][:-1]
     win = n2[first]
     return patch[win], ci[t_idx[win]], delta[t_idx[win], o_idx[win]].abs()
+
+
+def l2i_assign(
+    centres: torch.Tensor,  # (N, 3) voxel centres, LiDAR frame
+    lidar2img: torch.Tensor,  # (N, J, 4, 4) of each voxel's sample
+    image_hw: tuple[int, int],  # (H, W) pixels
+    stride: int,  # pixels per patch
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """LiDAR-to-Image: the (voxel, camera) pairs whose projection falls inside the image, in front of the camera.
+
+    Returns voxel indices (T,), camera indices (T,) and the patch column u (T,) and row v (T,) it falls in.
+    """
+    h, w = image_hw
+    uv, depth = project(centres, lidar2img)  # (N, J, 2), (N, J)
+    ok = (depth > 1e-3) & (uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < h)
+    vi, vj = torch.nonzero(ok, as_tuple=True)
+    pu = (uv[vi, vj, 0] / stride).long().clamp(max=w // stride - 1)
+    pv = (uv[vi, vj, 1] / stride).long().clamp(max=h // stride - 1)
+    return vi, vj, pu, pv

@@ -50,3 +50,20 @@ def test_i2l_ignores_points_behind_the_camera():
     uv = torch.tensor([[8.0, 8.0]])[:, None]
     patch, _, _ = i2l_assign(uv, torch.tensor([[-2.0]]), torch.zeros(1, dtype=torch.long), 1, (1, 1), 16, 1.0, 3)
     assert len(patch) == 0
+
+
+def test_l2i_keeps_voxels_inside_each_view_with_their_patch():
+    from perception.detection.projection import l2i_assign
+
+    front = default_camera(480, 640)
+    # second camera looking backwards (-x): rotate the LiDAR frame by pi about z first
+    rz = np.diag([-1.0, -1.0, 1.0, 1.0])
+    back = front.lidar2cam @ rz
+    l2i = torch.tensor(np.stack([front.intrinsics @ front.lidar2cam[:3], front.intrinsics @ back[:3]]))
+    l2i = torch.cat([l2i, torch.tensor([[[0, 0, 0, 1.0]]]).expand(2, 1, 4)], 1).float()  # (2, 4, 4)
+    centres = torch.tensor([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0], [5.0, 50.0, 0.0], [0.0, 5.0, 0.0]])
+    vi, vj, pu, pv = l2i_assign(centres, l2i[None].expand(4, 2, 4, 4), (480, 640), 16)
+    got = sorted(zip(vi.tolist(), vj.tolist(), pu.tolist(), pv.tolist(), strict=True))
+    cu, cv = int(front.intrinsics[0, 2] // 16), int(front.intrinsics[1, 2] // 16)
+    # straight ahead -> front camera principal point; straight behind -> back camera; far left and beside: no view
+    assert got == [(0, 0, cu, cv), (1, 1, cu, cv)]
