@@ -514,8 +514,11 @@ class _PreparedSequence:
             self.blocks.append((g_idx, t_idx, c))
         # per-track score lists in file order, and truth trajectories ordered by frame
         self.track_ids, self.trk_track = np.unique(seq.trk_id, return_inverse=True)
-        self.track_scores = [seq.trk_score[self.trk_track == k].tolist() for k in range(len(self.track_ids))]
-        self.track_len = [len(s) for s in self.track_scores]
+        by_track = np.argsort(self.trk_track, kind="stable")  # file order within each track
+        counts = np.bincount(self.trk_track, minlength=len(self.track_ids))
+        groups = np.split(seq.trk_score[by_track], np.cumsum(counts)[:-1]) if len(counts) else []
+        self.track_scores = [g.tolist() for g in groups]
+        self.track_len = counts.tolist()
         order = np.lexsort((seq.gt_frame, seq.gt_id))
         self.traj_order = order
         _, first = np.unique(seq.gt_id[order], return_index=True)
@@ -553,7 +556,7 @@ def _score_pass(preps: list[_PreparedSequence], threshold: float, recall_target:
         p.valid[match[is_match]] = True
         ignored_trk = kept & ~p.valid & s.trk_ignorable
         gt_ign = s.gt_ignored
-        n_pairs_ignored = int(np.sum(is_match & gt_ign & ignored_trk[np.maximum(match, 0)]))
+        n_pairs_ignored = int(np.sum(ignored_trk[match[is_match & gt_ign]]))  # 0: matched boxes are never ignored
         tp += int(is_match.sum())
         fn += int(np.sum(~is_match & ~gt_ign))
         fp += int(kept.sum()) - int(is_match.sum()) - int(ignored_trk.sum()) + n_pairs_ignored
@@ -562,7 +565,9 @@ def _score_pass(preps: list[_PreparedSequence], threshold: float, recall_target:
         if collect_scores:
             matched_scores.extend(trk_score[match[is_match]].tolist())
         # trajectories: ID switches, fragmentations, MT / PT / ML
-        trk_of_gt = np.where(is_match, s.trk_id[np.maximum(match, 0)], -1)[p.traj_order].tolist()
+        trk_of_gt = np.full(len(match), -1, np.int64)
+        trk_of_gt[is_match] = s.trk_id[match[is_match]]
+        trk_of_gt = trk_of_gt[p.traj_order].tolist()
         ign_of_gt = gt_ign[p.traj_order].tolist()
         b = p.traj_bounds
         n_traj += s.gt_num_trajectories

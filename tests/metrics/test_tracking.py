@@ -138,6 +138,31 @@ def test_amota_perfect_and_shifted():
     assert far.best.fn == 10 and far.samota == 0.0
 
 
+def test_amota_without_tracks_or_truth():
+    s = _sequence(1.0)
+    no_trk = MotSequence(
+        s.num_frames,
+        s.gt_frame,
+        s.gt_id,
+        s.gt_boxes,
+        s.gt_ignored,
+        *(a[:0] for a in (s.trk_frame, s.trk_id, s.trk_boxes, s.trk_score, s.trk_ignorable)),
+    )
+    r = evaluate_amota([no_trk])
+    assert r.samota == 0.0 and r.best.fn == 10 and r.best.tp == 0 and r.curve == ()
+    no_gt = MotSequence(
+        s.num_frames,
+        *(a[:0] for a in (s.gt_frame, s.gt_id, s.gt_boxes, s.gt_ignored)),
+        s.trk_frame,
+        s.trk_id,
+        s.trk_boxes,
+        s.trk_score,
+        s.trk_ignorable,
+    )
+    r = evaluate_amota([no_gt])
+    assert r.best.fp == 10 and r.best.mota == -float("inf")
+
+
 def test_mot_sequence_checks_lengths():
     s = _sequence(1.0)
     with pytest.raises(ValueError, match="MotSequence.trk_score: length 3 != 10"):
