@@ -126,3 +126,24 @@ def test_tiny_model_overfits_a_few_synthetic_frames():
         opt.step()
         history.append(loss.item())
     assert min(history[-5:]) < 0.3 * history[0], history
+
+
+def _paper_frame(cfg, seed=0):
+    rng = np.random.default_rng(seed)
+    frame, truth = synthetic_frame(rng, cfg.voxel.point_range, num_agents=4, image_hw=cfg.image.image_hw)
+    return frame, truth
+
+
+@pytest.mark.parametrize("factory", [wheelchair_cpu, wheelchair])
+def test_wheelchair_configs_forward_and_loss(factory):
+    cfg = factory()
+    frame, truth = _paper_frame(cfg)
+    det = Detector(cfg, seed=0)
+    out = det(frame)
+    assert out.boxes.shape == (len(out), 7) and np.isfinite(out.boxes).all()
+    assert len(out) <= cfg.post.top_k
+    losses = det.forward_train(TrainBatch([frame], [truth]), torch.Generator().manual_seed(0))
+    assert len([k for k in losses if k.endswith(".cls")]) == cfg.decoder.num_layers
+    assert torch.isfinite(losses["loss"])
+    losses["loss"].backward()
+    assert all(torch.isfinite(p.grad).all() for p in det.model.parameters() if p.grad is not None)
