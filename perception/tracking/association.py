@@ -30,7 +30,6 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from perception.core.iou import (
-    bev_corners_torch,
     bev_iou,
     giou_pairs,
     iou_3d,
@@ -43,14 +42,17 @@ from perception.tracking.config import Affinity, Matching
 
 
 def _box_geometry(boxes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(B, 7) -> BEV corners (B, 4, 2), axis-aligned extent lo (B, 3) and hi (B, 3), BEV half-diagonal (B,)."""
+    """(B, 7) -> BEV corners (B, 4, 2) (as ``bev_corners_torch``), axis-aligned extent lo (B, 3) and hi (B, 3), BEV
+    half-diagonal (B,)."""
     c, s = torch.cos(boxes[:, 6:7]), torch.sin(boxes[:, 6:7])  # (B, 1)
-    half = boxes[:, 3:6] / 2  # (B, 3) half l, w, h
-    ext = torch.cat(
-        [half[:, :1] * c.abs() + half[:, 1:2] * s.abs(), half[:, :1] * s.abs() + half[:, 1:2] * c.abs(), half[:, 2:3]],
-        dim=1,
-    )  # (B, 3) half extent of the axis-aligned box holding the box
-    return bev_corners_torch(boxes), boxes[:, :3] - ext, boxes[:, :3] + ext, half[:, :2].norm(dim=1)
+    half = boxes[:, 3:6] * 0.5  # (B, 3) half l, w, h
+    hl, hw = half[:, 0:1], half[:, 1:2]
+    lx = torch.cat([hl, -hl, -hl, hl], dim=1)  # (B, 4) corner offsets along the heading
+    ly = torch.cat([hw, hw, -hw, -hw], dim=1)
+    corners = torch.stack([boxes[:, 0:1] + c * lx - s * ly, boxes[:, 1:2] + s * lx + c * ly], dim=-1)
+    ac, as_ = c.abs(), s.abs()
+    ext = torch.cat([hl * ac + hw * as_, hl * as_ + hw * ac, half[:, 2:3]], dim=1)  # (B, 3) axis-aligned half extent
+    return corners, boxes[:, :3] - ext, boxes[:, :3] + ext, half[:, :2].norm(dim=1)
 
 
 def _giou_upper_bound(a: torch.Tensor, b: torch.Tensor, d2_bev: torch.Tensor, three_d: bool) -> torch.Tensor:

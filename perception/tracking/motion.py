@@ -46,7 +46,7 @@ def full_covariance(cov: torch.Tensor) -> torch.Tensor:
 
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     """Wrap to (-pi, pi]."""
-    wrapped = a - 2 * math.pi * torch.floor((a + math.pi) / (2 * math.pi))
+    wrapped = torch.remainder(a + math.pi, 2 * math.pi) - math.pi  # [-pi, pi)
     return torch.where(wrapped <= -math.pi, wrapped + 2 * math.pi, wrapped)
 
 
@@ -68,16 +68,6 @@ def kf_predict(x: torch.Tensor, cov: torch.Tensor, q: torch.Tensor, dt: float) -
     return x_new, cov_new
 
 
-def align_yaw(track_yaw: torch.Tensor, det_yaw: torch.Tensor) -> torch.Tensor:
-    """Turn the track's yaw by pi where it points against the detection (|difference| > pi/2), as AB3DMOT does.
-
-    A detector often confuses front and back; the box is the same, and without this the filter would average the
-    two headings. Returns the corrected track yaw in (-pi, pi].
-    """
-    flip = wrap_angle(det_yaw - track_yaw).abs() > math.pi / 2
-    return wrap_angle(track_yaw + math.pi * flip.to(track_yaw.dtype))
-
-
 def kf_update(
     x: torch.Tensor, cov: torch.Tensor, z: torch.Tensor, r: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -85,15 +75,18 @@ def kf_update(
 
     With the covariance's sparsity, ``S = H P H^T + R`` is diagonal and the gain of component i is
     ``K_i = P_ii / S_i`` (and ``cov(i, v_i) / S_i`` for the velocity of a centre coordinate); ``P' = (I - K H) P``.
+    Yaw flips, as AB3DMOT: where the detection points against the track (|wrapped difference| > pi/2) the track is
+    turned by pi first (a detector often confuses front and back; the box is the same, and without this the filter
+    would average the two headings), so its yaw innovation is the wrapped difference minus pi towards zero.
     """
-    yaw = align_yaw(x[:, YAW], z[:, YAW])
-    innovation = z - torch.cat([x[:, :YAW], yaw[:, None]], dim=1)  # (K, 7)
-    innovation = torch.cat([innovation[:, :YAW], wrap_angle(innovation[:, YAW : YAW + 1])], dim=1)
+    diff = wrap_angle(z[:, YAW] - x[:, YAW])  # (K,)
+    flip = (diff.abs() > math.pi / 2).to(x.dtype)
+    innovation = torch.cat([z[:, :YAW] - x[:, :YAW], (diff - math.pi * torch.sign(diff) * flip)[:, None]], dim=1)
     pp, pv, vv = cov[:, :MEAS_DIM], cov[:, 7:10], cov[:, 10:13]
     s = pp + r  # (K, 7) innovation variances
     gain_p, gain_v = pp / s, pv / s[:, :3]  # (K, 7), (K, 3)
-    meas = torch.cat([x[:, :YAW], yaw[:, None]], dim=1) + gain_p * innovation
-    meas = torch.cat([meas[:, :YAW], wrap_angle(meas[:, YAW : YAW + 1])], dim=1)
-    x_new = torch.cat([meas, x[:, 7:10] + gain_v * innovation[:, :3]], dim=1)
+    meas = x[:, :MEAS_DIM] + gain_p * innovation
+    yaw = wrap_angle(meas[:, YAW] + math.pi * flip)
+    x_new = torch.cat([meas[:, :YAW], yaw[:, None], x[:, 7:10] + gain_v * innovation[:, :3]], dim=1)
     cov_new = torch.cat([pp - gain_p * pp, pv - gain_p[:, :3] * pv, vv - gain_v * pv], dim=1)
     return x_new, cov_new

@@ -4,7 +4,8 @@ A synthetic scene of N agents (pedestrians, cars, cyclists in equal shares, on s
 noise, 5 % missed detections, a quarter of them low-score) is tracked for ``--frames`` frames. After ``--warmup``
 frames (tracks established) every ``update`` is timed; the table shows the median per frame. Both trackers see the
 same frames in the same run and their outputs are compared (same ids). The batched tracker runs on one CPU thread,
-and on CUDA too when a device is present.
+and on CUDA too when a device is present. Wall time and the thread's CPU time are both reported: on a shared,
+loaded machine wall time includes the waits for a core, CPU time is what the update costs one core.
 """
 
 from __future__ import annotations
@@ -54,17 +55,19 @@ def synthetic_frames(n: int, frames: int, seed: int):
     return out
 
 
-def time_updates(tracker, frames, warmup: int, timed: int, sync=None) -> tuple[float, list]:
-    """Median seconds per update over ``timed`` frames after ``warmup`` untimed ones; also the outputs."""
-    outputs, samples = [], []
+def time_updates(tracker, frames, warmup: int, timed: int, sync=None) -> tuple[float, float, list]:
+    """Median wall and CPU (this thread) seconds per update over ``timed`` frames after ``warmup`` untimed ones,
+    and the outputs. CPU time is what one core spends, whatever else the machine runs; wall time includes waiting."""
+    outputs, wall, cpu = [], [], []
     for k, (dets, pose, t) in enumerate(frames[: warmup + timed]):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         outputs.append(tracker.update(dets, pose, t))
         if sync is not None:
             sync()
         if k >= warmup:
-            samples.append(time.perf_counter() - t0)
-    return statistics.median(samples), outputs
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
+    return statistics.median(wall), statistics.median(cpu), outputs
 
 
 def main(args) -> int:
@@ -80,8 +83,8 @@ def main(args) -> int:
     rows, results = [], []
     for n in args.sizes:
         frames = synthetic_frames(n, args.warmup + max(args.frames, args.ref_frames), args.seed)
-        fast_s, fast_out = time_updates(Tracker(cfg), frames, args.warmup, args.frames)
-        ref_s, ref_out = time_updates(ReferenceTracker(cfg), frames, args.warmup, args.ref_frames)
+        fast_s, fast_cpu, fast_out = time_updates(Tracker(cfg), frames, args.warmup, args.frames)
+        ref_s, ref_cpu, ref_out = time_updates(ReferenceTracker(cfg), frames, args.warmup, args.ref_frames)
         same = all(
             np.array_equal(a.track_ids, b.track_ids) and np.allclose(a.boxes, b.boxes, atol=1e-5)
             for a, b in zip(fast_out, ref_out, strict=False)
@@ -89,8 +92,11 @@ def main(args) -> int:
         entry = {
             "objects": n,
             "batched_cpu_ms": fast_s * 1e3,
+            "batched_cpu_thread_ms": fast_cpu * 1e3,
             "reference_ms": ref_s * 1e3,
+            "reference_thread_ms": ref_cpu * 1e3,
             "speedup": ref_s / fast_s,
+            "speedup_thread_time": ref_cpu / fast_cpu,
             "same_output": same,
             "tracks_reported": float(np.mean([len(o) for o in fast_out[args.warmup :]])),
         }
@@ -105,12 +111,13 @@ def main(args) -> int:
             entry["batched_cuda_ms"] = gpu_s * 1e3
         results.append(entry)
         rows.append(
-            (n, entry["batched_cpu_ms"], entry["reference_ms"], entry["speedup"], "yes" if same else "NO")
+            (n, fast_s * 1e3, fast_cpu * 1e3, ref_s * 1e3, ref_cpu * 1e3, ref_cpu / fast_cpu, "yes" if same else "NO")
             + ((entry["batched_cuda_ms"],) if cuda else ())
         )
     print_table(
-        "SimpleTrack update, median ms per frame (CPU: 1 thread)",
-        ["objects", "batched", "reference", "speed-up", "same ids"] + (["CUDA fp32"] if cuda else []),
+        "SimpleTrack update, median ms per frame (CPU: 1 thread; wall and thread CPU time)",
+        ["objects", "batched wall", "batched cpu", "reference wall", "reference cpu", "speed-up (cpu)", "same ids"]
+        + (["CUDA fp32 wall"] if cuda else []),
         rows,
     )
     write_json(args.json, {"config": cfg.name, "results": results, "machine": machine_info()})

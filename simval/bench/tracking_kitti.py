@@ -44,6 +44,7 @@ def add_arguments(parser) -> None:
     )
     parser.add_argument("--iou", type=float, default=0.25, help="3D IoU threshold of the evaluation (default 0.25)")
     parser.add_argument("--tune", action="store_true", help="search per-class settings on the train split")
+    parser.add_argument("--tune-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes to search")
     parser.add_argument("--data", type=Path, default=None, help="kitti_tracking folder (default ../shared/data/...)")
 
 
@@ -261,7 +262,7 @@ def _describe(setting: dict) -> str:
     return " ".join(parts)
 
 
-def tune(seqs: list[KittiSequence], iou: float, passes: int = 2) -> dict:
+def tune(seqs: list[KittiSequence], iou: float, classes=CLASS_KEYS, passes: int = 2) -> dict:
     """Coordinate search of each class's settings on ``seqs`` (the train split), by sAMOTA.
 
     Starts from the paper's settings and changes one setting at a time to its best value, for ``passes`` rounds over
@@ -280,7 +281,7 @@ def tune(seqs: list[KittiSequence], iou: float, passes: int = 2) -> dict:
         "matching": Matching.HUNGARIAN,
     }
     out = {}
-    for key in CLASS_KEYS:
+    for key in classes:
         cache: dict[str, float] = {}
 
         def score(setting: dict, key=key, cache=cache) -> float:
@@ -319,7 +320,8 @@ def main(args) -> int:
     split = "train" if args.tune else args.split
     seqs = [load_sequence(root, n, nf) for n, nf in split_sequences(root, split)]
     if args.tune:
-        payload = {"split": "train", "iou": args.iou, "search": tune(seqs, args.iou), "machine": machine_info()}
+        search = tune(seqs, args.iou, tuple(args.tune_classes))
+        payload = {"split": "train", "iou": args.iou, "search": search, "machine": machine_info()}
         write_json(args.json, payload)
         return 0
     config = _preset(args.config)
