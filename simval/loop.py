@@ -32,6 +32,7 @@ from perception.pipeline import (
 from simval.paths import WEIGHTS_DIR
 from simval.planner import CostToGo, Plan, PlannerConfig, SamplingPlanner, forecast_from
 from simval.world import Scenario, Simulation, World
+from simval.world.social_force import Obstacles
 
 RTMCT_WEIGHTS = WEIGHTS_DIR / "rtmct" / "sim.pt"  # the shipped RTMCT of the simulator set-up (8 / 12 frames, 10 Hz)
 UNIMT_WEIGHTS = WEIGHTS_DIR / "unimt" / "wheelchair_cpu.pt"  # the shipped UniMT (CPU-sized wheelchair config)
@@ -50,6 +51,8 @@ class LoopConfig:
     stop_at_goal: bool = True  # end the run when the robot reaches its goal
     costmap_resolution: float = 0.25  # m per cell of the planner's cost-to-go map
     keep_points_every: int = 10  # keep the LiDAR points of every n-th frame in the records (for the report)
+    standing_speed: float = 0.3  # m/s, tracked agents slower than this are routed around in the cost-to-go
+    local_window: float = 6.0  # m, half size of the window around the robot where they are
 
     def __post_init__(self):
         if self.frames is not None and self.frames < 1:
@@ -239,6 +242,20 @@ class ClosedLoop:
             frame.cameras = [make_calib(self.camera.config, frame.ego_pose, cam_pose)]
         return frame, truth
 
+    def local_costmap(self, tracks, xy) -> CostToGo:
+        """The cost-to-go with the standing tracked agents near the robot as obstacles (the intrusion cost alone
+        leaves the sampling planner stuck behind someone standing on its path)."""
+        cfg = self.config
+        speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
+        near = np.max(np.abs(tracks.boxes[:, :2] - np.asarray(xy)), axis=1) <= cfg.local_window + 2.0
+        sel = (speed < cfg.standing_speed) & near
+        if not sel.any():
+            return self.costmap
+        b = tracks.boxes[sel]
+        blockers = Obstacles(np.stack([b[:, 0], b[:, 1], b[:, 3] / 2, b[:, 4] / 2, b[:, 6]], axis=1), np.zeros((0, 3)))
+        pc = cfg.planner
+        return self.costmap.with_blockers(blockers, xy, cfg.local_window, pc.robot_radius + pc.discomfort_distance)
+
     def perceive(self) -> tuple[Frame, Truth, Detections, PipelineOutput, float]:
         """Advance one frame, observe it and run the pipeline: (frame, truth, oracle input, outputs, sensor ms)."""
         cfg = self.config
@@ -258,8 +275,9 @@ class ClosedLoop:
         t2 = time.perf_counter()
         r = self.world.robot
         forecast = forecast_from(out.tracks, out.predictions)
+        costmap = self.local_costmap(out.tracks, (r.x, r.y))
         plan = self.planner.plan((r.x, r.y, r.yaw), (r.v, r.omega), self.goal, forecast, self.world.obstacles,
-                                 self.costmap)
+                                 costmap)
         t3 = time.perf_counter()
         if self.planner.reached((r.x, r.y), self.goal):
             if not self.reached_goal:

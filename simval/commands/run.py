@@ -44,6 +44,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed (default: the scenario's)")
     p.add_argument("--camera-every", type=int, default=10, metavar="N",
                    help="render the camera every N frames (default 10; 'full' renders every frame)")
+    p.add_argument("--no-sensors", action="store_true",
+                   help="no LiDAR or camera: oracle modes on every box in range (fast; nothing to record but boxes)")
     p.add_argument("--fail-under", action="append", default=[], metavar="METRIC=VALUE",
                    help="CI gate, e.g. det.mAP=70 or nav.collisions=0 (repeatable)")
     p.set_defaults(func=main)
@@ -57,7 +59,7 @@ def run_scenario(scenario, frames: int | None, out: Path, seed: int | None = Non
 
 def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True,
                    perception: str = "oracle", record: Path | None = None, camera_every: int = 10,
-                   gates: tuple[str, ...] = ()):
+                   gates: tuple[str, ...] = (), sensors: bool = True):
     """Run the closed loop, write the report into ``out``; return (summary dict, RunScores, failed gate messages)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -75,7 +77,9 @@ def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = N
     mode = PerceptionMode.parse(perception)
     if mode is PerceptionMode.FULL:
         camera_every = 1
-    cfg = LoopConfig(perception=PipelineConfig(mode=mode), frames=frames, camera_every=camera_every)
+    if mode is PerceptionMode.FULL and not sensors:
+        raise ValueError("--no-sensors: perception mode 'full' needs the sensors")
+    cfg = LoopConfig(perception=PipelineConfig(mode=mode), frames=frames, camera_every=camera_every, sensors=sensors)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
@@ -158,7 +162,8 @@ def main(args) -> int:
     record = None if args.no_record else (args.record or args.out / "recording.rrd")
     summary, scores, failed = run_and_report(scenario, args.frames, args.out, seed=args.seed,
                                              perception=args.perception, record=record,
-                                             camera_every=args.camera_every, gates=tuple(args.fail_under))
+                                             camera_every=args.camera_every, gates=tuple(args.fail_under),
+                                             sensors=not args.no_sensors)
     _print_tables(summary, scores)
     notes = json.loads((args.out / "report.json").read_text())["notes"]
     for n in notes:

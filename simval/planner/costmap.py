@@ -25,6 +25,7 @@ class CostToGo:
     cost: np.ndarray  # (H, W) m to the goal; UNREACHABLE where blocked
     direction: np.ndarray  # (H, W) rad, heading of steepest descent
     goal: np.ndarray  # (2,)
+    fallback: CostToGo | None = None  # the map used outside this grid (a local window's global map)
 
     @classmethod
     def build(cls, obstacles: Obstacles, goal, bounds, resolution: float = 0.25, inflation: float = 0.6
@@ -41,20 +42,52 @@ class CostToGo:
         gj = int(np.clip(np.round((goal[0] - x0) / resolution), 0, W - 1))
         free[gi, gj] = True  # the goal is always a node
         idx = np.arange(H * W).reshape(H, W)
-        rows, cols, wts = [], [], []
-        for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
-            a = idx[max(0, -di) : H - max(0, di), max(0, -dj) : W - max(0, dj)]
-            b = idx[max(0, di) : H + min(0, di) or None, max(0, dj) : W + min(0, dj) or None]
-            ok = free.ravel()[a.ravel()] & free.ravel()[b.ravel()]
-            rows.append(a.ravel()[ok])
-            cols.append(b.ravel()[ok])
-            wts.append(np.full(ok.sum(), resolution * np.hypot(di, dj)))
-        rows, cols, wts = np.concatenate(rows), np.concatenate(cols), np.concatenate(wts)
+        rows, cols, wts = grid_edges(free, resolution)
         graph = coo_matrix((wts, (rows, cols)), shape=(H * W, H * W)).tocsr()
         dist = dijkstra(graph, directed=False, indices=idx[gi, gj]).reshape(H, W)
         dist = np.where(np.isfinite(dist), dist, UNREACHABLE)
         direction = descent_direction(dist)
         return cls(np.array([x0, y0]), resolution, dist, direction, goal)
+
+    def with_blockers(self, blockers: Obstacles, center, half_size: float = 6.0, inflation: float = 0.6) -> CostToGo:
+        """The cost-to-go in a window of +-``half_size`` m around ``center`` with ``blockers`` (e.g. standing
+        agents) as extra obstacles; outside the window it is this map. The window's border cells keep this map's
+        cost (a virtual source joins them with that cost), so paths through the window bend around the blockers."""
+        H, W = self.cost.shape
+        r = self.resolution
+        c = np.asarray(center, dtype=np.float64)
+        j0, j1 = (np.clip(np.round((c[0] + np.array([-half_size, half_size]) - self.origin[0]) / r), 0, W - 1)
+                  .astype(int))
+        i0, i1 = (np.clip(np.round((c[1] + np.array([-half_size, half_size]) - self.origin[1]) / r), 0, H - 1)
+                  .astype(int))
+        base = self.cost[i0 : i1 + 1, j0 : j1 + 1]  # (h, w)
+        h, w = base.shape
+        if h < 3 or w < 3:
+            return self
+        gx = self.origin[0] + np.arange(j0, j1 + 1) * r
+        gy = self.origin[1] + np.arange(i0, i1 + 1) * r
+        pts = np.stack(np.meshgrid(gx, gy), -1)  # (h, w, 2)
+        free = (base < UNREACHABLE) & (obstacle_distance(blockers, pts) > inflation)
+        gi = int(round((self.goal[1] - self.origin[1]) / r)) - i0
+        gj = int(round((self.goal[0] - self.origin[0]) / r)) - j0
+        goal_inside = 0 <= gi < h and 0 <= gj < w
+        border = np.zeros((h, w), bool)
+        border[[0, -1], :] = border[:, [0, -1]] = True
+        src = np.flatnonzero((border & free).ravel())
+        src_cost = base.ravel()[src]
+        if goal_inside:
+            free[gi, gj] = True
+            src = np.append(src, gi * w + gj)
+            src_cost = np.append(src_cost, 0.0)
+        rows, cols, wts = grid_edges(free, r)
+        n = h * w
+        rows = np.concatenate([rows, np.full(len(src), n)])
+        cols = np.concatenate([cols, src])
+        wts = np.concatenate([wts, np.maximum(src_cost, 1e-9)])
+        graph = coo_matrix((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+        dist = dijkstra(graph, directed=False, indices=n)[:n].reshape(h, w)
+        dist = np.where(np.isfinite(dist), dist, UNREACHABLE)
+        return CostToGo(np.array([gx[0], gy[0]]), r, dist, descent_direction(dist), self.goal, fallback=self)
 
     def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         H, W = self.cost.shape
@@ -70,13 +103,34 @@ class CostToGo:
         xy = np.asarray(xy, dtype=np.float64)
         i, j, inside = self._cells(xy)
         c = self.cost[i, j]
+        if self.fallback is not None:
+            return np.where(inside, c, self.fallback(xy))
         edge = np.stack([self.origin[0] + j * self.resolution, self.origin[1] + i * self.resolution], -1)
         return np.where(inside, c, c + np.linalg.norm(xy - edge, axis=-1))
 
     def heading(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) -> (...,) rad, direction of steepest descent of the cost-to-go."""
-        i, j, _ = self._cells(np.asarray(xy, dtype=np.float64))
+        xy = np.asarray(xy, dtype=np.float64)
+        i, j, inside = self._cells(xy)
+        if self.fallback is not None:
+            return np.where(inside, self.direction[i, j], self.fallback.heading(xy))
         return self.direction[i, j]
+
+
+def grid_edges(free: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edges (rows, cols, lengths in m) of the 8-connected grid between free cells of an (H, W) mask."""
+    H, W = free.shape
+    idx = np.arange(H * W).reshape(H, W)
+    flat = free.ravel()
+    rows, cols, wts = [], [], []
+    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = idx[max(0, -di) : H - max(0, di), max(0, -dj) : W - max(0, dj)]
+        b = idx[max(0, di) : H + min(0, di) or None, max(0, dj) : W + min(0, dj) or None]
+        ok = flat[a.ravel()] & flat[b.ravel()]
+        rows.append(a.ravel()[ok])
+        cols.append(b.ravel()[ok])
+        wts.append(np.full(ok.sum(), resolution * np.hypot(di, dj)))
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(wts)
 
 
 def descent_direction(cost: np.ndarray) -> np.ndarray:

@@ -102,7 +102,8 @@ def plot_pr_curves(scores: RunScores, path: Path) -> Path:
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
     ax.set_title("3D detection, moderate (41 recall points)")
-    ax.legend(fontsize=8)
+    if scores.pr_curves:
+        ax.legend(fontsize=8)
     fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return path
@@ -115,7 +116,8 @@ def plot_ade_by_horizon(scores: RunScores, path: Path) -> Path:
     ax.set_xlabel("horizon (s)")
     ax.set_ylabel("minADE (m)")
     ax.set_title("prediction error by horizon (matched tracks)")
-    ax.legend(fontsize=8)
+    if scores.ade_by_horizon:
+        ax.legend(fontsize=8)
     fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return path

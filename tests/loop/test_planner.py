@@ -127,3 +127,18 @@ def test_bad_input_is_named():
         planner.plan([0.0, 0.0, 0.0], (0, 0), (1, 1, 1))
     with pytest.raises(ValueError, match="v_max"):
         PlannerConfig(v_max=-1.0)
+
+
+def test_local_cost_to_go_bends_around_blockers_and_keeps_the_map_outside():
+    free = Obstacles.empty()
+    c = CostToGo.build(free, (10.0, 0.0), (-5.0, 15.0, -8.0, 8.0), resolution=0.1)
+    blocker = Obstacles(np.array([[3.0, 0.0, 0.3, 0.3, 0.0]]), np.zeros((0, 3)))
+    local = c.with_blockers(blocker, (0.0, 0.0), half_size=5.0, inflation=0.9)
+    here = np.array([0.0, 0.0])
+    assert local(here) > c(here) + 0.05  # the straight line through the blocker is gone
+    lower = np.hypot(3.0, 1.2) + np.hypot(7.0, 1.2)  # around the inflated blocker, at best
+    assert lower - 0.2 <= local(here) <= lower * 1.08  # 8-connected paths are at most ~8 % longer
+    far = np.array([12.0, 3.0])  # outside the window: the map's own value
+    assert local(far) == c(far)
+    # beyond the blocker (towards the goal) nothing changes
+    np.testing.assert_allclose(local(np.array([4.5, 0.0])), c(np.array([4.5, 0.0])), atol=1e-9)

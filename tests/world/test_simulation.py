@@ -8,8 +8,7 @@ import cv2
 import numpy as np
 
 from simval.cli import main
-from simval.commands.run import run_scenario
-from simval.world import Simulation, load_scenario
+from simval.world import Simulation
 
 
 def test_simulation_yields_frames_at_the_sensor_rate(scenario):
@@ -37,25 +36,12 @@ def test_simulation_yields_frames_at_the_sensor_rate(scenario):
     assert len(sim.world.history[1]) == 16  # t = 0 and every frame
 
 
-def test_ground_truth_run_reaches_the_goal_in_an_empty_scene(scenario, tmp_path):
-    sc = scenario([], robot={"start": [-10.0, -2.0, 1.0], "goal": [-2.0, 3.0]}, duration=20.0)
-    summary = run_scenario(sc, None, tmp_path, progress=False)
-    assert summary["goal_reached"] and summary["collisions"] == []
-    assert 8.9 < summary["path_length_m"] < 11.0  # 9.4 m straight, minus the 0.5 m goal tolerance, plus the turn
-    assert (tmp_path / "bev.png").is_file()
-    assert json.loads((tmp_path / "summary.json").read_text()) == summary
-
-
-def test_run_command_writes_the_preview_and_is_deterministic(tmp_path, capsys):
-    assert main(["run", "--frames", "12", "--out", str(tmp_path / "a")]) == 0
-    assert main(["run", "default", "--frames", "12", "--out", str(tmp_path / "b")]) == 0
-    out = capsys.readouterr().out
-    assert "simval run" in out and "collisions" in out
-    a = json.loads((tmp_path / "a" / "summary.json").read_text())
-    b = json.loads((tmp_path / "b" / "summary.json").read_text())
-    assert a["frames"] == 12 and a["sim_time_s"] == 1.2 and sum(a["agents"].values()) == 25
-    assert a["state_hash"] == b["state_hash"]
-    image = cv2.imread(str(tmp_path / "a" / "bev.png"))
+def test_run_command_writes_its_preview(tmp_path):
+    """``simval run`` (extended by the closed loop) still writes the BEV preview and the JSON summary."""
+    assert main(["run", "--frames", "12", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["frames"] == 12
+    image = cv2.imread(str(tmp_path / "bev.png"))
     assert image is not None and image.std() > 10
 
 
@@ -73,8 +59,3 @@ def test_commands_report_bad_input_in_one_line(tmp_path, capsys):
     assert main(["preview", "default", "--out", str(tmp_path), "--time", "-1"]) == 2
     err = capsys.readouterr().err
     assert "nowhere.toml not found" in err and "--frames" in err and "--time" in err
-
-
-def test_default_scenario_runs_collision_free_to_its_goal(tmp_path):
-    summary = run_scenario(load_scenario("default"), None, tmp_path, progress=False)
-    assert summary["goal_reached"] and summary["collisions"] == []

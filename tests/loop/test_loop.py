@@ -1,0 +1,126 @@
+import json
+
+import numpy as np
+import pytest
+
+from perception.pipeline import PerceptionMode, PipelineConfig
+from simval.cli import main
+from simval.loop import ClosedLoop, LoopConfig
+from simval.report import check_gates, parse_gate, score_run
+from simval.report.gates import at_most
+from simval.world import parse_scenario
+
+EASY = {
+    "map": "campus",
+    "duration": 25.0,
+    "robot": {"start": [-16.0, 1.0, 0.0], "goal": [-4.0, 1.0]},
+    "agents": [
+        # one standing on the straight line to the goal, one crossing it at walking speed
+        {"class": "pedestrian", "behaviour": "stand", "positions": [[-10.0, 1.2, 0.0]]},
+        {"class": "pedestrian", "behaviour": "walk", "positions": [[-7.0, -4.0, 1.57]], "goals": [[-7.0, 8.0]]},
+    ],
+}
+
+
+@pytest.fixture(scope="module")
+def easy_run():
+    sc = parse_scenario(EASY, name="easy")
+    with ClosedLoop(sc, LoopConfig(sensors=False)) as loop:
+        result = loop.run()
+    return result, score_run(result)
+
+
+def test_planner_reaches_the_goal_without_collision(easy_run):
+    result, scores = easy_run
+    nav = scores.navigation
+    assert nav["success"] == 1.0 and nav["collisions"] == 0 and result.world.collisions == []
+    assert nav["min_separation"] > 0.0  # the discs never overlap
+    # 12 m at up to 1.2 m/s: 10 s straight; a detour around the standing pedestrian costs a few seconds at most
+    assert 10.0 <= nav["time_to_goal"] < 18.0
+    assert 11.5 <= nav["path_length"] < 12 * 1.25
+    assert result.reached_goal and abs(result.goal_time - nav["time_to_goal"]) <= 0.11
+
+
+def test_oracle_scores_are_perfect_and_noise_lowers_them(easy_run):
+    _, scores = easy_run
+    assert scores.detection["mAP"] == pytest.approx(100.0)
+    assert scores.tracking["MOTA"] > 95.0 and scores.tracking["id_switches"] == 0
+    assert scores.prediction["samples"] > 100 and scores.prediction["minADE5"] < 0.3
+    sc = parse_scenario(EASY, name="easy")
+    cfg = LoopConfig(perception=PipelineConfig(mode=PerceptionMode.NOISY_ORACLE), sensors=False, frames=60)
+    with ClosedLoop(sc, cfg) as loop:
+        noisy = score_run(loop.run())
+    assert noisy.detection["mAP"] < 90.0
+    assert noisy.prediction["minADE5"] > scores.prediction["minADE5"]
+
+
+def test_gates_have_a_direction_per_metric():
+    scores = {"det.mAP": 72.0, "nav.collisions": 1.0, "pred.minADE5": 0.4, "lat.track_ms": 3.0}
+    assert at_most("nav.collisions") and at_most("pred.minADE5") and at_most("lat.track_ms")
+    assert not at_most("det.mAP") and not at_most("nav.success")
+    assert check_gates([parse_gate("det.mAP=70"), parse_gate("pred.minADE5=0.5")], scores) == []
+    failed = check_gates([parse_gate("det.mAP=75"), parse_gate("nav.collisions=0")], scores)
+    assert failed == ["det.mAP = 72 fails the gate >= 75", "nav.collisions = 1 fails the gate <= 0"]
+    assert "no such metric" in check_gates([parse_gate("det.AP.Bus=1")], scores)[0]
+    for bad in ("det.mAP", "=3", "det.mAP=high", "det.mAP=inf"):
+        with pytest.raises(ValueError, match="--fail-under"):
+            parse_gate(bad)
+
+
+def _easy_file(tmp_path, duration=3.0):
+    d = dict(EASY, duration=duration)
+    lines = [f'map = "{d["map"]}"', f"duration = {d['duration']}", "[robot]",
+             f"start = {d['robot']['start']}", f"goal = {d['robot']['goal']}"]
+    lines += ["[[agents]]", 'class = "pedestrian"', 'behaviour = "stand"', "positions = [[-10.0, 1.2, 0.0]]"]
+    p = tmp_path / "easy.toml"
+    p.write_text("\n".join(lines) + "\n")
+    return str(p)
+
+
+def test_run_writes_the_report_and_the_recording(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["run", _easy_file(tmp_path), "--frames", "6", "--camera-every", "3", "--out", str(out),
+               "--fail-under", "nav.collisions=0", "--fail-under", "det.mAP=50"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    for table in ("navigation", "detection", "tracking", "prediction", "latency"):
+        assert table in text
+    report = json.loads((out / "report.json").read_text())
+    assert report["scenario"]["frames"] == 6 and report["perception"] == "oracle"
+    assert report["metrics"]["nav.collisions"] == 0 and report["gates_failed"] == []
+    assert any("constant-velocity" in n or "RTMCT" in n for n in report["notes"])
+    md = (out / "report.md").read_text()
+    assert "## Figures" in md and "bev_snapshots.png" in md
+    for png in ("bev_snapshots.png", "precision_recall.png", "ade_by_horizon.png", "latency.png", "bev.png"):
+        assert (out / png).stat().st_size > 5000, png
+    rrd = out / "recording.rrd"
+    assert rrd.stat().st_size > 50_000  # LiDAR points and two camera images
+
+
+def test_failed_gate_returns_one_with_a_message(tmp_path, capsys):
+    rc = main(["run", _easy_file(tmp_path), "--frames", "3", "--no-sensors", "--no-record", "--out",
+               str(tmp_path / "o"), "--fail-under", "nav.success=1", "--fail-under", "det.mAP=50"])
+    assert rc == 1
+    out = capsys.readouterr().out
+    assert "gate failed: nav.success = 0 fails the gate >= 1" in out
+    assert "det.mAP" not in out.split("gate failed")[-1]
+    assert main(["run", _easy_file(tmp_path), "--frames", "3", "--fail-under", "det.mAP"]) == 2
+    assert "expected METRIC=VALUE" in capsys.readouterr().err
+
+
+def test_loop_is_deterministic():
+    sc = parse_scenario(EASY, name="easy")
+    runs = []
+    for _ in range(2):
+        with ClosedLoop(sc, LoopConfig(sensors=False, frames=30)) as loop:
+            r = loop.run()
+        runs.append((r.world.state_hash(), np.array([x.plan.v for x in r.records])))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_bad_loop_config_is_named():
+    with pytest.raises(ValueError, match="frames"):
+        LoopConfig(frames=0)
+    with pytest.raises(ValueError, match="'full' needs the sensors"):
+        LoopConfig(perception=PipelineConfig(mode=PerceptionMode.FULL), sensors=False)
