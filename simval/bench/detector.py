@@ -27,6 +27,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 SCAN_SIZES = ((6, 512), (10, 1024), (8, 4096))  # (groups, length) at D = 256 channels, N = 16 states
 
 
+def _median_cpu_time(fn, repeats: int) -> float:
+    """Median process CPU time of ``fn`` in ms (all threads summed)."""
+    import statistics
+    import time
+
+    samples = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        samples.append(time.process_time() - t0)
+    return statistics.median(samples) * 1e3
+
+
 def _scan_fwd_bwd(u, dt, a, b, c) -> None:
     from perception.ops.selective_scan import selective_scan_cpu
 
@@ -59,6 +72,8 @@ def _scan_bench(repeats: int, threads: int) -> list[dict]:
                 row["ref_fwd_ms"] = time_call(ref, max(1, repeats // 2)).median_ms
         fb = partial(_scan_fwd_bwd, u.clone().requires_grad_(), dt, a, b, c)
         row["cpp_fwd_bwd_ms"] = time_call(fb, repeats).median_ms
+        with torch.no_grad():
+            row["cpp_fwd_cpu_time_ms"] = _median_cpu_time(partial(selective_scan_cpu, u, dt, a, b, c), repeats)
         out.append(row)
     return out
 
@@ -193,7 +208,15 @@ def main(args: argparse.Namespace) -> int:
             scan += _scan_bench(args.repeats, threads)
         print_table(
             "Selective scan D=256 N=16 (median ms; reference forward only up to length 1024)",
-            ["groups x length", "threads", "reference fwd", "C++ fwd", "C++ fwd+bwd", "speed-up fwd"],
+            [
+                "groups x length",
+                "threads",
+                "reference fwd",
+                "C++ fwd",
+                "C++ fwd+bwd",
+                "speed-up fwd",
+                "C++ fwd CPU-time",
+            ],
             [
                 [
                     f"{r['groups']} x {r['length']}",
@@ -202,6 +225,7 @@ def main(args: argparse.Namespace) -> int:
                     round(r["cpp_fwd_ms"], 1),
                     round(r["cpp_fwd_bwd_ms"], 1),
                     round(r.get("ref_fwd_ms", float("nan")) / r["cpp_fwd_ms"], 1),
+                    round(r["cpp_fwd_cpu_time_ms"], 1),
                 ]
                 for r in scan
             ],
