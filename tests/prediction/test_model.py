@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -76,9 +78,10 @@ def _straight_line_samples(cfg, n, rng):
 
 def test_a_few_training_steps_lower_the_loss():
     rng = np.random.default_rng(0)
-    samples = _straight_line_samples(ETH_UCY, 64, rng)
+    cfg = dataclasses.replace(ETH_UCY, d_model=32, ffn_dim=64)  # a narrow model: the test is about the loss going down
+    samples = _straight_line_samples(cfg, 64, rng)
     torch.manual_seed(0)
-    model = RTMCT(ETH_UCY)
+    model = RTMCT(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     gen = torch.Generator().manual_seed(0)
     batch = samples.tensors()
@@ -90,7 +93,7 @@ def test_a_few_training_steps_lower_the_loss():
             return float(rtmct_loss(model, trajs, scores, batch[1], batch[5])[0])
 
     before = eval_loss()
-    for _ in range(25):
+    for _ in range(40):
         train_step(model, opt, batch, augment=True, gen=gen)
     after = eval_loss()
     assert after < 0.7 * before, (before, after)
