@@ -4,8 +4,9 @@ Each agent count is a mixed scene (70 % walking pedestrians, some in groups, 10 
 loop, 10 % cars on the road loop) with the wheelchair crossing the plaza. The world is stepped one sensor frame
 (0.1 s) at a time; the table reports the median over repeats of the real-time factor (simulated seconds per second of
 this thread's CPU time, i.e. on one core, and per wall second), physics substeps per CPU second and the cost per
-simulated second, with its growth against the smallest scene. The reference stepping (kinematics and collision
-detection of every agent at every substep, ``World(lazy_contacts=False)``) is measured in the same run as the baseline.
+simulated second, with its growth against the smallest scene ("cost x"). The reference stepping (kinematics and
+collision detection of every agent at every substep, ``World(lazy_contacts=False)``, mode "ref") is measured in the
+same run as the baseline ("vs ref": its cost over the lazy path's). RTF cpu: simulated seconds per CPU second.
 """
 
 from __future__ import annotations
@@ -125,7 +126,7 @@ def main(args) -> int:
         rows.append(
             (
                 r["agents"],
-                "lazy" if lazy else "reference",
+                "lazy" if lazy else "ref",
                 r["geoms"],
                 r["rtf_cpu"],
                 r["rtf_wall"],
@@ -137,17 +138,7 @@ def main(args) -> int:
         )
     print_table(
         f"world stepping, {args.seconds:.0f} s simulated per run, median of {args.repeats} (campus, 0.1 s frames)",
-        (
-            "agents",
-            "stepping",
-            "geoms",
-            "RTF (CPU)",
-            "RTF (wall)",
-            "substeps/CPU s",
-            "CPU ms per sim s",
-            "cost vs smallest",
-            "speed-up vs ref",
-        ),
+        ("agents", "mode", "geoms", "RTF cpu", "RTF wall", "substeps/s", "ms/sim s", "cost x", "vs ref"),
         rows,
     )
     big = [r for r in results if r["lazy_contacts"] and r["agents"] >= 200]

@@ -160,30 +160,47 @@ def yield_speed(
     others_pos: np.ndarray,  # (A, 2) everything to yield to (followers included: the diagonal is ignored)
     others_radius: np.ndarray,  # (A,) m
     self_index: np.ndarray,  # (K,) index of each follower among the others, or -1
+    vel: np.ndarray | None = None,  # (K, 2) m/s, followers' velocities (for crossing conflicts)
+    others_vel: np.ndarray | None = None,  # (A, 2) m/s
+    horizon: float = 3.0,  # s, how far ahead crossing conflicts are predicted
 ) -> np.ndarray:
     """Largest speed from which each follower still stops ``min_gap`` before the nearest thing ahead. (K,).
 
-    Two followers that see each other ahead (at a crossing) would both stop forever; the one with the lower index
-    keeps going and the other waits.
+    "Ahead" is what is in the follower's corridor now, and (with velocities) what will cross it: a pair whose
+    constant-velocity closest approach within ``horizon`` is nearer than the corridor half width, at a point in
+    front of the follower. Two followers that see each other ahead (at a crossing) would both stop forever; the one
+    with the lower index keeps going and the other waits.
     """
-    k = len(pos)
-    d = others_pos[None, :, :] - pos[:, None, :]  # (K, A, 2)
+    dx = others_pos[None, :, 0] - pos[:, 0, None]  # (K, A)
+    dy = others_pos[None, :, 1] - pos[:, 1, None]
     c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
-    fwd = d[..., 0] * c + d[..., 1] * s
-    lat = -d[..., 0] * s + d[..., 1] * c
+    fwd = dx * c + dy * s
+    lat = np.abs(dy * c - dx * s)
     gap = fwd - half_length[:, None] - others_radius[None, :]
     margin, look_ahead = np.asarray(cfg.corridor_margin), np.asarray(cfg.look_ahead)
-    ahead = (fwd > 0) & (np.abs(lat) < half_width[:, None] + others_radius[None, :] + margin.reshape(-1, 1))
-    ahead &= gap < look_ahead.reshape(-1, 1)
-    valid = self_index >= 0
-    ahead[np.arange(k)[valid], self_index[valid]] = False
-    # break mutual yields between followers: the lower index goes first
-    if valid.any():
-        fi = np.arange(k)[valid]
-        sub = ahead[np.ix_(fi, self_index[valid])]  # (Kv, Kv): follower a sees follower b ahead
-        mutual = sub & sub.T
-        keep_going = np.triu(mutual, 1)  # a < b: a ignores b
-        sub = sub & ~keep_going
-        ahead[np.ix_(fi, self_index[valid])] = sub
+    corridor = half_width[:, None] + others_radius[None, :] + margin.reshape(-1, 1)  # (K, A) m
+    ahead = (fwd > 0) & (gap < look_ahead.reshape(-1, 1)) & (lat < corridor)
+    if vel is not None and others_vel is not None:  # crossing conflicts: closest approach at constant velocity
+        wx = others_vel[None, :, 0] - vel[:, 0, None]
+        wy = others_vel[None, :, 1] - vel[:, 1, None]
+        tca = np.clip(-(dx * wx + dy * wy) / np.maximum(wx * wx + wy * wy, 1e-9), 0.0, horizon)
+        mx, my = dx + wx * tca, dy + wy * tca
+        miss = np.sqrt(mx * mx + my * my)  # (np.hypot is several times slower)
+        # where the other will be, along the follower's heading, at the closest approach
+        fwd_then = (dx + others_vel[None, :, 0] * tca) * c + (dy + others_vel[None, :, 1] * tca) * s
+        gap_then = fwd_then - half_length[:, None] - others_radius[None, :]
+        conflict = (miss < corridor) & (tca > 0) & (gap_then > -half_length[:, None])
+        conflict &= fwd > -half_length[:, None]  # not for things already behind the follower
+        gap = np.where(conflict & ~ahead, np.maximum(gap_then, 0.0), gap)
+        ahead |= conflict
+    valid = np.flatnonzero(self_index >= 0)
+    cols = self_index[valid]
+    ahead[valid, cols] = False  # not oneself
+    # two followers that see each other ahead: the lower index keeps going (ignores the other)
+    sub = ahead[valid[:, None], cols[None, :]]  # (Kv, Kv): follower a sees follower b ahead
+    ignore = np.triu(sub & sub.T, 1)
+    if ignore.any():
+        a, b = np.nonzero(ignore)
+        ahead[valid[a], cols[b]] = False
     gap = np.where(ahead, gap, np.inf).min(axis=1)
     return np.sqrt(2.0 * cfg.decel * np.maximum(gap - cfg.min_gap, 0.0))

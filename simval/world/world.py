@@ -256,22 +256,29 @@ class World:
                 self._next_behaviour += self.scenario.behaviour_dt
                 self._quiet = self.lazy_contacts and self._nothing_within_reach(self.scenario.behaviour_dt)
             seg_end = min(end, self._next_behaviour, self._next_sample)
-            if self._quiet:  # no contact possible before the next behaviour update: one stride for the agents
-                h = seg_end - self.time
-                self._integrate_agents(h)
-                pieces = max(1, math.ceil(h / self.scenario.physics_dt - 1e-6))
-                for _ in range(pieces):
-                    self.robot.step(h / pieces)
+            h_seg = seg_end - self.time
+            if self.lazy_contacts:
+                # agents move linearly until the next behaviour update: substeps only move the robot and test the
+                # few agents that can reach it (none when quiet); everyone else moves once, at the segment's end
+                pieces = max(1, math.ceil(h_seg / self.scenario.physics_dt - 1e-6))
+                t0 = self.time
+                for k in range(1, pieces + 1):
+                    self.robot.step(h_seg / pieces)
+                    if not self._quiet:
+                        self.time = t0 + h_seg * k / pieces  # contact events carry the substep's time
+                        self._collide_candidates(h_seg * k / pieces)
                 self._tick += pieces
-                self.time = seg_end
-                self._contacts = set()
+                self._integrate_agents(h_seg)
+                self.time = t0 + h_seg if abs(t0 + h_seg - seg_end) > eps else seg_end
                 self._kinematics_stale = True
-            else:
-                h = min(self.scenario.physics_dt, seg_end - self.time)
+                if self._quiet:
+                    self._contacts = set()
+            else:  # reference: every agent integrated, kinematics and contacts of everything at every substep
+                h = min(self.scenario.physics_dt, h_seg)
                 self._integrate_agents(h)
                 self.robot.step(h)
                 self._tick += 1
-                self.time = seg_end if seg_end - self.time - h < eps else self.time + h
+                self.time = seg_end if h_seg - h < eps else self.time + h
                 self._kinematics_stale = True
                 self._collide()
             self.data.time = self.time
@@ -450,9 +457,20 @@ class World:
             limit = np.minimum(limit, np.sqrt(2 * cfg.decel[on] * np.maximum(path.remaining(s_now[on]), 0)))
             target[on] = np.minimum(target[on], limit)
         half_l, half_w = 0.5 * self._box_size[idx, 0], 0.5 * self._box_size[idx, 1]
+        others_vel = np.concatenate([st.vel[movers], self.robot.velocity[None]])
         ahead = yield_speed(
-            cfg, st.pos[idx], st.yaw[idx], half_l, half_w, others_pos, others_radius, where_in_others[idx]
+            cfg,
+            st.pos[idx],
+            st.yaw[idx],
+            half_l,
+            half_w,
+            others_pos,
+            others_radius,
+            where_in_others[idx],
+            vel=st.vel[idx],
+            others_vel=others_vel,
         )
+
         target = np.minimum(target, ahead)
         self._path_speed[idx] = v + np.clip(target - v, -cfg.decel * dt, cfg.accel * dt)
 
@@ -510,17 +528,20 @@ class World:
         self._static_check_xy = np.array([np.inf, np.inf])
         self._static_clearance = 0.0
         self._quiet = False
+        self._candidates = np.zeros(0, dtype=np.int64)  # agents that may reach the robot before the next update
 
     def _nothing_within_reach(self, horizon: float) -> bool:
         """True when no agent and no solid static geom can come within reach of the robot in ``horizon`` seconds
         (agents keep their velocity until the next behaviour update; the robot is bounded by its top speed)."""
         st = self.state
         robot_xy = np.array([self.robot.x, self.robot.y])
-        v_robot = max(self.wheelchair.max_speed, self.wheelchair.max_reverse, abs(self.robot.v))
-        speed = np.hypot(st.vel[:, 0], st.vel[:, 1])
-        dist = np.hypot(st.pos[:, 0] - robot_xy[0], st.pos[:, 1] - robot_xy[1])
+        c = self.wheelchair  # fastest the robot can go before the next update
+        v_robot = min(max(c.max_speed, c.max_reverse), abs(self.robot.v) + c.max_accel * horizon)
+        speed = np.sqrt(st.vel[:, 0] ** 2 + st.vel[:, 1] ** 2)
+        dist = np.sqrt((st.pos[:, 0] - robot_xy[0]) ** 2 + (st.pos[:, 1] - robot_xy[1]) ** 2)
         travel = (speed + v_robot) * horizon
-        if np.any(dist - travel < self._agent_reach + self._robot_reach):
+        self._candidates = np.flatnonzero(dist - travel < self._agent_reach + self._robot_reach)
+        if len(self._candidates):
             return False
         self._static_near(robot_xy)  # refresh the clearance
         moved = float(np.hypot(*(robot_xy - self._static_check_xy)))
@@ -558,6 +579,54 @@ class World:
             self._update_contacts()
         else:
             self._contacts = set()
+
+    def _poses_ahead(self, idx: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, 2) positions, (K,) yaws and gait phases of agents ``idx`` dt seconds after their stored state (the
+        same motion ``_integrate_agents`` applies), without changing the state."""
+        st = self.state
+        pos = st.pos[idx] + st.vel[idx] * dt  # walkers; standing and parked agents have zero velocity
+        yaw = st.yaw[idx] + self._yaw_rate[idx] * dt
+        on_path = self._path[idx]
+        if on_path.any():
+            f = idx[on_path]
+            s = self._paths.wrap(st.path_index[f], st.s[f] + self._path_speed[f] * dt)
+            pos[on_path], yaw[on_path] = self._paths.pose(st.path_index[f], s)
+        speed = np.hypot(st.vel[idx, 0], st.vel[idx, 1])
+        phase = self._gait_phase[idx] + 2 * np.pi * speed / (GAIT_STRIDE * self._box_size[idx, 2] / 1.75) * dt
+        return pos, yaw, phase
+
+    def _collide_candidates(self, dt: float) -> None:
+        """Contacts ``dt`` after the stored agent state (the robot already moved): only the candidate agents are
+        placed and tested; the others cannot touch the robot before the next behaviour update."""
+        cand = self._candidates
+        robot_xy = np.array([self.robot.x, self.robot.y])
+        near = np.zeros(len(self._enabled), dtype=bool)
+        if len(cand):
+            pos, yaw, phase = self._poses_ahead(cand, dt)
+            near[cand] = np.hypot(pos[:, 0] - robot_xy[0], pos[:, 1] - robot_xy[1]) < (
+                self._agent_reach[cand] + self._robot_extent
+            )
+        for a in np.flatnonzero(near != self._enabled):
+            self._enable_agent(int(a), bool(near[a]))
+        if not (near.any() or self._static_near(robot_xy)):
+            self._contacts = set()
+            return
+        d, st = self.data, self.state
+        if len(cand):
+            mocap = self._mocap[cand]
+            d.mocap_pos[mocap, :2] = pos
+            d.mocap_quat[mocap, 0] = np.cos(0.5 * yaw)
+            d.mocap_quat[mocap, 3] = np.sin(0.5 * yaw)
+            limbs = self._limb_qpos[cand, 0] >= 0
+            if limbs.any() and self._walk[cand[limbs]].any():
+                c = cand[limbs]
+                speed = np.hypot(st.vel[c, 0], st.vel[c, 1]) * self._walk[c]
+                amp = np.minimum(GAIT_AMPLITUDE, 0.3 * speed)
+                d.qpos[self._limb_qpos[c].ravel()] = ((amp * np.sin(phase[limbs]))[:, None] * LIMB_PHASE_SIGN).ravel()
+        d.qpos[self._robot_qpos] = (self.robot.x, self.robot.y, self.robot.yaw)
+        mujoco.mj_kinematics(self.model, d)
+        self._kinematics_stale = True  # the other agents' bodies are not at this instant: refresh at the end
+        self._update_contacts()
 
     def _update_contacts(self) -> None:
         m, d = self.model, self.data

@@ -199,3 +199,33 @@ def test_limbs_swing_when_walking_only(default_world):
     walking = np.array([a.behaviour.value == "walk" for a in world.agents if a.cls == 0])
     assert np.ptp(hips[:, walking], axis=0).min() > 0.05
     assert np.all(hips[:, ~walking] == 0.0)
+
+
+def test_vehicles_meeting_at_a_crossing_do_not_deadlock(scenario):
+    # a car going east and a cyclist going north reach the same point together: one waits, both get through
+    agents = [
+        {
+            "class": "car",
+            "behaviour": "path",
+            "count": 1,
+            "path": [[-20.0, 0.0], [20.0, 0.0]],
+            "loop": False,
+            "speed": [5.0, 5.0],
+        },
+        {
+            "class": "cyclist",
+            "behaviour": "path",
+            "count": 1,
+            "path": [[0.0, -20.0], [0.0, 20.0]],
+            "loop": False,
+            "speed": [5.0, 5.0],
+        },
+    ]
+    world = World(scenario(agents, robot={"start": [-30.0, -30.0, 0.0], "goal": [-25.0, -30.0]}))
+    closest = np.inf
+    for _ in range(150):
+        world.step(0.1)
+        car, cyc = world.truth().boxes_world
+        closest = min(closest, np.hypot(*(car[:2] - cyc[:2])))
+    assert world.state.pos[0, 0] > 15.0 and world.state.pos[1, 1] > 15.0  # both crossed
+    assert closest > 2.0  # without touching
