@@ -106,6 +106,7 @@ class Scenario:
     agents: tuple[AgentGroup, ...] = ()
     name: str = "scenario"
     source: str = ""  # file it was loaded from, for messages
+    sensors: object = None  # simval.sensors.rig.SensorRigConfig from the [sensors] table; None when the file has none
 
     @property
     def frame_period(self) -> float:
@@ -125,7 +126,18 @@ class Scenario:
         return sum(g.count for g in self.agents)
 
 
-SCENARIO_KEYS = ("map", "name", "duration", "sensor_rate", "physics_dt", "behaviour_dt", "seed", "robot", "agents")
+SCENARIO_KEYS = (
+    "map",
+    "name",
+    "duration",
+    "sensor_rate",
+    "physics_dt",
+    "behaviour_dt",
+    "seed",
+    "robot",
+    "agents",
+    "sensors",
+)
 ROBOT_KEYS = ("start", "goal", "command")
 GROUP_KEYS = (
     "class",
@@ -387,6 +399,12 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
         )
         rt.finish()
     agents = tuple(_agent_group(a) for a in t.subs("agents", GROUP_KEYS))
+    sensors = None
+    if t.has("sensors"):  # parsed (and its errors worded) by simval.sensors.config
+        from simval.sensors.config import rig_config_from_table
+
+        t.read.add("sensors")
+        sensors = rig_config_from_table(t.table["sensors"], source)
     t.finish()
     return Scenario(
         map=map_name,
@@ -399,6 +417,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
         agents=agents,
         name=name,
         source=source,
+        sensors=sensors,
     )
 
 

@@ -57,3 +57,14 @@ def test_example_table_fills_the_config():
 def test_bad_tables_name_file_field_and_value(table, message):
     with pytest.raises(ValueError, match=message):
         rig_config_from_table(table, "x.toml")
+
+
+def test_scenario_file_carries_its_sensors_table():
+    from simval.world import parse_scenario
+
+    doc = tomllib.loads('map = "campus"\n' + EXAMPLE)
+    sc = parse_scenario(doc, source="s.toml")
+    assert sc.sensors.lidar.pattern is VLP16 and sc.sensors.seed == 7
+    assert parse_scenario({"map": "campus"}).sensors is None
+    with pytest.raises(ValueError, match=r"s.toml: sensors.lidar.model: 'x' is not one of"):
+        parse_scenario({"map": "campus", "sensors": {"lidar": {"model": "x"}}}, source="s.toml")
