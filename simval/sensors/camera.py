@@ -52,17 +52,17 @@ D435I_640 = Intrinsics(fx=586.78, fy=586.32, cx=330.95, cy=247.79, width=640, he
 
 @dataclass(frozen=True)
 class Lighting:
-    """Scales applied to the scene's lights for one render (the model is not modified)."""
+    """Scales applied to the scene's lights (headlight included) for one render; the model is not modified."""
 
     name: str
     diffuse: float  # scale of every light's diffuse and specular term
-    ambient: tuple[float, float, float]  # ambient colour added by each light, RGB in [0, 1]
+    ambient: float  # scale of every light's ambient term
     tint: tuple[float, float, float] = (1.0, 1.0, 1.0)  # colour of the light, RGB multipliers
 
 
-DAY = Lighting("day", diffuse=1.0, ambient=(0.25, 0.25, 0.25))
-OVERCAST = Lighting("overcast", diffuse=0.45, ambient=(0.42, 0.43, 0.46), tint=(0.92, 0.95, 1.0))
-NIGHT = Lighting("night", diffuse=0.12, ambient=(0.03, 0.03, 0.04), tint=(1.0, 0.78, 0.5))  # sodium street lamps
+DAY = Lighting("day", diffuse=1.0, ambient=1.0)  # the scene as its map file lights it
+OVERCAST = Lighting("overcast", diffuse=0.4, ambient=1.6, tint=(0.92, 0.95, 1.0))  # flat, bluish, no strong key light
+NIGHT = Lighting("night", diffuse=0.18, ambient=0.15, tint=(1.0, 0.78, 0.5))  # dim and orange, like sodium lamps
 LIGHTING_PRESETS = {p.name: p for p in (DAY, OVERCAST, NIGHT)}  # for scenario files (names map to presets)
 
 
@@ -219,12 +219,13 @@ class Camera:
     def _set_lighting(self) -> None:
         light = self.config.lighting
         scene = self.renderer.scene
+        if light == DAY:
+            return
         tint = np.asarray(light.tint, dtype=np.float32)
-        for i in range(scene.nlight):
-            lt = scene.lights[i]
+        for lt in scene.lights[: scene.nlight]:
             lt.diffuse[:] = lt.diffuse * light.diffuse * tint
             lt.specular[:] = lt.specular * light.diffuse * tint
-            lt.ambient[:] = np.asarray(light.ambient, dtype=np.float32) / max(scene.nlight, 1)
+            lt.ambient[:] = lt.ambient * light.ambient * tint
 
     def update(self, data: mujoco.MjData, mount_pose: np.ndarray) -> None:
         """Build the render scene of ``data`` seen from ``mount_pose`` (world-from-mount)."""
