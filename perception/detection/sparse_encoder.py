@@ -58,7 +58,16 @@ class SparseEncoder(nn.Module):
         self.conv_out = _conv_bn_relu(spconv.SubMConv3d(c2, c3, 3, padding=1, bias=False, indice_key="subm4"), c3)
         self.out_channels = c3
 
+    def output_shape(self) -> tuple[int, int, int]:
+        """(Z, Y, X) after the two stride-2 convs (z unpadded, y and x padded by one)."""
+        z, y, x = self.spatial_shape
+        for _ in range(2):
+            z, y, x = (z - 3) // 2 + 1, (y - 1) // 2 + 1, (x - 1) // 2 + 1
+        return z, y, x
+
     def forward(self, feats: torch.Tensor, coords: torch.Tensor, batch_size: int):
+        if len(feats) == 0:  # no point in range: spconv cannot run on an empty set; nothing to encode
+            return feats.new_zeros(0, self.out_channels), coords.new_zeros(0, 4), self.output_shape()
         x = spconv.SparseConvTensor(feats, coords.int(), self.spatial_shape, batch_size)
         x = self.conv_out(self.stage3(self.stage2(self.stage1(self.conv_input(x)))))
         return x.features, x.indices.long(), tuple(x.spatial_shape)  # (V', C), (V', 4) b z y x, (Z, Y, X)

@@ -19,7 +19,8 @@ class VFELayer(nn.Module):
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:  # x (V, M, C), mask (V, M, 1)
         v, m, _ = x.shape
         h = self.linear(x)  # (V, M, C')
-        h = torch.relu(self.norm(h.reshape(v * m, -1)).reshape(v, m, -1)) * mask
+        c = h.shape[-1]
+        h = torch.relu(self.norm(h.reshape(v * m, c)).reshape(v, m, c)) * mask
         pooled = h.max(dim=1, keepdim=True).values  # (V, 1, C')
         if self.cat_max:
             return torch.cat([h, pooled.expand(-1, m, -1)], dim=2) * mask  # (V, M, 2C')

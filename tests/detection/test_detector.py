@@ -147,3 +147,15 @@ def test_wheelchair_configs_forward_and_loss(factory):
     assert torch.isfinite(losses["loss"])
     losses["loss"].backward()
     assert all(torch.isfinite(p.grad).all() for p in det.model.parameters() if p.grad is not None)
+
+
+def test_frame_without_points_in_range_still_runs_on_the_camera():
+    cfg = tiny()
+    frames, truths = _frames(1, cfg)
+    far = frames[0].points.copy()
+    far[:, 0] += 100.0  # every point outside the range
+    frame = dataclasses.replace(frames[0], points=far)
+    det = Detector(cfg, seed=0)
+    out = det(frame)
+    assert len(out) == cfg.post.top_k and np.isfinite(out.boxes).all()
+    assert torch.isfinite(det.forward_train(TrainBatch([frame], truths))["loss"])

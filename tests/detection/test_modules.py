@@ -121,3 +121,12 @@ def test_mme_shapes_and_image_update():
         c = dataclasses.replace(cfg, mme=dataclasses.replace(cfg.mme, l2i=l2i_on, i2l=i2l_on))
         out = MultiModalMambaEncoder(c).eval()(vox, coords, img16, l2i, 1)
         assert np.isfinite(out[0].detach().numpy()).all()
+
+
+def test_sparse_encoder_output_shape_matches_config_grid():
+    for cfg in (tiny(), wheelchair()):
+        enc = SparseEncoder(16, cfg.voxel.grid_size, cfg.sparse)
+        ex, ey, ez = cfg.encoder_grid
+        assert enc.output_shape() == (ez, ey, ex)
+        f, c, shape = enc(torch.zeros(0, 16), torch.zeros(0, 4, dtype=torch.long), 1)
+        assert f.shape == (0, cfg.sparse.channels[-1]) and shape == (ez, ey, ex)
