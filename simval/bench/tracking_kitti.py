@@ -131,8 +131,11 @@ def project_2d(boxes_cam: np.ndarray, P2: np.ndarray) -> np.ndarray:
     return np.stack([lo[:, 0].clip(0, w), lo[:, 1].clip(0, h), hi[:, 0].clip(0, w), hi[:, 1].clip(0, h)], axis=1)
 
 
-def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float]:
-    """Run one tracker over the sequence with the detections of ``classes``. -> (KittiLabels output, update seconds)."""
+def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float, float]:
+    """Run one tracker over the sequence with the detections of ``classes``.
+
+    Returns (KittiLabels output, wall seconds in ``update``, CPU seconds of this thread in ``update``).
+    """
     import torch
 
     from perception.core.boxes import transform_boxes
@@ -154,13 +157,14 @@ def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float]:
     starts = np.searchsorted(frames, np.arange(n_frames + 1))
     tracker = Tracker(config)
     out_frame, out_id, out_label, out_box, out_score = [], [], [], [], []
-    seconds = 0.0
+    seconds = cpu = 0.0
     for f in range(n_frames):
         s, e = starts[f], starts[f + 1]
         dets = Detections(boxes=boxes[s:e], scores=scores[s:e], labels=labels[s:e])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         tracks = tracker.update(dets, seq.poses[f], f * FRAME_DT)
         seconds += time.perf_counter() - t0
+        cpu += time.thread_time() - c0
         if len(tracks):
             out_frame.append(np.full(len(tracks), f))
             out_id.append(tracks.track_ids)
@@ -184,7 +188,7 @@ def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float]:
         score=cat(out_score, (0,)),
         source=f"tracker:{seq.name}",
     )
-    return out, seconds
+    return out, seconds, cpu
 
 
 def _class_of(key: str):
@@ -193,18 +197,18 @@ def _class_of(key: str):
     return {"car": ObjectClass.CAR, "pedestrian": ObjectClass.PEDESTRIAN, "cyclist": ObjectClass.CYCLIST}[key]
 
 
-def evaluate_class(seqs: list[KittiSequence], config, key: str, iou: float) -> tuple[object, float, int]:
-    """Track one class over ``seqs`` and score it. -> (AmotaResult, update seconds, frames)."""
+def evaluate_class(seqs: list[KittiSequence], config, key: str, iou: float) -> tuple[object, tuple[float, float], int]:
+    """Track one class over ``seqs`` and score it. -> (AmotaResult, (wall, CPU) update seconds, frames)."""
     from simval.metrics.kitti_eval import kitti_mot_sequence
     from simval.metrics.tracking import evaluate_amota
 
-    mot, seconds, frames = [], 0.0, 0
+    mot, wall, cpu, frames = [], 0.0, 0.0, 0
     for seq in seqs:
-        out, s = track_sequence(seq, config, (_class_of(key),))
-        seconds += s
-        frames += seq.num_frames
+        out, w, c = track_sequence(seq, config, (_class_of(key),))
+        wall, cpu = wall + w, cpu + c
+        frames += min(seq.num_frames, len(seq.poses))
         mot.append(kitti_mot_sequence(seq.gt, out, key, seq.num_frames))
-    return evaluate_amota(mot, iou_threshold=iou, mode="3d"), seconds, frames
+    return evaluate_amota(mot, iou_threshold=iou, mode="3d"), (wall, cpu), frames
 
 
 def _preset(name: str):
@@ -325,40 +329,73 @@ def main(args) -> int:
         write_json(args.json, payload)
         return 0
     config = _preset(args.config)
+    ab3dmot_run = _ab3dmot_output_scores(root, args.iou) if split == "val" else None
     rows, per_class = [], {}
     for key in CLASS_KEYS:
-        res, seconds, frames = evaluate_class(seqs, config, key, args.iou)
-        fps = frames / seconds
+        res, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou)
         ref = AB3DMOT[key]
-        per_class[key] = {**res.as_dict(), "fps": fps, "frames": frames, "ab3dmot": ref}
+        per_class[key] = {
+            **res.as_dict(),
+            "fps_wall": frames / wall,
+            "fps_cpu": frames / cpu,
+            "frames": frames,
+            "ab3dmot_published": ref,
+            "ab3dmot_output_rescored": ab3dmot_run[key] if ab3dmot_run else None,
+        }
         rows.append(
             (
                 key,
                 res.samota * 100,
                 ref["samota"],
-                res.amota * 100,
                 res.best.mota * 100,
                 ref["mota"],
                 res.best.id_switches,
-                fps,
+                frames / cpu,
+                frames / wall,
                 ref["fps"],
             )
         )
     mean = float(np.mean([per_class[k]["samota"] for k in CLASS_KEYS])) * 100
-    rows.append(("overall (mean)", mean, AB3DMOT_OVERALL_SAMOTA, "", "", "", "", "", ""))
+    rows.append(("mean", mean, AB3DMOT_OVERALL_SAMOTA, "", "", "", "", "", ""))
+    # all classes in one tracker, as the pipeline runs it: frames per second of the whole frame
+    joint_wall = joint_cpu = 0.0
+    joint_frames = 0
+    for seq in seqs:
+        _, w, c = track_sequence(seq, config, tuple(_class_of(k) for k in CLASS_KEYS))
+        joint_wall, joint_cpu = joint_wall + w, joint_cpu + c
+        joint_frames += min(seq.num_frames, len(seq.poses))
+    rows.append(("all classes", "", "", "", "", "", joint_frames / joint_cpu, joint_frames / joint_wall, ""))
     print_table(
         f"SimpleTrack ({config.name}) on KITTI {split}, {len(seqs)} sequences, 3D IoU {args.iou}",
-        ["class", "sAMOTA", "AB3DMOT", "AMOTA", "MOTA", "AB3DMOT", "IDS", "FPS", "AB3DMOT FPS"],
+        ["class", "sAMOTA", "AB3DMOT", "MOTA", "AB3DMOT", "IDS", "FPS cpu", "FPS wall", "AB3DMOT FPS"],
         rows,
     )
+    if ab3dmot_run:
+        print(
+            "AB3DMOT's own output, scored by the same evaluation: "
+            + ", ".join(f"{k} {v['samota'] * 100:.2f}" for k, v in ab3dmot_run.items())
+        )
     payload = {
         "split": split,
         "sequences": [s.name for s in seqs],
         "config": config.name,
         "iou": args.iou,
         "per_class": per_class,
-        "overall_samota": mean,
+        "mean_samota": mean,
+        "all_classes_fps_cpu": joint_frames / joint_cpu,
+        "all_classes_fps_wall": joint_frames / joint_wall,
         "machine": machine_info(),
     }
     write_json(args.json, payload)
     return 0
+
+
+def _ab3dmot_output_scores(root: Path, iou: float) -> dict | None:
+    """AB3DMOT's released val output scored by the same evaluation (the baseline of this run), if present."""
+    from simval.metrics.kitti_eval import evaluate_kitti_tracking
+
+    out_dir = root / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
+    if not out_dir.is_dir():
+        return None
+    report = evaluate_kitti_tracking(root / "label_02", out_dir, root / "evaluate_tracking.seqmap.val", iou)
+    return {k: {"samota": r.samota, "mota": r.best.mota} for k, r in report.per_class.items()}

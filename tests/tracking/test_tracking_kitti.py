@@ -28,8 +28,8 @@ def test_ground_truth_detections_are_tracked_almost_perfectly(kitti_root):
     seq.detections = replace(cars, score=logits)
     car_cfg = replace(paper_diou_config().for_class(ObjectClass.CAR), min_hits=1)
     cfg = paper_diou_config().with_class(ObjectClass.CAR, car_cfg)
-    out, seconds = tk.track_sequence(seq, cfg, (ObjectClass.CAR,))
-    assert seconds > 0
+    out, wall, cpu = tk.track_sequence(seq, cfg, (ObjectClass.CAR,))
+    assert wall > 0 and cpu > 0
     assert len(out) >= 0.97 * len(cars)
     res = evaluate_amota([kitti_mot_sequence(gt, out, "car", seq.num_frames)], iou_threshold=0.5, mode="3d")
     assert res.best.mota > 0.98 and res.best.recall > 0.98
