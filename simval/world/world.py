@@ -264,9 +264,12 @@ class World:
                 t0 = self.time
                 for k in range(1, pieces + 1):
                     self.robot.step(h_seg / pieces)
-                    if not self._quiet:
-                        self.time = t0 + h_seg * k / pieces  # contact events carry the substep's time
+                    t = t0 + h_seg * k / pieces
+                    if not self._quiet and t >= self._contact_from - eps:
+                        self.time = t  # contact events carry the substep's time
                         self._collide_candidates(h_seg * k / pieces)
+                    else:
+                        self._contacts = set()  # nothing can touch the robot yet
                 self._tick += pieces
                 self._integrate_agents(h_seg)
                 self.time = t0 + h_seg if abs(t0 + h_seg - seg_end) > eps else seg_end
@@ -529,6 +532,7 @@ class World:
         self._static_clearance = 0.0
         self._quiet = False
         self._candidates = np.zeros(0, dtype=np.int64)  # agents that may reach the robot before the next update
+        self._contact_from = 0.0  # s, no contact is possible before this time (until the next update)
 
     def _nothing_within_reach(self, horizon: float) -> bool:
         """True when no agent and no solid static geom can come within reach of the robot in ``horizon`` seconds
@@ -541,11 +545,16 @@ class World:
         dist = np.sqrt((st.pos[:, 0] - robot_xy[0]) ** 2 + (st.pos[:, 1] - robot_xy[1]) ** 2)
         travel = (speed + v_robot) * horizon
         self._candidates = np.flatnonzero(dist - travel < self._agent_reach + self._robot_reach)
-        if len(self._candidates):
-            return False
         self._static_near(robot_xy)  # refresh the clearance
-        moved = float(np.hypot(*(robot_xy - self._static_check_xy)))
-        return self._static_clearance - moved - v_robot * horizon >= self._robot_reach
+        clearance = self._static_clearance - float(np.hypot(*(robot_xy - self._static_check_xy)))
+        # earliest time a contact test can succeed: separations shrink at most at the summed speeds
+        cand = self._candidates
+        wait = (dist[cand] - self._agent_reach[cand] - self._robot_extent) / np.maximum(speed[cand] + v_robot, 1e-9)
+        wait_static = (clearance - self._robot_reach) / max(v_robot, 1e-9)
+        self._contact_from = self.time + max(0.0, min(wait.min(initial=np.inf), wait_static))
+        if len(cand):
+            return False
+        return clearance - v_robot * horizon >= self._robot_reach
 
     def _enable_agent(self, a: int, on: bool) -> None:
         value = COLLISION_BIT if on else 0
