@@ -100,7 +100,8 @@ class MDA(nn.Module):
         qp = query + query_pos
         pts = self.sampling_points(qp, ref)  # (B, Q, K, 3)
         bev_xy = (pts[..., :2] - self.origin[:2]) / self.size[:2]  # copy, origin subtracted
-        v = self.bev_value(bilinear_sample(bev, bev_xy).permute(0, 2, 3, 1))  # (B, Q, K, d)
+        bev_v = self.bev_value(bev.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)  # value projection on the map, as in
+        v = bilinear_sample(bev_v, bev_xy).permute(0, 2, 3, 1)  # Deformable DETR: (B, Q, K, d)
         a = self.bev_weights(qp).view(b, q, m, k).softmax(-1)
         v_pc = torch.einsum("bqkmc,bqmk->bqmc", v.view(b, q, k, m, d // m), a).reshape(b, q, d)
         if not self.use_camera:
@@ -109,8 +110,9 @@ class MDA(nn.Module):
         uv, valid = project_points(pts, lidar2img, self.image_hw)  # (B, J, Q, K, 2), (B, J, Q, K)
         uv_flat = uv.flatten(0, 1)  # (B*J, Q, K, 2)
         levels = images if self.levels == 3 else [images[1]]
-        samp = torch.stack([bilinear_sample(f, uv_flat) for f in levels], 1)  # (B*J, L, d, Q, K)
-        samp = self.img_value(samp.permute(0, 3, 1, 4, 2)).view(b, j, q, self.levels, k, m, d // m)
+        values = [self.img_value(f.permute(0, 2, 3, 1)).permute(0, 3, 1, 2) for f in levels]
+        samp = torch.stack([bilinear_sample(f, uv_flat) for f in values], 1)  # (B*J, L, d, Q, K)
+        samp = samp.permute(0, 3, 1, 4, 2).reshape(b, j, q, self.levels, k, m, d // m)
         e = self.cam_embed(camera_features(lidar2img, self.image_hw))  # (B, J, d)
         w = self.img_weights(qp[:, None] + e[:, :, None]).view(b, j, q, m, self.levels * k).softmax(-1)
         w = w.view(b, j, q, m, self.levels, k) * valid[:, :, :, None, None, :].to(w.dtype)
