@@ -25,7 +25,7 @@ from simval.envs.render import bev_image
 from simval.loop import ClosedLoop, LoopConfig, build_pipeline
 from simval.planner import PlannerConfig, forecast_from
 from simval.planner.obstacles import rect_distance
-from simval.planner.sampling import agent_clearance, intrusion_cost
+from simval.planner.sampling import agent_clearance, intrusion_cost, near_agents
 from simval.world import WheelchairConfig, load_scenario
 
 
@@ -178,11 +178,12 @@ class WheelchairEnv(gym.Env):
 
     def _intrusion(self) -> float:
         """Discounted score-weighted intrusion of the robot's current position into the predicted positions."""
-        f = forecast_from(self.output.tracks, self.output.predictions)
-        if not len(f):
-            return 0.0
         pc = self.config.planner
         r = self.loop.world.robot
+        f = forecast_from(self.output.tracks, self.output.predictions)
+        f = near_agents(f, np.array([r.x, r.y]), pc.robot_radius + pc.discomfort_distance)  # the others add 0
+        if not len(f):
+            return 0.0
         times = np.arange(f.trajs.shape[2]) * f.dt
         xy = np.broadcast_to(np.array([r.x, r.y]), (1, len(times), 2))
         clear = agent_clearance(xy, f, times, pc.robot_radius)  # (1, M, K, T)
