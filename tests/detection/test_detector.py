@@ -159,3 +159,23 @@ def test_frame_without_points_in_range_still_runs_on_the_camera():
     out = det(frame)
     assert len(out) == cfg.post.top_k and np.isfinite(out.boxes).all()
     assert torch.isfinite(det.forward_train(TrainBatch([frame], truths))["loss"])
+
+
+def test_dataset_configs():
+    from perception.detection.config import coda, nuscenes
+
+    c, n = coda(), nuscenes()
+    assert (c.image.num_cameras, c.image.image_hw, c.decoder.num_queries, c.post.top_k) == (2, (640, 768), 500, 100)
+    assert c.encoder_grid == (140, 140, 8)  # [36, 560, 560] -> [8, 140, 140] as in the released CODa config
+    assert (n.image.num_cameras, n.image.dims) == (6, (96, 192, 384, 768))
+
+
+@pytest.mark.slow
+def test_coda_config_full_size_forward():
+    from perception.detection.config import coda
+
+    cfg = coda()
+    rng = np.random.default_rng(0)
+    frame, _ = synthetic_frame(rng, cfg.voxel.point_range, num_agents=6, image_hw=cfg.image.image_hw, num_cameras=2)
+    out = Detector(cfg, seed=0)(frame)
+    assert len(out) <= cfg.post.top_k and np.isfinite(out.boxes).all()
