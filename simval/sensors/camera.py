@@ -261,27 +261,87 @@ class Camera:
             self.renderer.disable_segmentation_rendering()
         self._seg_enabled = on
 
+    def render_segids(self) -> np.ndarray:
+        """(H, W) int32 raw segmentation ids of the current scene: the scene geom's segid + 1, 0 for background.
+
+        Renders the ID colours in RGB mode and decodes them, which skips ``mujoco.Renderer``'s per-pixel remapping
+        (``render_geom_ids_reference`` is that path). Needs ``msaa_samples = 0``: multisampling blends ID colours."""
+        r = self.renderer
+        self._segmentation(False)
+        flags = r.scene.flags
+        seg, idc = mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR
+        saved = (flags[seg], flags[idc])
+        flags[seg], flags[idc] = 1, 1
+        try:
+            rgb = r.render()
+        finally:
+            flags[seg], flags[idc] = saved
+        ids = rgb[..., 0].astype(np.int32)
+        ids |= rgb[..., 1].astype(np.int32) << 8
+        ids |= rgb[..., 2].astype(np.int32) << 16
+        return ids
+
+    def segid_geoms(self) -> np.ndarray:
+        """(ngeom + 2,) geom id of each raw segmentation id of the current scene (-1: background, not a geom)."""
+        scene = self.renderer.scene
+        lut = np.full(scene.ngeom + 2, -1, dtype=np.int32)
+        geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
+        for g in scene.geoms[: scene.ngeom]:  # (scene.geoms builds a tuple of every slot: read it once)
+            if g.segid >= 0 and g.objtype == geom_type:
+                lut[g.segid + 1] = g.objid
+        return lut
+
     def render_geom_ids(self, data: mujoco.MjData | None = None, mount_pose: np.ndarray | None = None) -> np.ndarray:
         """(H, W) int32 geom id per pixel, -1 where no geom. Without arguments renders the current scene again."""
         if data is not None:
             self.update(data, mount_pose)
+        if self.config.msaa_samples:
+            return self.render_geom_ids_reference()
+        lut = self.segid_geoms()
+        ids = self.render_segids()
+        return lut[np.where(ids < len(lut), ids, 0)]
+
+    def render_geom_ids_reference(self) -> np.ndarray:
+        """``render_geom_ids`` of the current scene through ``mujoco.Renderer``'s segmentation mode (reference)."""
         self._segmentation(True)
         seg = self.renderer.render()
+        self._segmentation(False)
         ids = seg[..., 0].copy()
         ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1  # (an enum operand would compare per element)
         return ids
 
-    def render_isolated(self, keep_geoms: np.ndarray) -> np.ndarray:
-        """(H, W) int32 geom ids of the current scene with every geom not in ``keep_geoms`` (bool (ngeom,)) hidden,
-        so nothing else can occlude the kept ones. The scene is restored afterwards."""
-        scene = self.renderer.scene
+    def _hide_others(self, keep_geoms: np.ndarray) -> list:
         hidden = []
-        for g in scene.geoms[: scene.ngeom]:  # (scene.geoms builds a tuple of every slot: read it once)
+        for g in self.renderer.scene.geoms[: self.renderer.scene.ngeom]:
             if g.objtype != mujoco.mjtObj.mjOBJ_GEOM or not keep_geoms[g.objid]:
                 hidden.append((g, g.type))
                 g.type = mujoco.mjtGeom.mjGEOM_NONE
+        return hidden
+
+    def render_isolated(self, keep_geoms: np.ndarray) -> np.ndarray:
+        """(H, W) int32 geom ids of the current scene with every geom not in ``keep_geoms`` (bool (ngeom,)) hidden,
+        so nothing else can occlude the kept ones. The scene is restored afterwards."""
+        hidden = self._hide_others(keep_geoms)
         try:
             return self.render_geom_ids()
         finally:
             for g, t in hidden:
                 g.type = t
+
+    def geom_pixel_counts(self, keep_geoms: np.ndarray | None = None) -> np.ndarray:
+        """(ngeom,) int64 pixels of each model geom in the current scene (only ``keep_geoms`` drawn, if given)."""
+        hidden = self._hide_others(keep_geoms) if keep_geoms is not None else []
+        try:
+            if self.config.msaa_samples:
+                ids = self.render_geom_ids_reference()
+                return np.bincount(ids[ids >= 0], minlength=self.model.ngeom)
+            lut = self.segid_geoms()
+            segids = self.render_segids()
+        finally:
+            for g, t in hidden:
+                g.type = t
+        per_segid = np.bincount(segids.ravel(), minlength=len(lut))[: len(lut)]
+        counts = np.zeros(self.model.ngeom, dtype=np.int64)
+        is_geom = lut >= 0
+        np.add.at(counts, lut[is_geom], per_segid[is_geom])
+        return counts

@@ -35,10 +35,18 @@ def lidar_point_counts(point_agent_ids: np.ndarray, track_ids: np.ndarray) -> np
     return np.array([lut.get(int(t), 0) for t in track_ids], dtype=np.int64)
 
 
-def _pixel_counts(geom_ids: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray) -> np.ndarray:
-    """(H, W) geom ids -> (N,) pixels of each track id."""
-    g = geom_ids[geom_ids >= 0]
-    return lidar_point_counts(geom_agent_ids[g], track_ids)
+def track_sums(geom_values: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray) -> np.ndarray:
+    """(ngeom,) per-geom counts -> (N,) int64 sums over the geoms of each track id."""
+    track_ids = np.asarray(track_ids, dtype=np.int64)
+    out = np.zeros(len(track_ids), dtype=np.int64)
+    if len(track_ids) == 0:
+        return out
+    order = np.argsort(track_ids, kind="stable")
+    sorted_ids = track_ids[order]
+    k = np.minimum(np.searchsorted(sorted_ids, geom_agent_ids), len(track_ids) - 1)
+    valid = sorted_ids[k] == geom_agent_ids
+    np.add.at(out, order[k[valid]], np.asarray(geom_values, dtype=np.int64)[valid])
+    return out
 
 
 _SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
@@ -102,13 +110,12 @@ def camera_visibility(
     """
     geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
     track_ids = np.asarray(track_ids, dtype=np.int64)
-    full = camera.render_geom_ids(data, mount_pose)
-    visible = _pixel_counts(full, geom_agent_ids, track_ids)
+    camera.update(data, mount_pose)
+    visible = track_sums(camera.geom_pixel_counts(), geom_agent_ids, track_ids)
     unoccluded = np.zeros(len(track_ids), dtype=np.int64)
     for grp in group_disjoint(screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)):
         keep = np.isin(geom_agent_ids, track_ids[grp])
-        counts = _pixel_counts(camera.render_isolated(keep), geom_agent_ids, track_ids[grp])
-        unoccluded[grp] = counts
+        unoccluded[grp] = track_sums(camera.geom_pixel_counts(keep), geom_agent_ids, track_ids[grp])
     frac = np.where(unoccluded > 0, visible / np.maximum(unoccluded, 1), 0.0)
     return visible, unoccluded, np.clip(frac, 0.0, 1.0)
 

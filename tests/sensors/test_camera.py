@@ -149,3 +149,28 @@ def test_missing_gl_backend_gives_clear_error():
         out.stderr
     )
     assert "MUJOCO_GL=egl" in out.stdout
+
+
+def test_fast_segmentation_equals_the_renderer_segmentation(crowd_world):
+    from simval.world import World, load_scenario
+
+    world = World(load_scenario("default"), seed=0)
+    world.step(0.5)
+    for model, data, mount in ((crowd_world.model, crowd_world.data, pose((0, 0, 1.0))),
+                               (world.model, world.data, world.site_pose("robot/camera"))):  # fmt: skip
+        with Camera(model) as cam:
+            cam.update(data, mount)
+            fast = cam.render_geom_ids()
+            ref = cam.render_geom_ids_reference()
+            counts = cam.geom_pixel_counts()
+            keep = np.zeros(model.ngeom, dtype=bool)
+            keep[np.unique(ref[ref >= 0])[::2]] = True
+            iso = cam.render_isolated(keep)
+            iso_counts = cam.geom_pixel_counts(keep)
+            again = cam.render_geom_ids()  # the hidden geoms are restored
+        np.testing.assert_array_equal(fast, ref)
+        np.testing.assert_array_equal(counts, np.bincount(ref[ref >= 0], minlength=model.ngeom))
+        np.testing.assert_array_equal(again, ref)
+        assert np.all(keep[iso[iso >= 0]]) and np.all(iso[np.isin(ref, np.flatnonzero(keep))] >= 0)
+        np.testing.assert_array_equal(iso_counts, np.bincount(iso[iso >= 0], minlength=model.ngeom))
+        assert len(np.unique(ref)) > 4
