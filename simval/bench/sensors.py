@@ -118,27 +118,35 @@ def main(args) -> int:
         rows["sensor frame + visibility truth"] = _timed(lambda: rig.capture(world), args.repeats)
         points = len(rig.sweep(world, rng).points)
 
-    loop = rows["lidar sweep, snapshot, per-ray mj_ray loop"]["median_ms"]
+    loop = rows["lidar sweep, snapshot, per-ray mj_ray loop"]
     table = []
     for name, r in rows.items():
         target = TARGETS_MS.get(name)
         r["target_ms"] = target
-        r["meets_target"] = None if target is None else bool(r["median_ms"] <= target)
-        r["loop_over_this"] = loop / r["median_ms"] if name.startswith("lidar sweep, snapshot") else None
-        fps = 1000.0 / r["median_ms"]
-        r["per_s"] = fps
+        r["meets_target_wall"] = None if target is None else bool(r["median_ms"] <= target)
+        r["meets_target_cpu"] = None if target is None else bool(r["cpu_median_ms"] <= target)
+        snapshot_row = name.startswith("lidar sweep, snapshot")
+        r["loop_over_this_wall"] = loop["median_ms"] / r["median_ms"] if snapshot_row else None
+        r["loop_over_this_cpu"] = loop["cpu_median_ms"] / r["cpu_median_ms"] if snapshot_row else None
+        r["per_s_wall"] = 1000.0 / r["median_ms"]
+        r["per_s_cpu"] = 1000.0 / r["cpu_median_ms"]
+
+        def ok(v):
+            return "-" if v is None else ("ok" if v else "MISSED")
+
         table.append([
-            name, r["median_ms"], r["cpu_median_ms"], r["min_ms"], fps,
-            "-" if target is None else f"{target:.1f} {'ok' if r['meets_target'] else 'MISSED'}",
-            "-" if r["loop_over_this"] is None else f"{r['loop_over_this']:.1f}x",
+            name, r["median_ms"], r["cpu_median_ms"], r["min_ms"], r["per_s_wall"], r["per_s_cpu"],
+            "-" if target is None else f"{target:.1f}", ok(r["meets_target_wall"]), ok(r["meets_target_cpu"]),
+            "-" if not snapshot_row else f"{r['loop_over_this_wall']:.1f}x / {r['loop_over_this_cpu']:.1f}x",
         ])  # fmt: skip
     print_table(
         f"sensors: {sc.name} ({sc.map}), {sc.num_agents} agents, {world.model.ngeom} geoms, "
         f"{lidar.num_rays} rays/sweep, {points} points, cores={args.cores or 'all'}",
-        ["row", "median ms", "cpu ms", "min ms", "per s", "target ms", "loop / this"],
+        ["row", "wall ms", "cpu ms", "wall min", "per s wall", "per s cpu", "target ms", "wall", "cpu",
+         "loop/this wall/cpu"],
         table,
-        width=140,
-    )
+        width=160,
+    )  # fmt: skip
     write_json(
         args.json,
         {
