@@ -92,6 +92,7 @@ class World:
         self._index_model(looks)
         mujoco.mj_kinematics(self.model, self.data)
         self.static_obstacles = self._static_obstacles()
+        self._check_inside_map()
 
         self.state: AgentState = sample_agents(scenario, self.rng, looks, self.static_obstacles)
         self._measure_boxes()
@@ -172,6 +173,34 @@ class World:
             if look.cls is ObjectClass.PEDESTRIAN:
                 pre = agent_prefix(look.track_id)
                 self._limb_qpos[a] = [m.joint(pre + j).qposadr[0] for j in LIMB_JOINTS]
+
+    def _check_inside_map(self) -> None:
+        """Every position the scenario names (robot start and goal, regions, positions, goals, paths) must lie on
+        the map's floor. Raises ValueError naming the file, the field and the value."""
+        sc = self.scenario
+        floor = self.model.geom("floor")
+        (cx, cy), (hx, hy) = self.data.geom_xpos[floor.id][:2], self.model.geom_size[floor.id][:2]
+        x0, x1, y0, y1 = cx - hx, cx + hx, cy - hy, cy + hy
+
+        def check(field: str, points) -> None:
+            for p in points:
+                if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+                    raise ValueError(
+                        f"{sc.source}: {field}: {[float(v) for v in p]} lies outside the map {sc.map!r} "
+                        f"(x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] m)"
+                    )
+
+        check("robot.start", [sc.robot.start[:2]])
+        check("robot.goal", [sc.robot.goal])
+        for i, g in enumerate(sc.agents):
+            for name, region in (("spawn", g.spawn), ("goal", g.goal)):
+                if region is not None:
+                    (rx, ry), (sx, sy) = region.center, region.size
+                    corners = [(rx + a * sx / 2, ry + b * sy / 2) for a in (-1, 1) for b in (-1, 1)]
+                    check(f"agents[{i}].{name}", corners)
+            check(f"agents[{i}].positions", [p[:2] for p in g.positions])
+            check(f"agents[{i}].goals", g.goals)
+            check(f"agents[{i}].path", g.path)
 
     def _static_obstacles(self) -> Obstacles:
         """Footprints of the solid static geoms (boxes, or circles for vertical round geoms)."""

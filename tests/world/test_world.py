@@ -205,7 +205,7 @@ def test_collisions_with_agents_and_static_geometry_are_reported_once(scenario):
     # the chair drives straight through a standing pedestrian and then into the west wall of building_east
     sc = scenario(
         [{"class": "pedestrian", "behaviour": "stand", "positions": [[22.0, 4.0, 0.0]]}],
-        robot={"start": [19.0, 4.0, 0.0], "goal": [40.0, 4.0], "command": [1.2, 0.0]},
+        robot={"start": [19.0, 4.0, 0.0], "goal": [30.0, 4.0], "command": [1.2, 0.0]},
     )
     world = World(sc)
     for _ in range(100):
@@ -239,3 +239,33 @@ def test_agent_geoms_only_collide_with_the_robot(default_world):
     robot = default_world.geom_agent_ids == ROBOT_ID
     assert np.all(m.geom_contype[agents] == 0)
     assert np.all(m.geom_contype[robot] == COLLISION_BIT) and np.all(m.geom_conaffinity[robot] == 0)
+
+
+def test_positions_outside_the_map_are_rejected(scenario):
+    bad = [
+        ({"start": [50.0, 0.0, 0.0], "goal": [0.0, 0.0]}, [], "robot.start", "[50.0, 0.0]"),
+        (
+            None,
+            [
+                {
+                    "class": "pedestrian",
+                    "behaviour": "walk",
+                    "count": 2,
+                    "spawn": {"center": [30.0, 0.0], "size": [20.0, 4.0]},
+                }
+            ],
+            "agents[0].spawn",
+            "[40.0, -2.0]",
+        ),
+        (
+            None,
+            [{"class": "cyclist", "behaviour": "path", "count": 1, "path": [[0.0, 0.0], [0.0, 90.0]]}],
+            "agents[0].path",
+            "[0.0, 90.0]",
+        ),
+    ]
+    for robot, agents, field, value in bad:
+        with pytest.raises(ValueError) as err:
+            World(scenario(agents, robot=robot))
+        message = str(err.value)
+        assert "test scenario" in message and field in message and value in message and "campus" in message
