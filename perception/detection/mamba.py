@@ -17,15 +17,22 @@ from perception.detection.image_encoder import DropPath
 from perception.ops.selective_scan import selective_scan
 
 
-def causal_depthwise_conv1d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+def causal_depthwise_conv1d(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, reverse: bool = False
+) -> torch.Tensor:
     """x (K, D, L), weight (D, 1, W), bias (D,) -> (K, D, L): ``F.conv1d(x, weight, bias, padding=W - 1,
-    groups=D)[..., :L]`` as W shifted multiply-adds (oneDNN's depthwise conv1d is slow on small CPU inputs)."""
+    groups=D)[..., :L]`` as W shifted multiply-adds (oneDNN's depthwise conv1d is slow on small CPU inputs).
+
+    ``reverse``: the same convolution applied to the reversed sequence, read back in the original order
+    (``y[t] = b + sum_k w[k] x[t + W - 1 - k]``), so the backward direction needs no flips.
+    """
     w = weight.shape[-1]
     length = x.shape[-1]
-    xp = F.pad(x, (w - 1, 0))
-    y = bias[None, :, None] + xp[..., :length] * weight[None, :, 0, 0, None]
-    for k in range(1, w):
-        y = y + xp[..., k : k + length] * weight[None, :, 0, k, None]
+    xp = F.pad(x, (0, w - 1) if reverse else (w - 1, 0))
+    y = bias[None, :, None]
+    for k in range(w):
+        start = w - 1 - k if reverse else k
+        y = y + xp[..., start : start + length] * weight[None, :, 0, k, None]
     return y
 
 
@@ -46,14 +53,15 @@ class SSMDirection(nn.Module):
         self.A_log = nn.Parameter(torch.log(a))
         self.D = nn.Parameter(torch.ones(d_inner))
 
-    def forward(self, x: torch.Tensor, z: torch.Tensor, scan: Callable) -> torch.Tensor:
-        # x, z (K, D, L)
-        x = F.silu(causal_depthwise_conv1d(x, self.conv1d.weight, self.conv1d.bias))
+    def forward(self, x: torch.Tensor, z: torch.Tensor, scan: Callable, reverse: bool = False) -> torch.Tensor:
+        # x, z (K, D, L); reverse: process the sequence from its end (the backward direction), without flipping
+        x = F.silu(causal_depthwise_conv1d(x, self.conv1d.weight, self.conv1d.bias, reverse))
         dbc = self.x_proj(x.transpose(1, 2))  # (K, L, R + 2N)
         dt, b, c = torch.split(dbc, [self.dt_rank, self.d_state, self.d_state], dim=-1)
         dt = (dt @ self.dt_proj.weight.T).transpose(1, 2)  # (K, D, L)
         a = -torch.exp(self.A_log.float())  # (D, N)
-        return scan(x, dt, a, b.transpose(1, 2), c.transpose(1, 2), self.D.float(), z, self.dt_proj.bias.float(), True)
+        bt, ct = b.transpose(1, 2), c.transpose(1, 2)  # (K, N, L)
+        return scan(x, dt, a, bt, ct, self.D.float(), z, self.dt_proj.bias.float(), True, reverse)
 
 
 class BiMamba(nn.Module):
@@ -74,7 +82,7 @@ class BiMamba(nn.Module):
         xz = self.in_proj(x).transpose(1, 2)  # (K, 2D, L)
         xi, z = xz.chunk(2, dim=1)
         y = self.forward_ssm(xi, z, self.scan)
-        y = y + self.backward_ssm(xi.flip(-1), z.flip(-1), self.scan).flip(-1)
+        y = y + self.backward_ssm(xi, z, self.scan, reverse=True)  # = flip(ssm_b(flip(x), flip(z)))
         return self.out_proj(y.transpose(1, 2))  # (K, L, C)
 
 

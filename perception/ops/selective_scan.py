@@ -105,16 +105,17 @@ class _ScanCoreCPU(torch.autograd.Function):
     """y = scan(u, delta, A, B, C) without skip or gate; B, C given time-major (Bt, L, N)."""
 
     @staticmethod
-    def forward(ctx, u, delta, A, Bt, Ct):
+    def forward(ctx, u, delta, A, Bt, Ct, reverse: bool):
         ext = load_cpu_extension()
         ctx.save_for_backward(u, delta, A, Bt, Ct)
-        return ext.scan_fwd(u, delta, A, Bt, Ct)
+        ctx.reverse = reverse
+        return ext.scan_fwd(u, delta, A, Bt, Ct, reverse)
 
     @staticmethod
     def backward(ctx, gy):
         ext = load_cpu_extension()
         u, delta, A, Bt, Ct = ctx.saved_tensors
-        return tuple(ext.scan_bwd(u, delta, A, Bt, Ct, gy))
+        return (*ext.scan_bwd(u, delta, A, Bt, Ct, gy, ctx.reverse), None)
 
 
 def _prepare_delta(delta, delta_bias, delta_softplus):
@@ -135,6 +136,7 @@ def selective_scan_cpu(
     z: torch.Tensor | None = None,  # (B, D, L)
     delta_bias: torch.Tensor | None = None,  # (D,)
     delta_softplus: bool = False,
+    reverse: bool = False,
 ) -> torch.Tensor:  # (B, D, L)
     """The fused C++ scan; same signature and result as :func:`selective_scan_ref`."""
     dtype_in = u.dtype
@@ -147,6 +149,7 @@ def selective_scan_cpu(
         A.to(work).contiguous(),
         B.to(work).transpose(1, 2).contiguous(),  # (B, L, N)
         C.to(work).transpose(1, 2).contiguous(),  # (B, L, N)
+        reverse,
     )
     if D is not None:
         y = y + u_w * D[:, None].to(work)
@@ -165,13 +168,21 @@ def selective_scan(
     z: torch.Tensor | None = None,
     delta_bias: torch.Tensor | None = None,
     delta_softplus: bool = False,
+    reverse: bool = False,
 ) -> torch.Tensor:
-    """Dispatch to the fastest available implementation for ``u``'s device (see the module docstring)."""
+    """Dispatch to the fastest available implementation for ``u``'s device (see the module docstring).
+
+    ``reverse`` scans from the end of the sequence (equal to flipping every sequence input and the output).
+    """
     if u.is_cuda:
         fn = _mamba_cuda_fn()
-        if fn is not None:
+        if fn is None:
+            return selective_scan_ref(u, delta, A, B, C, D, z, delta_bias, delta_softplus, reverse)
+        if not reverse:
             return fn(u, delta, A, B, C, D, z, delta_bias, delta_softplus)
-        return selective_scan_ref(u, delta, A, B, C, D, z, delta_bias, delta_softplus)
+        flip = [None if t is None else t.flip(-1) for t in (u, delta, B, C, z)]
+        y = fn(flip[0], flip[1], A, flip[2], flip[3], D, flip[4], delta_bias, delta_softplus)
+        return y.flip(-1)
     if cpu_extension_available():
-        return selective_scan_cpu(u, delta, A, B, C, D, z, delta_bias, delta_softplus)
-    return selective_scan_ref(u, delta, A, B, C, D, z, delta_bias, delta_softplus)
+        return selective_scan_cpu(u, delta, A, B, C, D, z, delta_bias, delta_softplus, reverse)
+    return selective_scan_ref(u, delta, A, B, C, D, z, delta_bias, delta_softplus, reverse)

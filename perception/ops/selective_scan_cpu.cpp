@@ -1,6 +1,7 @@
 // Fused CPU selective scan (forward and hand-written backward) for perception.ops.selective_scan.
 //
-// Core recurrence only: y_t = <C_t, h_t>, h_t = exp(delta_t * A) * h_{t-1} + delta_t * B_t * u_t.
+// Core recurrence only: y_t = <C_t, h_t>, h_t = exp(delta_t * A) * h_{t-1} + delta_t * B_t * u_t;
+// with `reverse` the sequence is scanned from its end (h_t depends on h_{t+1}), as the backward Mamba direction needs.
 // delta is already softplus'ed / biased, the D skip and the z gate are applied by autograd in Python.
 // Layouts: u, delta (Bt, D, L) contiguous; A (D, N); Bm, Cm (Bt, L, N) contiguous (time-major, N fastest).
 // Parallel over (batch, channel) rows with at::parallel_for (torch's intra-op threads).
@@ -12,7 +13,7 @@
 
 template <typename T>
 static void scan_fwd_kernel(const T* u, const T* dl, const T* A, const T* Bm, const T* Cm, T* y,
-                            int64_t Bt, int64_t D, int64_t L, int64_t N) {
+                            int64_t Bt, int64_t D, int64_t L, int64_t N, bool reverse) {
   at::parallel_for(0, Bt * D, 1, [&](int64_t begin, int64_t end) {
     std::vector<T> h(N), a(N);
     for (int64_t row = begin; row < end; ++row) {
@@ -24,7 +25,8 @@ static void scan_fwd_kernel(const T* u, const T* dl, const T* A, const T* Bm, co
       const T* Cb = Cm + b * L * N;
       T* yr = y + row * L;
       std::fill(h.begin(), h.end(), T(0));
-      for (int64_t t = 0; t < L; ++t) {
+      for (int64_t s = 0; s < L; ++s) {
+        const int64_t t = reverse ? L - 1 - s : s;
         const T dt = dr[t], du = dt * ur[t];
         const T* Bt_ = Bb + t * N;
         const T* Ct_ = Cb + t * N;
@@ -44,7 +46,8 @@ static void scan_fwd_kernel(const T* u, const T* dl, const T* A, const T* Bm, co
 
 template <typename T>
 static void scan_bwd_kernel(const T* u, const T* dl, const T* A, const T* Bm, const T* Cm, const T* gy,
-                            T* gu, T* gdl, T* gA, T* gB, T* gC, int64_t Bt, int64_t D, int64_t L, int64_t N) {
+                            T* gu, T* gdl, T* gA, T* gB, T* gC, int64_t Bt, int64_t D, int64_t L, int64_t N,
+                            bool reverse) {
   std::mutex mtx;
   at::parallel_for(0, Bt * D, 1, [&](int64_t begin, int64_t end) {
     std::vector<T> hs((L + 1) * N), g(N), lB(Bt * L * N, T(0)), lC(Bt * L * N, T(0)), lA(D * N, T(0));
@@ -61,29 +64,31 @@ static void scan_bwd_kernel(const T* u, const T* dl, const T* A, const T* Bm, co
       T* lBb = lB.data() + b * L * N;
       T* lCb = lC.data() + b * L * N;
       T* lAd = lA.data() + d * N;
-      // forward again, keeping every state: hs[t + 1] = h_t, hs[0] = 0
+      // forward again, keeping every state in scan order: hs[s + 1] = h after step s, hs[0] = 0
       std::fill(hs.begin(), hs.begin() + N, T(0));
-      for (int64_t t = 0; t < L; ++t) {
+      for (int64_t s = 0; s < L; ++s) {
+        const int64_t t = reverse ? L - 1 - s : s;
         const T dt = dr[t], du = dt * ur[t];
-        const T* hp = hs.data() + t * N;
-        T* hc = hs.data() + (t + 1) * N;
+        const T* hp = hs.data() + s * N;
+        T* hc = hs.data() + (s + 1) * N;
         const T* Bt_ = Bb + t * N;
 #pragma omp simd
         for (int64_t n = 0; n < N; ++n) hc[n] = std::exp(dt * Ad[n]) * hp[n] + du * Bt_[n];
       }
-      // backward: g = dL/dh_t, accumulated from the output at t and the state at t + 1
+      // backward: g = dL/dh after step s, accumulated from the output of step s and the state of step s + 1
       std::fill(g.begin(), g.end(), T(0));
-      T a_next_dt = 0;  // delta_{t+1}, to rebuild a_{t+1} = exp(delta_{t+1} A)
-      for (int64_t t = L - 1; t >= 0; --t) {
+      T a_next_dt = 0;  // delta of step s + 1, to rebuild its a = exp(delta A)
+      for (int64_t s = L - 1; s >= 0; --s) {
+        const int64_t t = reverse ? L - 1 - s : s;
         const T dt = dr[t], ut = ur[t], gyt = gyr[t];
-        const T* hp = hs.data() + t * N;
-        const T* hc = hs.data() + (t + 1) * N;
+        const T* hp = hs.data() + s * N;
+        const T* hc = hs.data() + (s + 1) * N;
         const T* Bt_ = Bb + t * N;
         const T* Ct_ = Cb + t * N;
         T* gBt = lBb + t * N;
         T* gCt = lCb + t * N;
         T gdt = 0, gut = 0;
-        const bool has_next = t + 1 < L;
+        const bool has_next = s + 1 < L;
 #pragma omp simd reduction(+ : gdt, gut)
         for (int64_t n = 0; n < N; ++n) {
           const T an = has_next ? std::exp(a_next_dt * Ad[n]) : T(0);
@@ -124,19 +129,20 @@ static void check_inputs(const torch::Tensor& u, const torch::Tensor& dl, const 
   }
 }
 
-torch::Tensor scan_fwd(torch::Tensor u, torch::Tensor dl, torch::Tensor A, torch::Tensor Bm, torch::Tensor Cm) {
+torch::Tensor scan_fwd(torch::Tensor u, torch::Tensor dl, torch::Tensor A, torch::Tensor Bm, torch::Tensor Cm,
+                       bool reverse) {
   check_inputs(u, dl, A, Bm, Cm);
   auto y = torch::empty_like(u);
   AT_DISPATCH_FLOATING_TYPES(u.scalar_type(), "scan_fwd", [&] {
     scan_fwd_kernel<scalar_t>(u.data_ptr<scalar_t>(), dl.data_ptr<scalar_t>(), A.data_ptr<scalar_t>(),
                               Bm.data_ptr<scalar_t>(), Cm.data_ptr<scalar_t>(), y.data_ptr<scalar_t>(), u.size(0),
-                              u.size(1), u.size(2), A.size(1));
+                              u.size(1), u.size(2), A.size(1), reverse);
   });
   return y;
 }
 
 std::vector<torch::Tensor> scan_bwd(torch::Tensor u, torch::Tensor dl, torch::Tensor A, torch::Tensor Bm,
-                                    torch::Tensor Cm, torch::Tensor gy) {
+                                    torch::Tensor Cm, torch::Tensor gy, bool reverse) {
   check_inputs(u, dl, A, Bm, Cm);
   gy = gy.contiguous();
   auto gu = torch::empty_like(u), gdl = torch::empty_like(dl);
@@ -146,7 +152,7 @@ std::vector<torch::Tensor> scan_bwd(torch::Tensor u, torch::Tensor dl, torch::Te
                               Bm.data_ptr<scalar_t>(), Cm.data_ptr<scalar_t>(), gy.data_ptr<scalar_t>(),
                               gu.data_ptr<scalar_t>(), gdl.data_ptr<scalar_t>(), gA.data_ptr<scalar_t>(),
                               gB.data_ptr<scalar_t>(), gC.data_ptr<scalar_t>(), u.size(0), u.size(1), u.size(2),
-                              A.size(1));
+                              A.size(1), reverse);
   });
   return {gu, gdl, gA, gB, gC};
 }

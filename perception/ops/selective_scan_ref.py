@@ -25,7 +25,12 @@ def selective_scan_ref(
     z: torch.Tensor | None = None,  # (B, D, L)
     delta_bias: torch.Tensor | None = None,  # (D,)
     delta_softplus: bool = False,
+    reverse: bool = False,  # scan from the end: the same as flipping u, delta, B, C, z and the output
 ) -> torch.Tensor:  # (B, D, L)
+    if reverse:
+        flip = [None if t is None else t.flip(-1) for t in (u, delta, B, C, z)]
+        y = selective_scan_ref(flip[0], flip[1], A, flip[2], flip[3], D, flip[4], delta_bias, delta_softplus)
+        return y.flip(-1)
     dtype_in = u.dtype
     u, delta, A, B, C = (t.to(torch.promote_types(t.dtype, torch.float32)) for t in (u, delta, A, B, C))
     if delta_bias is not None:

@@ -2,6 +2,7 @@ import dataclasses
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from perception.detection.bev_backbone import BEVBackbone, tokens_to_bev
 from perception.detection.config import tiny, wheelchair
@@ -71,6 +72,29 @@ def test_causal_conv_equals_conv1d():
     conv = torch.nn.Conv1d(6, 6, 4, groups=6, padding=3)
     x = torch.randn(2, 6, 11)
     torch.testing.assert_close(causal_depthwise_conv1d(x, conv.weight, conv.bias), conv(x)[..., :11])
+    # reverse: the causal conv of the reversed sequence, read back in the original order
+    flipped = conv(x.flip(-1))[..., :11].flip(-1)
+    torch.testing.assert_close(causal_depthwise_conv1d(x, conv.weight, conv.bias, reverse=True), flipped)
+
+
+def test_bimamba_backward_direction_equals_the_flipped_formulation():
+    torch.manual_seed(0)
+    m = BiMamba(16, 4, 4, 2, 4).eval()
+    m.scan = selective_scan_ref
+    x = torch.randn(2, 13, 16)
+    with torch.no_grad():
+        xz = m.in_proj(x).transpose(1, 2)
+        xi, z = xz.chunk(2, dim=1)
+        d = m.backward_ssm
+        xf = F.silu(d.conv1d(xi.flip(-1))[..., :13])  # the backward direction written with explicit flips
+        dbc = d.x_proj(xf.transpose(1, 2))
+        dt, b, c = torch.split(dbc, [d.dt_rank, d.d_state, d.d_state], dim=-1)
+        dt = (dt @ d.dt_proj.weight.T).transpose(1, 2)
+        yb = selective_scan_ref(
+            xf, dt, -torch.exp(d.A_log), b.transpose(1, 2), c.transpose(1, 2), d.D, z.flip(-1), d.dt_proj.bias, True
+        ).flip(-1)
+        expected = m.out_proj((m.forward_ssm(xi, z, selective_scan_ref) + yb).transpose(1, 2))
+        torch.testing.assert_close(m(x), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_bimamba_directions_and_reference_scan():

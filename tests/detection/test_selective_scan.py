@@ -88,3 +88,26 @@ def test_cpu_kernel_rejects_mismatched_shapes(ext):
     u, delta, a, b, c, *_ = _inputs(1, 4, 10, 2, torch.float32)
     with pytest.raises(RuntimeError, match="A must be"):
         selective_scan_cpu(u, delta, a[:3], b, c)
+
+
+def test_reverse_scan_equals_flipped_scan(ext):
+    args = _inputs(2, 8, 21, 4, torch.float64, grad=True)
+    u, delta, a, b, c, dd, z, bias = args
+    flipped = [t.flip(-1) for t in (u, delta, b, c, z)]
+    y_flip = selective_scan_ref(flipped[0], flipped[1], a, flipped[2], flipped[3], dd, flipped[4], bias, True).flip(-1)
+    y_ref = selective_scan_ref(u, delta, a, b, c, dd, z, bias, True, reverse=True)
+    y_cpu = selective_scan_cpu(u, delta, a, b, c, dd, z, bias, True, reverse=True)
+    torch.testing.assert_close(y_ref, y_flip)
+    torch.testing.assert_close(y_cpu, y_flip, rtol=1e-10, atol=1e-10)
+    gy = torch.randn_like(y_flip)
+    for gf, gc in zip(torch.autograd.grad(y_flip, args, gy), torch.autograd.grad(y_cpu, args, gy), strict=True):
+        torch.testing.assert_close(gc, gf, rtol=1e-9, atol=1e-9)
+    assert torch.autograd.gradcheck(
+        lambda *t: selective_scan_cpu(*t, delta_softplus=True, reverse=True),
+        tuple(x[:1, :2, :6].detach().clone().requires_grad_() if x.ndim == 3 else x for x in (u, delta))
+        + (
+            a[:2].detach().clone().requires_grad_(),
+            b[:1, :, :6].detach().clone().requires_grad_(),
+            c[:1, :, :6].detach().clone().requires_grad_(),
+        ),
+    )
