@@ -150,8 +150,9 @@ def oracle_detections(truth: Truth, max_range: float, min_points: int | None) ->
 
 
 def costmap_for(world: World, goal, resolution: float, inflation: float) -> CostToGo:
-    """Cost-to-go over the region spanned by the obstacles, the robot's start and its goal (+ 5 m)."""
-    ob = world.obstacles
+    """Cost-to-go around the map's static obstacles over the region they span with the robot's start and its goal
+    (+ 5 m)."""
+    ob = world.static_obstacles
     xs = [world.robot.x, goal[0]]
     ys = [world.robot.y, goal[1]]
     if len(ob.boxes):
@@ -191,7 +192,7 @@ class ClosedLoop:
         pipeline.reset()
         self.planner = SamplingPlanner(cfg.planner)
         self.goal = np.asarray(scenario.robot.goal, dtype=np.float64)
-        ob = self.world.obstacles
+        ob = self.world.static_obstacles  # the map's own; parked cars are tracked and routed around locally
         key = (ob.boxes.tobytes(), ob.circles.tobytes(), self.goal.tobytes(), cfg.costmap_resolution,
                cfg.planner.robot_radius)
         costmaps = {} if costmaps is None else costmaps

@@ -8,14 +8,23 @@ import numpy as np
 from simval.world.social_force import Obstacles
 
 
-def obstacle_distance(obstacles: Obstacles, points: np.ndarray) -> np.ndarray:
-    """(..., 2) world xy -> (...,) distance to the nearest obstacle surface (0 inside; inf with no obstacles)."""
+def obstacle_distance(obstacles: Obstacles, points: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """(..., 2) world xy -> (...,) distance to the nearest obstacle surface (0 inside; inf with no obstacles).
+
+    Distances only (``Obstacles.nearest`` also computes the push-out directions the social force needs), in chunks of
+    ``chunk`` points to bound memory; tested against ``Obstacles.nearest``."""
     p = np.asarray(points, dtype=np.float64)
     flat = p.reshape(-1, 2)
-    if len(obstacles.boxes) + len(obstacles.circles) == 0 or len(flat) == 0:
-        return np.full(p.shape[:-1], np.inf)
-    dist, _ = obstacles.nearest(flat)  # (N, K + C)
-    return dist.min(axis=1).reshape(p.shape[:-1])
+    out = np.full(len(flat), np.inf)
+    for s in range(0, len(flat), chunk):
+        q = flat[s : s + chunk]
+        if len(obstacles.boxes):
+            out[s : s + chunk] = rect_distance(q, obstacles.boxes).min(axis=1)
+        if len(obstacles.circles):
+            c = obstacles.circles
+            dc = np.hypot(q[:, None, 0] - c[:, 0], q[:, None, 1] - c[:, 1]) - c[:, 2]
+            out[s : s + chunk] = np.minimum(out[s : s + chunk], np.maximum(dc, 0.0).min(axis=1))
+    return out.reshape(p.shape[:-1])
 
 
 def rect_distance(points: np.ndarray, rects: np.ndarray) -> np.ndarray:

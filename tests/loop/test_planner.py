@@ -142,3 +142,14 @@ def test_local_cost_to_go_bends_around_blockers_and_keeps_the_map_outside():
     assert local(far) == c(far)
     # beyond the blocker (towards the goal) nothing changes
     np.testing.assert_allclose(local(np.array([4.5, 0.0])), c(np.array([4.5, 0.0])), atol=1e-9)
+
+
+def test_obstacle_distance_matches_the_world_obstacles():
+    rng = np.random.default_rng(2)
+    boxes = np.column_stack([rng.uniform(-10, 10, (6, 2)), rng.uniform(0.2, 2.0, (6, 2)), rng.uniform(-3, 3, 6)])
+    circles = np.column_stack([rng.uniform(-10, 10, (4, 2)), rng.uniform(0.1, 1.0, 4)])
+    ob = Obstacles(boxes, circles)
+    pts = rng.uniform(-12, 12, (3000, 2))
+    ref = ob.nearest(pts)[0].min(axis=1)
+    np.testing.assert_allclose(obstacle_distance(ob, pts, chunk=700), ref, atol=1e-9)
+    assert np.isinf(obstacle_distance(Obstacles.empty(), pts)).all()
