@@ -89,6 +89,12 @@ class World:
         self.spec = build_scene(scenario.map_path, looks, self.wheelchair, scenario.physics_dt)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
+        # the map and the robot alone: contacts with static geometry when no agent is within reach
+        self._static_model = build_scene(scenario.map_path, [], self.wheelchair, scenario.physics_dt).compile()
+        self._static_data = mujoco.MjData(self._static_model)
+        self._static_robot_qpos = [self._static_model.joint(ROBOT_PREFIX + j).qposadr[0] for j in ("x", "y", "yaw")]
+        robot_body = self._static_model.body(ROBOT_PREFIX + "base").id
+        self._static_geom_owner = np.where(self._static_model.geom_bodyid == robot_body, ROBOT_ID, STATIC_ID)
         self._index_model(looks)
         mujoco.mj_kinematics(self.model, self.data)
         self.static_obstacles = self._static_obstacles()
@@ -245,6 +251,8 @@ class World:
             np.maximum.at(hi, agent_of_geom[sel], world[sel].max(axis=1))
         robot_pts = world[self.geom_agent_ids == ROBOT_ID].reshape(-1, 3)  # the base is at the origin too
         self._robot_extent = float(np.hypot(robot_pts[:, 0], robot_pts[:, 1]).max())  # m, farthest geom point
+        lo_r, hi_r = robot_pts.min(axis=0), robot_pts.max(axis=0)
+        self._robot_box = np.array([*(lo_r[:2] + hi_r[:2]) / 2, *(hi_r[:2] - lo_r[:2]) / 2])  # cx, cy, hx, hy
         self._box_offset = (lo + hi) / 2  # (N, 3) box centre in the root frame
         self._box_size = hi - lo  # (N, 3) l, w, h
         d.qpos[:] = 0.0
@@ -633,6 +641,29 @@ class World:
         phase = self._gait_phase[idx] + 2 * np.pi * speed / (GAIT_STRIDE * self._box_size[idx, 2] / 1.75) * dt
         return pos, yaw, phase
 
+    def _boxes_touch_robot(self, idx: np.ndarray, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """(K,) bool: the agents' ground-truth boxes (which enclose their geoms) at the given poses overlap the
+        robot's footprint box (which encloses its geoms), by the separating-axis test in the xy plane with a 1 cm
+        margin. No overlap, no contact possible."""
+        cos, sin = np.cos(yaw), np.sin(yaw)
+        off = self._box_offset[idx]
+        ax = pos[:, 0] + cos * off[:, 0] - sin * off[:, 1]  # (K,) box centres
+        ay = pos[:, 1] + sin * off[:, 0] + cos * off[:, 1]
+        ahx, ahy = 0.5 * self._box_size[idx, 0] + 0.01, 0.5 * self._box_size[idx, 1] + 0.01
+        rc, rs = math.cos(self.robot.yaw), math.sin(self.robot.yaw)
+        cx, cy, rhx, rhy = self._robot_box
+        dx = ax - (self.robot.x + rc * cx - rs * cy)
+        dy = ay - (self.robot.y + rs * cx + rc * cy)
+        # axes of the robot box
+        c1 = np.abs(cos * rc + sin * rs)  # |cos| of the angle between the agent's x and the robot's x
+        s1 = np.abs(sin * rc - cos * rs)
+        sep = np.abs(dx * rc + dy * rs) > rhx + ahx * c1 + ahy * s1
+        sep |= np.abs(-dx * rs + dy * rc) > rhy + ahx * s1 + ahy * c1
+        # axes of the agent box
+        sep |= np.abs(dx * cos + dy * sin) > ahx + rhx * c1 + rhy * s1
+        sep |= np.abs(-dx * sin + dy * cos) > ahy + rhx * s1 + rhy * c1
+        return ~sep
+
     def _collide_candidates(self, dt: float) -> None:
         """Contacts ``dt`` after the stored agent state (the robot already moved): only the candidate agents are
         placed and tested; the others cannot touch the robot before the next behaviour update."""
@@ -641,13 +672,14 @@ class World:
         near = np.zeros(len(self._enabled), dtype=bool)
         if len(cand):
             pos, yaw, phase = self._poses_ahead(cand, dt)
-            near[cand] = np.hypot(pos[:, 0] - robot_xy[0], pos[:, 1] - robot_xy[1]) < (
-                self._agent_reach[cand] + self._robot_extent
-            )
+            near[cand] = self._boxes_touch_robot(cand, pos, yaw)
         for a in np.flatnonzero(near != self._enabled):
             self._enable_agent(int(a), bool(near[a]))
-        if not (near.any() or self._static_near(robot_xy)):
-            self._contacts = set()
+        if not near.any():
+            if self._static_near(robot_xy):
+                self._update_contacts(static_only=True)
+            else:
+                self._contacts = set()
             return
         d, st = self.data, self.state
         if len(cand):
@@ -666,14 +698,21 @@ class World:
         self._kinematics_stale = True  # the other agents' bodies are not at this instant: refresh at the end
         self._update_contacts()
 
-    def _update_contacts(self) -> None:
-        m, d = self.model, self.data
+    def _update_contacts(self, static_only: bool = False) -> None:
+        """Run collision detection and record the contacts that began. ``static_only``: on the small model of the
+        map and the robot (no agent is within reach, so its kinematics are all that is needed)."""
+        if static_only:
+            m, d, owner = self._static_model, self._static_data, self._static_geom_owner
+            d.qpos[self._static_robot_qpos] = (self.robot.x, self.robot.y, self.robot.yaw)
+            mujoco.mj_kinematics(m, d)
+        else:
+            m, d, owner = self.model, self.data, self.geom_agent_ids
         mujoco.mj_collision(m, d)  # only the robot and the agents within reach can touch
         now: dict = {}
         for g1, g2, dist in zip(
             d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon], d.contact.dist[: d.ncon], strict=True
         ):
-            a1, a2 = self.geom_agent_ids[g1], self.geom_agent_ids[g2]
+            a1, a2 = owner[g1], owner[g2]
             if (a1 == ROBOT_ID) == (a2 == ROBOT_ID):
                 continue
             robot_geom, other_geom, other_id = (g1, g2, a2) if a1 == ROBOT_ID else (g2, g1, a1)
