@@ -164,7 +164,7 @@ def _group_sizes(rng: np.random.Generator, count: int, largest: int) -> list[int
 
 
 def sample_agents(
-    scenario: Scenario, rng: np.random.Generator, looks: list[ProxyLook], obstacles: Obstacles, first_id: int = 1
+    scenario: Scenario, rng: np.random.Generator, looks: list[ProxyLook], obstacles: Obstacles
 ) -> AgentState:
     """Initial state of every agent (looks were drawn before, so the scene could be built around them)."""
     n = len(looks)

@@ -450,8 +450,7 @@ class World:
             if key in done:
                 continue
             done.add(key)
-            placer_goal = self._draw_goal(region, st.pos[a])
-            st.goal[members] = placer_goal
+            st.goal[members] = self._draw_goal(region, st.pos[a])
 
     def _draw_goal(self, region, start) -> np.ndarray:
         for _ in range(200):
@@ -463,7 +462,8 @@ class World:
 
     def _force_sources(self, mask: np.ndarray, robot_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Agents that push walkers without being moved by the social force: standing pedestrians, cyclists and
-        cars (as points along their length; parked cars are obstacles instead) and the robot (two points)."""
+        cars (three points along their length: centre and +-1/3 of it; parked cars are obstacles instead) and the
+        robot (two points)."""
         st = self.state
         pos, vel = [st.pos[mask & ~self._parked]], [st.vel[mask & ~self._parked]]
         p = self._path_idx
