@@ -86,6 +86,9 @@ def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = N
                TimeElapsedColumn(), TimeRemainingColumn())
     t0 = time.perf_counter()
     with ClosedLoop(scenario, cfg, seed=seed) as loop:
+        if progress:
+            for note in loop.notes:
+                print(f"note: {note}")
         recorder = None
         if record is not None:
             from simval.record import Recorder
@@ -165,9 +168,9 @@ def main(args) -> int:
                                              camera_every=args.camera_every, gates=tuple(args.fail_under),
                                              sensors=not args.no_sensors)
     _print_tables(summary, scores)
-    notes = json.loads((args.out / "report.json").read_text())["notes"]
-    for n in notes:
-        print(f"note: {n}")
+    for note in json.loads((args.out / "report.json").read_text())["notes"]:
+        if "UNTRAINED" in note or "no RTMCT" in note:
+            print(f"note: {note}")  # repeated under the tables: it qualifies the scores above
     print(f"wrote report.md, report.json, figures, bev.png and summary.json in {args.out}")
     if record is not None:
         print(f"wrote the rerun recording {record} (open it with: rerun {record})")

@@ -122,10 +122,10 @@ def tracking_scores(result: LoopResult, scores: RunScores) -> None:
     }
 
 
-def true_futures(result: LoopResult, times: float, ids, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(N, steps, 2) true world xy of agents ``ids`` at ``times + dt * (1..steps)`` and (N, steps) validity."""
+def true_futures(result: LoopResult, t0: float, ids, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, steps, 2) true world xy of agents ``ids`` at ``t0 + dt * (1..steps)`` s and (N, steps) validity."""
     hist = result.world.history
-    want = times + dt * np.arange(1, steps + 1)
+    want = t0 + dt * np.arange(1, steps + 1)
     fut = np.zeros((len(ids), steps, 2))
     valid = np.zeros((len(ids), steps), bool)
     for n, tid in enumerate(ids):

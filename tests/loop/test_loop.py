@@ -124,3 +124,15 @@ def test_bad_loop_config_is_named():
         LoopConfig(frames=0)
     with pytest.raises(ValueError, match="'full' needs the sensors"):
         LoopConfig(perception=PipelineConfig(mode=PerceptionMode.FULL), sensors=False)
+
+
+@pytest.mark.slow
+def test_full_mode_runs_unimt_and_says_when_it_is_untrained(tmp_path, capsys):
+    rc = main(["run", _easy_file(tmp_path), "--perception", "full", "--frames", "3", "--no-record", "--out",
+               str(tmp_path / "full")])
+    assert rc == 0
+    report = json.loads((tmp_path / "full" / "report.json").read_text())
+    assert report["perception"] == "full"
+    notes = " ".join(report["notes"])
+    assert "UniMT weights" in notes  # either the shipped weights or the loud untrained note
+    assert report["metrics"]["lat.detect_ms"] > 1.0  # the detector really ran

@@ -127,6 +127,21 @@ def test_constant_velocity_predictor_skips_missing_positions():
     np.testing.assert_allclose(ConstantVelocityPredictor().predict(one, [0]).trajs[0, 0], np.tile([3.0, 4.0], (12, 1)))
 
 
+def test_full_mode_feeds_the_detector_output_to_the_tracker():
+    def detector(frame):  # a Frame -> Detections callable is a detector; this one sees the scene exactly
+        _, _, dets = _scene(frame.timestamp)
+        return dets
+
+    full = Pipeline(PipelineConfig(mode=PerceptionMode.FULL), detector=detector)
+    oracle = Pipeline(PipelineConfig(mode=PerceptionMode.ORACLE))
+    for i in range(12):
+        ego, _, dets = _scene(i * 0.1)
+        a = full.step(_frame(i * 0.1, ego))
+        b = oracle.step(_frame(i * 0.1, ego), oracle=dets)
+    np.testing.assert_allclose(a.tracks.boxes, b.tracks.boxes)
+    np.testing.assert_allclose(a.predictions.trajs, b.predictions.trajs)
+
+
 def test_bad_input_is_named():
     with pytest.raises(ValueError, match="needs a detector"):
         Pipeline(PipelineConfig(mode=PerceptionMode.FULL))
