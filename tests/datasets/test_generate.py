@@ -9,6 +9,7 @@ import pytest
 from perception.data.native import NativeSequence, open_dataset
 from simval.datasets.generate import GenerateConfig, RouteFollower, generate
 from simval.datasets.suites import draw_sequence, load_suite, parse_suite
+from simval.world.world import World
 
 FRAMES = 3
 
@@ -93,6 +94,10 @@ def test_every_suite_loads_and_draws():
             assert scenario.num_agents > 0
             rig = spec.rig_config()
             assert rig.camera.lighting.name == spec.lighting
+            if i < 2:  # the drawn scenario builds a world (spawn regions leave room, paths are valid)
+                world = World(scenario)
+                world.step(0.3)
+                assert len(world.truth()) == scenario.num_agents
     night = draw_sequence(load_suite("night"), 0, 0)
     assert night.lighting == "night"
     mis = draw_sequence(load_suite("miscalibrated"), 0, 0)
