@@ -21,6 +21,7 @@ Arrays: ``N`` walkers (moved), ``M`` other sources (not moved), ``K`` box and ``
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -91,12 +92,12 @@ class Obstacles:
     def __len__(self) -> int:
         return len(self.boxes) + len(self.circles)
 
-    @property
+    @cached_property
     def centres(self) -> np.ndarray:
         """(O, 2) obstacle centres."""
         return np.concatenate([self.boxes[:, :2], self.circles[:, :2]])
 
-    @property
+    @cached_property
     def bounding_radius(self) -> np.ndarray:
         """(O,) radius of a circle around each obstacle."""
         return np.concatenate([np.hypot(self.boxes[:, 2], self.boxes[:, 3]), self.circles[:, 2]])
@@ -140,7 +141,7 @@ def social_force_step(
     vel: np.ndarray,  # (N, 2)
     goal: np.ndarray,  # (N, 2)
     v0: np.ndarray,  # (N,) preferred speed, m/s
-    group: np.ndarray,  # (N,) group index, -1 when alone
+    group,  # (N,) group index, -1 when alone, or a precomputed GroupIndex
     src_pos: np.ndarray,  # (M, 2) other agents exerting the social force
     src_vel: np.ndarray,  # (M, 2)
     obstacles: Obstacles,
@@ -153,8 +154,9 @@ def social_force_step(
     force = desired_force(cfg, pos, vel, goal, v0)
     force += social_force(cfg, pos, vel, src_pos, src_vel, cfg.interaction_range)
     force += obstacle_force(cfg, pos, obstacles)
-    if np.any(group >= 0):
-        force += group_forces(cfg, pos, goal, group)
+    groups = group if isinstance(group, GroupIndex) else GroupIndex.build(group)
+    if groups.active.any():
+        force += group_forces(cfg, pos, goal, groups)
     new_vel = vel + dt * force
     speed = np.hypot(new_vel[:, 0], new_vel[:, 1])
     cap = cfg.max_speed_factor * v0
@@ -289,36 +291,51 @@ def obstacle_force_reference(cfg, pos, obstacles: Obstacles) -> np.ndarray:
     return cfg.obstacle_factor * (mag[..., None] * dirs).sum(axis=1)
 
 
+@dataclass(frozen=True)
+class GroupIndex:
+    """Who walks with whom, precomputed once (groups never change): members, sizes and member pairs."""
+
+    gid: np.ndarray  # (N,) group index, 0 for agents alone (masked by `active`)
+    active: np.ndarray  # (N,) bool: in a group of two or more
+    size: np.ndarray  # (N,) members in the agent's group (1 when alone)
+    n_groups: int
+    pair_i: np.ndarray  # (P,) ordered pairs of members of the same group
+    pair_j: np.ndarray  # (P,)
+
+    @staticmethod
+    def build(group: np.ndarray) -> GroupIndex:
+        group = np.asarray(group)
+        in_group = group >= 0
+        gid = np.where(in_group, group, 0)
+        n_groups = int(gid.max()) + 1 if len(gid) else 0
+        count = np.bincount(gid[in_group], minlength=n_groups)
+        size = np.where(in_group, count[gid] if len(gid) else 0, 1)
+        active = in_group & (size > 1)
+        i, j = np.nonzero((group[:, None] == group[None, :]) & active[:, None] & active[None, :])
+        keep = i != j
+        return GroupIndex(gid, active, size, n_groups, i[keep], j[keep])
+
+
 def group_forces(cfg, pos, goal, group) -> np.ndarray:
-    """Coherence, repulsion and gaze forces within groups (members share a group index >= 0). (N, 2)."""
+    """Coherence, repulsion and gaze forces within groups. ``group``: (N,) group indices (-1 alone) or a
+    precomputed ``GroupIndex``. (N, 2)."""
+    groups = group if isinstance(group, GroupIndex) else GroupIndex.build(group)
     force = np.zeros_like(pos)
-    in_group = group >= 0
-    gid = np.where(in_group, group, 0)
-    ng = int(gid.max()) + 1
-    count = np.bincount(gid[in_group], minlength=ng).astype(float)  # (G,)
-    sum_x = np.bincount(gid[in_group], weights=pos[in_group, 0], minlength=ng)
-    sum_y = np.bincount(gid[in_group], weights=pos[in_group, 1], minlength=ng)
-    size = count[gid]  # (N,)
-    active = in_group & (size > 1)
+    active, gid, size = groups.active, groups.gid, groups.size.astype(float)
     if not np.any(active):
         return force
-    com = np.stack([sum_x[gid], sum_y[gid]], axis=1) / np.maximum(size, 1)[:, None]  # (N, 2) centre of the group
+    members = np.flatnonzero(active)
+    sum_x = np.bincount(gid[members], weights=pos[members, 0], minlength=groups.n_groups)
+    sum_y = np.bincount(gid[members], weights=pos[members, 1], minlength=groups.n_groups)
+    com = np.stack([sum_x[gid], sum_y[gid]], axis=1) / size[:, None]  # (N, 2) centre of the group
     # coherence: softened pull towards the centre (PySocialForce GroupCoherenceForceAlt)
     to_com = com - pos
     threshold = (size - 1) / 2
-    soft = (np.tanh(np.hypot(to_com[:, 0], to_com[:, 1]) - threshold) + 1) / 2
+    soft = (np.tanh(np.sqrt(to_com[:, 0] ** 2 + to_com[:, 1] ** 2) - threshold) + 1) / 2
     force += cfg.group_coherence * np.where(active[:, None], to_com * soft[:, None], 0.0)
-    # repulsion between members closer than the threshold; pairs found by sorting on the group index
-    members = np.flatnonzero(active)
-    order = members[np.argsort(group[members], kind="stable")]
-    gi, gj = [], []
-    for k in range(1, int(size.max())):
-        a, b = order[:-k], order[k:]
-        same = group[a] == group[b]
-        gi += [a[same], b[same]]
-        gj += [b[same], a[same]]
-    if gi:
-        i, j = np.concatenate(gi), np.concatenate(gj)
+    # repulsion between members closer than the threshold
+    i, j = groups.pair_i, groups.pair_j
+    if len(i):
         dx, dy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]  # self - other
         close = np.sqrt(dx * dx + dy * dy) < cfg.group_repulsion_threshold
         force[:, 0] += cfg.group_repulsion * np.bincount(i, weights=dx * close, minlength=len(pos))

@@ -31,7 +31,7 @@ from simval.world.paths import CAR_DRIVING, CYCLIST_DRIVING, PathSet, stack_conf
 from simval.world.robot import DiffDrive, WheelchairConfig
 from simval.world.scenario import Behaviour, Scenario
 from simval.world.scene import COLLISION_BIT, ROBOT_PREFIX, agent_prefix, build_scene
-from simval.world.social_force import Obstacles, SocialForceConfig, social_force_step
+from simval.world.social_force import GroupIndex, Obstacles, SocialForceConfig, social_force_step
 
 STATIC_ID, ROBOT_ID = -1, -2  # values of geom_agent_ids for static geometry and for the robot
 PED_TURN_RATE = 4.0  # rad/s, fastest heading change of a walking pedestrian
@@ -114,11 +114,17 @@ class World:
         self._limb_idx = _compact(np.flatnonzero(self._walk & (self._limb_qpos[:, 0] >= 0)))
         self._n_limbs = int((self._walk & (self._limb_qpos[:, 0] >= 0)).sum())
         self._limb_qpos_flat = _compact(self._limb_qpos[self._limb_idx].ravel())  # (4 W,) qpos addresses
+        self._groups = GroupIndex.build(self.state.group[self._walk])  # walkers' groups never change
         self._paths = PathSet(self.state.paths)
         path_agents = np.flatnonzero(self._path)
         self._driving = stack_configs(
             [CYCLIST_DRIVING if self.state.cls[a] == ObjectClass.CYCLIST else CAR_DRIVING for a in path_agents]
         )
+        movers = np.flatnonzero(~self._parked)  # what path followers yield to (and the robot, last)
+        where_in_others = np.full(len(self._parked), -1)
+        where_in_others[movers] = np.arange(len(movers))
+        radius = np.where(self._path, 0.5 * self._box_size[:, 0], 0.35)[movers]  # m
+        self._yield_to = (movers, np.concatenate([radius, [0.6]]), where_in_others)
         pidx = self.state.path_index[path_agents]
         self._path_members = [(int(p), np.flatnonzero(pidx == p)) for p in np.unique(pidx)]  # (path, followers)
         self._yaw_rate = np.zeros(len(beh))
@@ -423,7 +429,7 @@ class World:
                 st.vel[walk],
                 st.goal[walk],
                 st.speed_pref[walk],
-                st.group[walk],
+                self._groups,
                 src_pos,
                 src_vel,
                 self.obstacles,
@@ -481,12 +487,8 @@ class World:
         within their acceleration and braking limits."""
         st = self.state
         idx, cfg = self._path_idx, self._driving
-        movers = np.flatnonzero(~self._parked)
+        movers, others_radius, where_in_others = self._yield_to
         others_pos = np.concatenate([st.pos[movers], robot_xy[None]])
-        radius = np.where(self._path, 0.5 * self._box_size[:, 0], 0.35)[movers]
-        others_radius = np.concatenate([radius, [0.6]])
-        where_in_others = np.full(len(st.pos), -1)
-        where_in_others[movers] = np.arange(len(movers))
         v = self._path_speed[idx]
         target = st.speed_pref[idx].copy()
         stop_dist = v * v / (2 * cfg.decel) + 2.0
