@@ -114,8 +114,9 @@ class PipelineOutput:
     times: StageTimes
 
 
-def perturb_detections(dets: Detections, noise: OracleNoise, rng: np.random.Generator, ego_height: float = 0.0
-                       ) -> Detections:
+def perturb_detections(
+    dets: Detections, noise: OracleNoise, rng: np.random.Generator, ego_height: float = 0.0
+) -> Detections:
     """Truth boxes (ego frame) -> noisy detections: misses, box noise, scores, false positives (appended).
 
     ``ego_height`` (m): height of the ego frame above the ground, for the z of false-positive boxes.
@@ -163,8 +164,15 @@ class ConstantVelocityPredictor:
     """Constant velocity from a least-squares fit to the last ``fit_frames`` observed positions; ``num_modes`` modes
     fan the heading by ``+-spread`` rad (scores from a normal density over the offset, the straight mode first)."""
 
-    def __init__(self, obs_len: int = 8, pred_len: int = 12, dt: float = 0.1, num_modes: int = 1,
-                 spread: float = 0.3, fit_frames: int = 4):
+    def __init__(
+        self,
+        obs_len: int = 8,
+        pred_len: int = 12,
+        dt: float = 0.1,
+        num_modes: int = 1,
+        spread: float = 0.3,
+        fit_frames: int = 4,
+    ):
         self.cfg = HorizonConfig(obs_len, pred_len, dt)
         self.obs_len, self.pred_len, self.dt = obs_len, pred_len, dt
         self.num_modes, self.spread, self.fit_frames = num_modes, spread, fit_frames
@@ -185,8 +193,13 @@ class ConstantVelocityPredictor:
         denom = (dt_ * (t - t_mean)).sum(1)  # (M,)
         vel = (dt_[..., None] * (p - p_mean[:, None])).sum(1) / np.where(denom > 0, denom, 1.0)[:, None]
         vel[(n[:, 0] < 2) | (denom <= 0)] = 0.0
-        offsets = np.concatenate([[0.0], np.repeat(np.linspace(self.spread / max(k // 2, 1), self.spread, k // 2), 2)
-                                  * np.tile([1.0, -1.0], k // 2)])[:k]
+        offsets = np.concatenate(
+            [
+                [0.0],
+                np.repeat(np.linspace(self.spread / max(k // 2, 1), self.spread, k // 2), 2)
+                * np.tile([1.0, -1.0], k // 2),
+            ]
+        )[:k]
         c, s = np.cos(offsets), np.sin(offsets)
         vk = np.stack([c * vel[:, None, 0] - s * vel[:, None, 1], s * vel[:, None, 0] + c * vel[:, None, 1]], -1)
         steps = (np.arange(1, self.pred_len + 1) * self.dt)[None, None, :, None]
@@ -194,8 +207,9 @@ class ConstantVelocityPredictor:
         w = np.exp(-0.5 * (offsets / max(self.spread, 1e-6)) ** 2)
         scores = np.broadcast_to(w / w.sum(), (M, k)).copy()
         ids = np.arange(M) if track_ids is None else np.asarray(track_ids, dtype=np.int64)
-        return Predictions(track_ids=ids, labels=np.asarray(labels, dtype=np.int64), trajs=trajs, scores=scores,
-                           dt=self.dt)
+        return Predictions(
+            track_ids=ids, labels=np.asarray(labels, dtype=np.int64), trajs=trajs, scores=scores, dt=self.dt
+        )
 
 
 class Pipeline:
@@ -294,8 +308,13 @@ class Pipeline:
         if len(idx):
             robot = resample(times, np.asarray(self.robot_xy)[None], want)[0]
             robot = robot[np.isfinite(robot).all(-1)]
-            p = self.predictor.predict(hist[idx], tracks.labels[idx], tracks.track_ids[idx],
-                                       robot_history=robot if len(robot) else None, top_k=K)
+            p = self.predictor.predict(
+                hist[idx],
+                tracks.labels[idx],
+                tracks.track_ids[idx],
+                robot_history=robot if len(robot) else None,
+                top_k=K,
+            )
             trajs[idx], scores[idx] = p.trajs, p.scores
         rest = np.nonzero(~model_ok)[0]
         if len(rest):  # too new for the model (or a class it does not predict): the tracker's velocity, one mode

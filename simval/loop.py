@@ -115,8 +115,10 @@ def load_detector(path: Path = UNIMT_WEIGHTS, seed: int = 0, device: str = "cpu"
 
     det = Detector(wheelchair_cpu(), seed=seed, device=device)
     if not path.is_file():
-        return det, (f"detector: UNTRAINED UniMT weights (none shipped at {path}); detection scores are meaningless "
-                     "until a trained model is shipped")
+        return det, (
+            f"detector: UNTRAINED UniMT weights (none shipped at {path}); detection scores are meaningless "
+            "until a trained model is shipped"
+        )
     blob = torch.load(path, map_location=device, weights_only=True)
     state = blob["model"] if isinstance(blob, dict) and "model" in blob else blob
     det.model.load_state_dict(state)
@@ -169,8 +171,14 @@ def costmap_for(world: World, goal, resolution: float, inflation: float) -> Cost
 class ClosedLoop:
     """One run of a scenario. Build, then ``run()`` (or ``step()`` frame by frame); ``close()`` frees the renderers."""
 
-    def __init__(self, scenario: Scenario, config: LoopConfig | None = None, seed: int | None = None,
-                 pipeline: Pipeline | None = None, costmaps: dict | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: LoopConfig | None = None,
+        seed: int | None = None,
+        pipeline: Pipeline | None = None,
+        costmaps: dict | None = None,
+    ):
         """``pipeline``: reuse one (it is reset); ``costmaps``: a dict kept by the caller across runs, holding the
         cost-to-go maps by static obstacles and goal, so a map is built once."""
         self.scenario = scenario
@@ -180,8 +188,10 @@ class ClosedLoop:
             from simval.sensors.camera import CameraConfig
             from simval.sensors.rig import SensorRigConfig
 
-            rig_cfg = SensorRigConfig(camera=CameraConfig() if cfg.camera_every == 1 else None,
-                                      seed=scenario.seed if seed is None else int(seed))
+            rig_cfg = SensorRigConfig(
+                camera=CameraConfig() if cfg.camera_every == 1 else None,
+                seed=scenario.seed if seed is None else int(seed),
+            )
         self.sim = Simulation(scenario, seed=seed, sensors=rig_cfg)
         self.world: World = self.sim.world
         if pipeline is None:
@@ -193,8 +203,13 @@ class ClosedLoop:
         self.planner = SamplingPlanner(cfg.planner)
         self.goal = np.asarray(scenario.robot.goal, dtype=np.float64)
         ob = self.world.static_obstacles  # the map's own; parked cars are tracked and routed around locally
-        key = (ob.boxes.tobytes(), ob.circles.tobytes(), self.goal.tobytes(), cfg.costmap_resolution,
-               cfg.planner.robot_radius)
+        key = (
+            ob.boxes.tobytes(),
+            ob.circles.tobytes(),
+            self.goal.tobytes(),
+            cfg.costmap_resolution,
+            cfg.planner.robot_radius,
+        )
         costmaps = {} if costmaps is None else costmaps
         if key not in costmaps:
             costmaps[key] = costmap_for(self.world, self.goal, cfg.costmap_resolution, cfg.planner.robot_radius)
@@ -279,8 +294,7 @@ class ClosedLoop:
         r = self.world.robot
         forecast = forecast_from(out.tracks, out.predictions)
         costmap = self.local_costmap(out.tracks, (r.x, r.y))
-        plan = self.planner.plan((r.x, r.y, r.yaw), (r.v, r.omega), self.goal, forecast, self.world.obstacles,
-                                 costmap)
+        plan = self.planner.plan((r.x, r.y, r.yaw), (r.v, r.omega), self.goal, forecast, self.world.obstacles, costmap)
         t3 = time.perf_counter()
         if self.planner.reached((r.x, r.y), self.goal):
             if not self.reached_goal:
@@ -290,8 +304,18 @@ class ClosedLoop:
             self.world.set_robot_command(plan.v, plan.omega)
         i = len(self.records)
         keep = frame.images or (cfg.keep_points_every > 0 and i % cfg.keep_points_every == 0)
-        rec = FrameRecord(i, float(frame.timestamp), robot, truth, oracle, out, plan, (t3 - t2) * 1e3, sensor_ms,
-                          frame if keep else None)
+        rec = FrameRecord(
+            i,
+            float(frame.timestamp),
+            robot,
+            truth,
+            oracle,
+            out,
+            plan,
+            (t3 - t2) * 1e3,
+            sensor_ms,
+            frame if keep else None,
+        )
         self.records.append(rec)
         return rec
 
@@ -305,5 +329,13 @@ class ClosedLoop:
         return self.result(time.perf_counter() - t0)
 
     def result(self, wall_s: float = 0.0) -> LoopResult:
-        return LoopResult(self.scenario, self.config, self.world, self.records, self.reached_goal, self.goal_time,
-                          list(self.notes), wall_s)
+        return LoopResult(
+            self.scenario,
+            self.config,
+            self.world,
+            self.records,
+            self.reached_goal,
+            self.goal_time,
+            list(self.notes),
+            wall_s,
+        )

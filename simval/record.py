@@ -30,8 +30,9 @@ def _quats(yaw: np.ndarray) -> np.ndarray:
     return np.stack([z, z, np.sin(yaw / 2), np.cos(yaw / 2)], axis=1)
 
 
-def project_boxes(boxes: np.ndarray, lidar2img: np.ndarray, width: int, height: int, min_depth: float = 0.3
-                  ) -> list[np.ndarray]:
+def project_boxes(
+    boxes: np.ndarray, lidar2img: np.ndarray, width: int, height: int, min_depth: float = 0.3
+) -> list[np.ndarray]:
     """(N, 7) boxes in the LiDAR frame -> one (12, 2, 2) array of pixel edges per box fully in front of the camera
     and overlapping the image."""
     out = []
@@ -52,8 +53,15 @@ def project_boxes(boxes: np.ndarray, lidar2img: np.ndarray, width: int, height: 
 class Recorder:
     """Logs each frame of a run to ``path``. Use as ``on_frame`` of ``ClosedLoop.run`` and ``close()`` at the end."""
 
-    def __init__(self, path: Path, world: World, name: str = "simval", robot_size=(1.1, 0.65, 1.2),
-                 max_points: int = 8000, jpeg_quality: int = 85):
+    def __init__(
+        self,
+        path: Path,
+        world: World,
+        name: str = "simval",
+        robot_size=(1.1, 0.65, 1.2),
+        max_points: int = 8000,
+        jpeg_quality: int = 85,
+    ):
         """``max_points``: LiDAR points logged per frame (a seeded subset; 0 = all); ``jpeg_quality``: camera images
         are stored JPEG-compressed (0 = raw)."""
         import rerun as rr
@@ -69,20 +77,40 @@ class Recorder:
         self.robot_path: list[np.ndarray] = []
         ob = world.obstacles
         s = self.stream
-        s.log("world/map", rr.Boxes3D(
-            centers=np.column_stack([ob.boxes[:, :2], np.full(len(ob.boxes), 1.0)]),
-            half_sizes=np.column_stack([ob.boxes[:, 2:4], np.ones(len(ob.boxes))]),
-            quaternions=_quats(ob.boxes[:, 4]), colors=(130, 130, 130)), static=True)
+        s.log(
+            "world/map",
+            rr.Boxes3D(
+                centers=np.column_stack([ob.boxes[:, :2], np.full(len(ob.boxes), 1.0)]),
+                half_sizes=np.column_stack([ob.boxes[:, 2:4], np.ones(len(ob.boxes))]),
+                quaternions=_quats(ob.boxes[:, 4]),
+                colors=(130, 130, 130),
+            ),
+            static=True,
+        )
         if len(ob.circles):
-            s.log("world/map/round", rr.Cylinders3D(
-                lengths=np.full(len(ob.circles), 2.0), radii=ob.circles[:, 2],
-                centers=np.column_stack([ob.circles[:, :2], np.ones(len(ob.circles))]), colors=(130, 130, 130)),
-                static=True)
+            s.log(
+                "world/map/round",
+                rr.Cylinders3D(
+                    lengths=np.full(len(ob.circles), 2.0),
+                    radii=ob.circles[:, 2],
+                    centers=np.column_stack([ob.circles[:, :2], np.ones(len(ob.circles))]),
+                    colors=(130, 130, 130),
+                ),
+                static=True,
+            )
 
     def _boxes(self, entity: str, boxes: np.ndarray, colour, labels=None) -> None:
         rr = self.rr
-        self.stream.log(entity, rr.Boxes3D(centers=boxes[:, :3], half_sizes=boxes[:, 3:6] / 2,
-                                           quaternions=_quats(boxes[:, 6]), colors=colour, labels=labels))
+        self.stream.log(
+            entity,
+            rr.Boxes3D(
+                centers=boxes[:, :3],
+                half_sizes=boxes[:, 3:6] / 2,
+                quaternions=_quats(boxes[:, 6]),
+                colors=colour,
+                labels=labels,
+            ),
+        )
 
     def __call__(self, rec: FrameRecord, frame: Frame) -> None:
         rr, s = self.rr, self.stream
@@ -107,8 +135,12 @@ class Recorder:
         for tid, b in zip(tr.track_ids.tolist(), tr.boxes, strict=True):
             self.track_paths.setdefault(tid, []).append(np.array([b[0], b[1], 0.05]))
         live = set(tr.track_ids.tolist())
-        s.log("world/tracks/history", rr.LineStrips3D(
-            [np.array(self.track_paths[i][-30:]) for i in live if len(self.track_paths[i]) > 1], colors=TRACK))
+        s.log(
+            "world/tracks/history",
+            rr.LineStrips3D(
+                [np.array(self.track_paths[i][-30:]) for i in live if len(self.track_paths[i]) > 1], colors=TRACK
+            ),
+        )
         strips, colours = [], []
         for m in range(len(pr)):
             for k in np.argsort(pr.scores[m])[::-1][:3]:
@@ -120,8 +152,10 @@ class Recorder:
         self._boxes("world/robot", np.array([[x, y, self.robot_size[2] / 2, *self.robot_size, yaw]]), (20, 20, 20))
         s.log("world/robot/path", rr.LineStrips3D([np.array(self.robot_path)], colors=(20, 20, 20)))
         roll = rec.plan.rollout
-        s.log("world/robot/plan", rr.LineStrips3D([np.column_stack([roll[:, :2], np.full(len(roll), 0.1)])],
-                                                  colors=(230, 30, 30)))
+        s.log(
+            "world/robot/plan",
+            rr.LineStrips3D([np.column_stack([roll[:, :2], np.full(len(roll), 0.1)])], colors=(230, 30, 30)),
+        )
         if frame.images:
             cam = frame.cameras[0]
             image = rr.Image(frame.images[0])

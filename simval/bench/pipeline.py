@@ -66,22 +66,36 @@ def loop_fps(scenario, frames: int, full_frames: int, warmup: int) -> list[dict]
 
     cases = [
         ("oracle", "LiDAR + camera/10", LoopConfig(perception=PipelineConfig(mode=PerceptionMode.ORACLE)), frames),
-        ("noisy-oracle", "LiDAR + camera/10",
-         LoopConfig(perception=PipelineConfig(mode=PerceptionMode.NOISY_ORACLE)), frames),
+        (
+            "noisy-oracle",
+            "LiDAR + camera/10",
+            LoopConfig(perception=PipelineConfig(mode=PerceptionMode.NOISY_ORACLE)),
+            frames,
+        ),
         ("oracle", "none", LoopConfig(perception=PipelineConfig(mode=PerceptionMode.ORACLE), sensors=False), frames),
-        ("full", "LiDAR + camera", LoopConfig(perception=PipelineConfig(mode=PerceptionMode.FULL), camera_every=1),
-         full_frames),
+        (
+            "full",
+            "LiDAR + camera",
+            LoopConfig(perception=PipelineConfig(mode=PerceptionMode.FULL), camera_every=1),
+            full_frames,
+        ),
     ]
     rows = []
     for mode, sensors, cfg, n in cases:
         times, recs, _ = _loop_frames(scenario, cfg, n, warmup)
         med = statistics.median(times)
-        rows.append({
-            "mode": mode, "sensors": sensors, "frames": n, "median_frame_ms": med * 1e3, "fps": 1.0 / med,
-            "sensors_ms": statistics.median(r.sensor_ms for r in recs),
-            "perception_ms": statistics.median(r.output.times.total for r in recs),
-            "plan_ms": statistics.median(r.plan_ms for r in recs),
-        })
+        rows.append(
+            {
+                "mode": mode,
+                "sensors": sensors,
+                "frames": n,
+                "median_frame_ms": med * 1e3,
+                "fps": 1.0 / med,
+                "sensors_ms": statistics.median(r.sensor_ms for r in recs),
+                "perception_ms": statistics.median(r.output.times.total for r in recs),
+                "plan_ms": statistics.median(r.plan_ms for r in recs),
+            }
+        )
     return rows
 
 
@@ -103,9 +117,15 @@ def env_steps(env_id: str, steps: int, repeats: int) -> dict:
         rates.append(steps / (time.perf_counter() - t0))
         cpu_rates.append(steps / max(time.thread_time() - c0, 1e-9))
     env.close()
-    return {"env": env_id, "steps": steps, "repeats": repeats, "median_steps_per_s": statistics.median(rates),
-            "min_steps_per_s": min(rates), "median_steps_per_cpu_s": statistics.median(cpu_rates),
-            "goal_steps_per_s": 100.0}
+    return {
+        "env": env_id,
+        "steps": steps,
+        "repeats": repeats,
+        "median_steps_per_s": statistics.median(rates),
+        "min_steps_per_s": min(rates),
+        "median_steps_per_cpu_s": statistics.median(cpu_rates),
+        "goal_steps_per_s": 100.0,
+    }
 
 
 def main(args) -> int:
@@ -122,8 +142,14 @@ def main(args) -> int:
     print_table(
         f"full pipeline on {scenario.name}: median ms per frame (UniMT -> SimpleTrack -> predictor)",
         ("device", "detect", "track", "predict", "total", "detections"),
-        [(x["device"], *(float(x["median_ms"][k]) for k in ("detect", "track", "predict", "total")),
-          x["median_ms"]["detections"]) for x in latency],
+        [
+            (
+                x["device"],
+                *(float(x["median_ms"][k]) for k in ("detect", "track", "predict", "total")),
+                x["median_ms"]["detections"],
+            )
+            for x in latency
+        ],
     )
     for n in latency[0]["notes"]:
         print(f"note: {n}")
@@ -131,8 +157,19 @@ def main(args) -> int:
     print_table(
         "closed loop frames per second (one thread)",
         ("perception", "sensors", "frames", "ms / frame", "frames/s", "sensors ms", "perception ms", "plan ms"),
-        [(r["mode"], r["sensors"], r["frames"], r["median_frame_ms"], r["fps"], r["sensors_ms"], r["perception_ms"],
-          r["plan_ms"]) for r in fps],
+        [
+            (
+                r["mode"],
+                r["sensors"],
+                r["frames"],
+                r["median_frame_ms"],
+                r["fps"],
+                r["sensors_ms"],
+                r["perception_ms"],
+                r["plan_ms"],
+            )
+            for r in fps
+        ],
     )
     envs = [env_steps(e, args.env_steps, args.repeats) for e in args.envs]
     print_table(
@@ -140,6 +177,15 @@ def main(args) -> int:
         ("env", "steps / wall s (median)", "steps / wall s (min)", "steps / CPU s (median)"),
         [(e["env"], e["median_steps_per_s"], e["min_steps_per_s"], e["median_steps_per_cpu_s"]) for e in envs],
     )
-    write_json(args.json, {"benchmark": NAME, "machine": machine_info(), "scenario": scenario.name,
-                           "stage_latency": latency, "loop": fps, "envs": envs})
+    write_json(
+        args.json,
+        {
+            "benchmark": NAME,
+            "machine": machine_info(),
+            "scenario": scenario.name,
+            "stage_latency": latency,
+            "loop": fps,
+            "envs": envs,
+        },
+    )
     return 0

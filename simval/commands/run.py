@@ -32,34 +32,64 @@ def add_parser(sub) -> None:
         help="the closed loop on a scenario: perception, planner, scores, report and recording",
         description=__doc__.split("\n\n", 1)[0],
     )
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
-                   help="scenario name or TOML path (default: default)")
+    p.add_argument(
+        "scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or TOML path (default: default)"
+    )
     p.add_argument("--perception", choices=MODES, default="oracle", help="perception mode (default: oracle)")
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="frames to run (default: to the goal or the "
-                   "end of the scenario)")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        metavar="N",
+        help="frames to run (default: to the goal or the end of the scenario)",
+    )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default runs/latest)")
-    p.add_argument("--record", type=Path, default=None, metavar="PATH.rrd",
-                   help="rerun recording (default OUT/recording.rrd)")
+    p.add_argument(
+        "--record", type=Path, default=None, metavar="PATH.rrd", help="rerun recording (default OUT/recording.rrd)"
+    )
     p.add_argument("--no-record", action="store_true", help="write no rerun recording")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed (default: the scenario's)")
-    p.add_argument("--camera-every", type=int, default=10, metavar="N",
-                   help="render the camera every N frames (default 10; 'full' renders every frame)")
-    p.add_argument("--no-sensors", action="store_true",
-                   help="no LiDAR or camera: oracle modes on every box in range (fast; nothing to record but boxes)")
-    p.add_argument("--fail-under", action="append", default=[], metavar="METRIC=VALUE",
-                   help="CI gate, e.g. det.mAP=70 or nav.collisions=0 (repeatable)")
+    p.add_argument(
+        "--camera-every",
+        type=int,
+        default=10,
+        metavar="N",
+        help="render the camera every N frames (default 10; 'full' renders every frame)",
+    )
+    p.add_argument(
+        "--no-sensors",
+        action="store_true",
+        help="no LiDAR or camera: oracle modes on every box in range (fast; nothing to record but boxes)",
+    )
+    p.add_argument(
+        "--fail-under",
+        action="append",
+        default=[],
+        metavar="METRIC=VALUE",
+        help="CI gate, e.g. det.mAP=70 or nav.collisions=0 (repeatable)",
+    )
     p.set_defaults(func=main)
 
 
-def run_scenario(scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True,
-                 **options) -> dict:
+def run_scenario(
+    scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True, **options
+) -> dict:
     """``run_and_report`` returning only the summary (``summary.json``)."""
     return run_and_report(scenario, frames, out, seed=seed, progress=progress, **options)[0]
 
 
-def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True,
-                   perception: str = "oracle", record: Path | None = None, camera_every: int = 10,
-                   gates: tuple[str, ...] = (), sensors: bool = True):
+def run_and_report(
+    scenario,
+    frames: int | None,
+    out: Path,
+    seed: int | None = None,
+    progress: bool = True,
+    perception: str = "oracle",
+    record: Path | None = None,
+    camera_every: int = 10,
+    gates: tuple[str, ...] = (),
+    sensors: bool = True,
+):
     """Run the closed loop, write the report into ``out``; return (summary dict, RunScores, failed gate messages)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -82,8 +112,13 @@ def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = N
     cfg = LoopConfig(perception=PipelineConfig(mode=mode), frames=frames, camera_every=camera_every, sensors=sensors)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
-               TimeElapsedColumn(), TimeRemainingColumn())
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} frames"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
     t0 = time.perf_counter()
     with ClosedLoop(scenario, cfg, seed=seed) as loop:
         if progress:
@@ -124,8 +159,9 @@ def run_and_report(scenario, frames: int | None, out: Path, seed: int | None = N
         "wall_time_s": round(result.wall_s, 3),
         "real_time_factor": round(world.time / result.wall_s, 2) if result.wall_s > 0 else None,
         "agents": {name: int(sum(a.cls == k for a in world.agents)) for k, name in enumerate(CLASS_NAMES)},
-        "collisions": [{"time": round(c.time, 3), "other": c.other, "robot_geom": c.robot_geom}
-                       for c in world.collisions],
+        "collisions": [
+            {"time": round(c.time, 3), "other": c.other, "robot_geom": c.robot_geom} for c in world.collisions
+        ],
         "goal_reached": bool(result.reached_goal),
         "time_to_goal_s": result.goal_time,
         "distance_to_goal_m": round(to_goal, 3),
@@ -152,9 +188,13 @@ def _print_tables(summary: dict, scores) -> None:
         ("collisions", str(len(s["collisions"]))),
     ]
     print_table("simval run", ("", "value"), rows)
-    for title, d in (("navigation", scores.navigation), ("detection (AP_R40 3D moderate, %)", scores.detection),
-                     ("tracking (3D IoU 0.25)", scores.tracking), ("prediction (matched tracks, m)", scores.prediction),
-                     ("latency (ms per frame)", scores.latency)):
+    for title, d in (
+        ("navigation", scores.navigation),
+        ("detection (AP_R40 3D moderate, %)", scores.detection),
+        ("tracking (3D IoU 0.25)", scores.tracking),
+        ("prediction (matched tracks, m)", scores.prediction),
+        ("latency (ms per frame)", scores.latency),
+    ):
         print_table(title, ("metric", "value"), [(k, v) for k, v in d.items()])
 
 
@@ -163,10 +203,17 @@ def main(args) -> int:
 
     scenario = load_scenario(args.scenario)
     record = None if args.no_record else (args.record or args.out / "recording.rrd")
-    summary, scores, failed = run_and_report(scenario, args.frames, args.out, seed=args.seed,
-                                             perception=args.perception, record=record,
-                                             camera_every=args.camera_every, gates=tuple(args.fail_under),
-                                             sensors=not args.no_sensors)
+    summary, scores, failed = run_and_report(
+        scenario,
+        args.frames,
+        args.out,
+        seed=args.seed,
+        perception=args.perception,
+        record=record,
+        camera_every=args.camera_every,
+        gates=tuple(args.fail_under),
+        sensors=not args.no_sensors,
+    )
     _print_tables(summary, scores)
     for note in json.loads((args.out / "report.json").read_text())["notes"]:
         if "UNTRAINED" in note or "no RTMCT" in note:

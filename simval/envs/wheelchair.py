@@ -73,11 +73,17 @@ class WheelchairEnv(gym.Env):
         self.pipeline, self.notes = build_pipeline(cfg.perception)
         sensors = cfg.lidar_points > 0 or cfg.camera
         self.loop_config = LoopConfig(
-            perception=cfg.perception, planner=cfg.planner, sensors=sensors, camera_every=1 if cfg.camera else 0,
-            stop_at_goal=False, keep_points_every=0,
+            perception=cfg.perception,
+            planner=cfg.planner,
+            sensors=sensors,
+            camera_every=1 if cfg.camera else 0,
+            stop_at_goal=False,
+            keep_points_every=0,
         )
-        self.obs_types = [RobotObservation(),
-                          PredictionObservation(cfg.max_agents, cfg.perception.top_k, self.pipeline.pred_len)]
+        self.obs_types = [
+            RobotObservation(),
+            PredictionObservation(cfg.max_agents, cfg.perception.top_k, self.pipeline.pred_len),
+        ]
         if cfg.lidar_points:
             self.obs_types.append(LidarObservation(cfg.lidar_points))
         if cfg.camera:
@@ -100,8 +106,9 @@ class WheelchairEnv(gym.Env):
         if self.loop is not None:
             self.loop.close()
         self.world_seed = int(self.np_random.integers(0, 2**31 - 1))
-        self.loop = ClosedLoop(self.scenario, self.loop_config, seed=self.world_seed, pipeline=self.pipeline,
-                               costmaps=self._costmaps)
+        self.loop = ClosedLoop(
+            self.scenario, self.loop_config, seed=self.world_seed, pipeline=self.pipeline, costmaps=self._costmaps
+        )
         self.steps = 0
         self._collisions_seen = 0
         self.frame, self.truth, _, self.output, _ = self.loop.perceive()
@@ -138,9 +145,15 @@ class WheelchairEnv(gym.Env):
 
     def render(self):
         w = self.loop.world
-        return bev_image(np.array([w.robot.x, w.robot.y, w.robot.yaw]), self.loop.goal, w.obstacles, self.truth,
-                         self.output.predictions, size=self.config.render_size,
-                         robot_radius=self.config.planner.robot_radius)
+        return bev_image(
+            np.array([w.robot.x, w.robot.y, w.robot.yaw]),
+            self.loop.goal,
+            w.obstacles,
+            self.truth,
+            self.output.predictions,
+            size=self.config.render_size,
+            robot_radius=self.config.planner.robot_radius,
+        )
 
     def close(self):
         if self.loop is not None:

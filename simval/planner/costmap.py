@@ -28,8 +28,7 @@ class CostToGo:
     fallback: CostToGo | None = None  # the map used outside this grid (a local window's global map)
 
     @classmethod
-    def build(cls, obstacles: Obstacles, goal, bounds, resolution: float = 0.25, inflation: float = 0.6
-              ) -> CostToGo:
+    def build(cls, obstacles: Obstacles, goal, bounds, resolution: float = 0.25, inflation: float = 0.6) -> CostToGo:
         """bounds (x_min, x_max, y_min, y_max) m; cells within ``inflation`` of an obstacle are blocked."""
         goal = np.asarray(goal, dtype=np.float64)
         x0, x1, y0, y1 = bounds
@@ -56,10 +55,12 @@ class CostToGo:
         H, W = self.cost.shape
         r = self.resolution
         c = np.asarray(center, dtype=np.float64)
-        j0, j1 = (np.clip(np.round((c[0] + np.array([-half_size, half_size]) - self.origin[0]) / r), 0, W - 1)
-                  .astype(int))
-        i0, i1 = (np.clip(np.round((c[1] + np.array([-half_size, half_size]) - self.origin[1]) / r), 0, H - 1)
-                  .astype(int))
+        j0, j1 = np.clip(np.round((c[0] + np.array([-half_size, half_size]) - self.origin[0]) / r), 0, W - 1).astype(
+            int
+        )
+        i0, i1 = np.clip(np.round((c[1] + np.array([-half_size, half_size]) - self.origin[1]) / r), 0, H - 1).astype(
+            int
+        )
         base = self.cost[i0 : i1 + 1, j0 : j1 + 1]  # (h, w)
         h, w = base.shape
         if h < 3 or w < 3:

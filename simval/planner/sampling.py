@@ -219,7 +219,7 @@ class SamplingPlanner:
         min_clear = np.full(len(v), np.inf)
         if len(forecast):
             clear = agent_clearance(traj[..., :2], forecast, times, c.robot_radius)  # (S, M, K, T + 1)
-            weights = c.time_discount ** times * c.rollout_dt
+            weights = c.time_discount**times * c.rollout_dt
             intrusion = intrusion_cost(clear, forecast.scores, weights, c.discomfort_distance)
             contact = np.einsum("smkt,mk->smt", (clear <= 0.0).astype(np.float64), forecast.scores)  # (S, M, T + 1)
             hard = times <= c.hard_horizon

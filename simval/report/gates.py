@@ -9,8 +9,15 @@ from dataclasses import dataclass
 # Metric names whose gate is an upper bound; prefixes end with '.'.
 AT_MOST_PREFIXES = ("lat.",)
 AT_MOST = {
-    "nav.collisions", "nav.time_to_goal", "nav.path_length", "nav.discomfort_time", "nav.infeasible_plans",
-    "trk.id_switches", "trk.false_positives", "trk.misses", "trk.MOTP",
+    "nav.collisions",
+    "nav.time_to_goal",
+    "nav.path_length",
+    "nav.discomfort_time",
+    "nav.infeasible_plans",
+    "trk.id_switches",
+    "trk.false_positives",
+    "trk.misses",
+    "trk.MOTP",
 }
 AT_MOST_STEMS = ("pred.minADE", "pred.minFDE", "pred.miss_rate")
 

@@ -41,8 +41,14 @@ def draw_bev(ax, result: LoopResult, rec: FrameRecord, extent: float = 14.0) -> 
 
     x, y = rec.robot[0], rec.robot[1]
     ob = result.world.obstacles
-    _boxes(ax, np.column_stack([ob.boxes[:, :2], np.zeros(len(ob.boxes)), 2 * ob.boxes[:, 2:4],
-                                np.ones(len(ob.boxes)), ob.boxes[:, 4]]), color="0.5", lw=1)
+    _boxes(
+        ax,
+        np.column_stack(
+            [ob.boxes[:, :2], np.zeros(len(ob.boxes)), 2 * ob.boxes[:, 2:4], np.ones(len(ob.boxes)), ob.boxes[:, 4]]
+        ),
+        color="0.5",
+        lw=1,
+    )
     for cx, cy, r in ob.circles:
         ax.add_patch(Circle((cx, cy), r, color="0.6"))
     if rec.frame is not None and len(rec.frame.points):
@@ -82,7 +88,7 @@ def plot_bev_snapshots(result: LoopResult, path: Path, count: int = 4) -> Path:
     plt, fig, axes = _figure(rows, cols, figsize=(6 * cols, 6 * rows), squeeze=False)
     for ax, i in zip(axes.ravel(), idx, strict=False):
         draw_bev(ax, result, result.records[i])
-    for ax in axes.ravel()[len(idx):]:
+    for ax in axes.ravel()[len(idx) :]:
         ax.axis("off")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     uniq = dict(zip(labels, handles, strict=True))

@@ -47,16 +47,26 @@ class RunScores:
     def flat(self) -> dict[str, float]:
         """Every scalar score by its gate name."""
         out = {}
-        for group, d in (("det", self.detection), ("trk", self.tracking), ("pred", self.prediction),
-                         ("nav", self.navigation), ("lat", self.latency)):
+        for group, d in (
+            ("det", self.detection),
+            ("trk", self.tracking),
+            ("pred", self.prediction),
+            ("nav", self.navigation),
+            ("lat", self.latency),
+        ):
             for k, v in d.items():
                 if isinstance(v, int | float | bool | np.integer | np.floating):
                     out[f"{group}.{k}"] = float(v)
         return out
 
     def as_dict(self) -> dict:
-        return {"detection": self.detection, "tracking": self.tracking, "prediction": self.prediction,
-                "navigation": self.navigation, "latency": self.latency}
+        return {
+            "detection": self.detection,
+            "tracking": self.tracking,
+            "prediction": self.prediction,
+            "navigation": self.navigation,
+            "latency": self.latency,
+        }
 
 
 def scored_truth(truth: Truth, max_range: float, min_points: int | None) -> np.ndarray:
@@ -79,10 +89,12 @@ def detection_scores(result: LoopResult, scores: RunScores) -> None:
     truths = [r.truth for r in result.records]
     dets = [r.output.detections for r in result.records]
     if not cfg.sensors:  # no LiDAR counts: every box in range is scored
-        truths = [Truth(**{**vars(t), "num_points": np.full(len(t), 10**6), "visible": np.ones(len(t))})
-                  for t in truths]
-    res = evaluate_detection(DetectionSet.from_frames(truths, dets), range_filter=RangeFilter(
-        max_distance=cfg.oracle_range))
+        truths = [
+            Truth(**{**vars(t), "num_points": np.full(len(t), 10**6), "visible": np.ones(len(t))}) for t in truths
+        ]
+    res = evaluate_detection(
+        DetectionSet.from_frames(truths, dets), range_filter=RangeFilter(max_distance=cfg.oracle_range)
+    )
     aps = {}
     for name in CLASS_NAMES:
         curve = res.iou[name]["3d"]["moderate"]
@@ -110,15 +122,23 @@ def tracking_scores(result: LoopResult, scores: RunScores) -> None:
     hyp_frame = np.concatenate([np.full(len(r.output.tracks), i) for i, r in enumerate(recs)] or [np.zeros(0)])
     hyp_ids = np.concatenate([r.output.tracks.track_ids for r in recs] or [np.zeros(0)])
     hyp_boxes = np.concatenate([r.output.tracks.boxes for r in recs] or [np.zeros((0, 7))])
-    mot_in, hota_in = frames_from_boxes(gt_frame, gt_ids, gt_boxes, hyp_frame, hyp_ids, hyp_boxes,
-                                        min_iou=TRACK_MIN_IOU, mode="3d")
+    mot_in, hota_in = frames_from_boxes(
+        gt_frame, gt_ids, gt_boxes, hyp_frame, hyp_ids, hyp_boxes, min_iou=TRACK_MIN_IOU, mode="3d"
+    )
     mot = clear_mot(mot_in)
     h = hota(hota_in)
     scores.tracking = {
-        "MOTA": _pct(mot.mota), "MOTP": float(mot.motp), "IDF1": _pct(mot.idf1), "HOTA": _pct(h.hota),
-        "DetA": _pct(h.deta), "AssA": _pct(h.assa), "id_switches": int(mot.num_switches),
-        "false_positives": int(mot.num_false_positives), "misses": int(mot.num_misses),
-        "mostly_tracked": int(mot.mostly_tracked), "truth_objects": int(mot.num_unique_objects),
+        "MOTA": _pct(mot.mota),
+        "MOTP": float(mot.motp),
+        "IDF1": _pct(mot.idf1),
+        "HOTA": _pct(h.hota),
+        "DetA": _pct(h.deta),
+        "AssA": _pct(h.assa),
+        "id_switches": int(mot.num_switches),
+        "false_positives": int(mot.num_false_positives),
+        "misses": int(mot.num_misses),
+        "mostly_tracked": int(mot.mostly_tracked),
+        "truth_objects": int(mot.num_unique_objects),
     }
 
 
@@ -169,8 +189,10 @@ def prediction_scores(result: LoopResult, scores: RunScores, match_distance: flo
         for name in CLASS_NAMES:
             if name in res.scores:
                 out[f"minADE{k}.{name}"] = res.get(name, T, k).min_ade
-        scores.ade_by_horizon[k] = (np.arange(1, T + 1) * dt, np.array([res.get("all", h, k).min_ade
-                                                                        for h in range(1, T + 1)]))
+        scores.ade_by_horizon[k] = (
+            np.arange(1, T + 1) * dt,
+            np.array([res.get("all", h, k).min_ade for h in range(1, T + 1)]),
+        )
     out["samples"] = res.get("all", T, ks[0]).count
     out["horizon_s"] = T * dt
     scores.prediction = out
@@ -187,14 +209,27 @@ def navigation_scores(result: LoopResult, scores: RunScores) -> None:
     for c in world.collisions:
         flags[min(int(np.searchsorted(robot[:, 0], c.time - 1e-9)), len(robot) - 1)] = True
     pc = result.config.planner
-    cfg = NavigationConfig(goal_radius=pc.goal_tolerance, robot_radius=pc.robot_radius,
-                           discomfort_distance=pc.discomfort_distance)
-    nav = navigation_metrics(robot[:, 0], robot[:, 1:3], agents, np.asarray(result.scenario.robot.goal), cfg,
-                             agent_radii=radii, collisions=flags)
+    cfg = NavigationConfig(
+        goal_radius=pc.goal_tolerance, robot_radius=pc.robot_radius, discomfort_distance=pc.discomfort_distance
+    )
+    nav = navigation_metrics(
+        robot[:, 0],
+        robot[:, 1:3],
+        agents,
+        np.asarray(result.scenario.robot.goal),
+        cfg,
+        agent_radii=radii,
+        collisions=flags,
+    )
     scores.navigation = {
-        "success": float(nav.success), "reached_goal": float(nav.reached_goal),
-        "collisions": int(len(world.collisions)), "time_to_goal": nav.time_to_goal, "path_length": nav.path_length,
-        "min_separation": nav.min_separation, "discomfort_time": nav.discomfort_time, "duration": nav.duration,
+        "success": float(nav.success),
+        "reached_goal": float(nav.reached_goal),
+        "collisions": int(len(world.collisions)),
+        "time_to_goal": nav.time_to_goal,
+        "path_length": nav.path_length,
+        "min_separation": nav.min_separation,
+        "discomfort_time": nav.discomfort_time,
+        "duration": nav.duration,
         "infeasible_plans": int(sum(not r.plan.feasible for r in result.records)),
     }
 

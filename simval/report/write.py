@@ -32,17 +32,26 @@ def _clean(v):
 
 def report_payload(result: LoopResult, scores: RunScores, gates: list[str] | None = None) -> dict:
     sc = result.scenario
-    return _clean({
-        "scenario": {"name": sc.name, "map": sc.map, "source": sc.source, "seed": result.world.seed,
-                     "frames": len(result.records), "sim_time_s": result.world.time, "agents": sc.num_agents},
-        "perception": result.config.perception.mode.value,
-        "notes": result.notes,
-        "scores": scores.as_dict(),
-        "metrics": scores.flat(),
-        "gates_failed": gates or [],
-        "wall_s": result.wall_s,
-        "machine": machine_info(),
-    })
+    return _clean(
+        {
+            "scenario": {
+                "name": sc.name,
+                "map": sc.map,
+                "source": sc.source,
+                "seed": result.world.seed,
+                "frames": len(result.records),
+                "sim_time_s": result.world.time,
+                "agents": sc.num_agents,
+            },
+            "perception": result.config.perception.mode.value,
+            "notes": result.notes,
+            "scores": scores.as_dict(),
+            "metrics": scores.flat(),
+            "gates_failed": gates or [],
+            "wall_s": result.wall_s,
+            "machine": machine_info(),
+        }
+    )
 
 
 def _fmt(v) -> str:

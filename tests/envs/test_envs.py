@@ -49,9 +49,7 @@ def test_vector_env_steps():
 
 def _scenario(tmp_path, agents=""):
     p = tmp_path / "s.toml"
-    p.write_text(
-        'map = "campus"\nduration = 10.0\n[robot]\nstart = [-16.0, 1.0, 0.0]\ngoal = [-12.0, 1.0]\n' + agents
-    )
+    p.write_text('map = "campus"\nduration = 10.0\n[robot]\nstart = [-16.0, 1.0, 0.0]\ngoal = [-12.0, 1.0]\n' + agents)
     return str(p)
 
 

@@ -69,8 +69,13 @@ def test_gates_have_a_direction_per_metric():
 
 def _easy_file(tmp_path, duration=3.0):
     d = dict(EASY, duration=duration)
-    lines = [f'map = "{d["map"]}"', f"duration = {d['duration']}", "[robot]",
-             f"start = {d['robot']['start']}", f"goal = {d['robot']['goal']}"]
+    lines = [
+        f'map = "{d["map"]}"',
+        f"duration = {d['duration']}",
+        "[robot]",
+        f"start = {d['robot']['start']}",
+        f"goal = {d['robot']['goal']}",
+    ]
     lines += ["[[agents]]", 'class = "pedestrian"', 'behaviour = "stand"', "positions = [[-10.0, 1.2, 0.0]]"]
     p = tmp_path / "easy.toml"
     p.write_text("\n".join(lines) + "\n")
@@ -79,8 +84,22 @@ def _easy_file(tmp_path, duration=3.0):
 
 def test_run_writes_the_report_and_the_recording(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = main(["run", _easy_file(tmp_path), "--frames", "6", "--camera-every", "3", "--out", str(out),
-               "--fail-under", "nav.collisions=0", "--fail-under", "det.mAP=50"])
+    rc = main(
+        [
+            "run",
+            _easy_file(tmp_path),
+            "--frames",
+            "6",
+            "--camera-every",
+            "3",
+            "--out",
+            str(out),
+            "--fail-under",
+            "nav.collisions=0",
+            "--fail-under",
+            "det.mAP=50",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     for table in ("navigation", "detection", "tracking", "prediction", "latency"):
@@ -98,8 +117,22 @@ def test_run_writes_the_report_and_the_recording(tmp_path, capsys):
 
 
 def test_failed_gate_returns_one_with_a_message(tmp_path, capsys):
-    rc = main(["run", _easy_file(tmp_path), "--frames", "3", "--no-sensors", "--no-record", "--out",
-               str(tmp_path / "o"), "--fail-under", "nav.success=1", "--fail-under", "det.mAP=50"])
+    rc = main(
+        [
+            "run",
+            _easy_file(tmp_path),
+            "--frames",
+            "3",
+            "--no-sensors",
+            "--no-record",
+            "--out",
+            str(tmp_path / "o"),
+            "--fail-under",
+            "nav.success=1",
+            "--fail-under",
+            "det.mAP=50",
+        ]
+    )
     assert rc == 1
     out = capsys.readouterr().out
     assert "gate failed: nav.success = 0 fails the gate >= 1" in out
@@ -128,8 +161,19 @@ def test_bad_loop_config_is_named():
 
 @pytest.mark.slow
 def test_full_mode_runs_unimt_and_says_when_it_is_untrained(tmp_path, capsys):
-    rc = main(["run", _easy_file(tmp_path), "--perception", "full", "--frames", "3", "--no-record", "--out",
-               str(tmp_path / "full")])
+    rc = main(
+        [
+            "run",
+            _easy_file(tmp_path),
+            "--perception",
+            "full",
+            "--frames",
+            "3",
+            "--no-record",
+            "--out",
+            str(tmp_path / "full"),
+        ]
+    )
     assert rc == 0
     report = json.loads((tmp_path / "full" / "report.json").read_text())
     assert report["perception"] == "full"

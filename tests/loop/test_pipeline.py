@@ -18,10 +18,12 @@ from perception.pipeline import (
 def _scene(t):
     """Robot driving +x at 0.5 m/s; a pedestrian walking -x at 1 m/s and a car driving diagonally (world frame)."""
     ego = pose_matrix(0.5 * t, 0.0, 1.15, 0.0)
-    world = np.array([
-        [6.0 - 1.0 * t, 1.0, 0.85, 0.6, 0.6, 1.7, np.pi],
-        [8.0, -3.0 + 0.5 * t, 0.75, 4.4, 1.8, 1.5, 0.0],
-    ])
+    world = np.array(
+        [
+            [6.0 - 1.0 * t, 1.0, 0.85, 0.6, 0.6, 1.7, np.pi],
+            [8.0, -3.0 + 0.5 * t, 0.75, 4.4, 1.8, 1.5, 0.0],
+        ]
+    )
     ego_boxes = transform_boxes(world, np.linalg.inv(ego))
     return ego, world, Detections(ego_boxes, np.ones(2), np.array([0, 1]))
 
@@ -62,8 +64,10 @@ def test_noisy_oracle_is_seeded_and_zero_noise_is_the_oracle():
     for (_, x), (_, y) in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.detections.boxes, y.detections.boxes)
     c = _run(PipelineConfig(mode=PerceptionMode.NOISY_ORACLE, seed=4), 10)
-    assert any(len(x.detections) != len(y.detections) or not np.array_equal(x.detections.boxes, y.detections.boxes)
-               for (_, x), (_, y) in zip(a, c, strict=True))
+    assert any(
+        len(x.detections) != len(y.detections) or not np.array_equal(x.detections.boxes, y.detections.boxes)
+        for (_, x), (_, y) in zip(a, c, strict=True)
+    )
     clean = OracleNoise(position_sigma=0, size_sigma=0, yaw_sigma=0, miss_prob=0, false_positives=0)
     z = _run(PipelineConfig(mode=PerceptionMode.NOISY_ORACLE, noise=clean), 5)
     o = _run(PipelineConfig(mode=PerceptionMode.ORACLE), 5)

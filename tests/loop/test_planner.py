@@ -23,8 +23,9 @@ def test_intrusion_cost_matches_loop_reference():
     clear = rng.uniform(-0.3, 1.5, size=(6, 3, 4, 5))
     scores = rng.dirichlet(np.ones(4), size=3)
     weights = rng.uniform(0.1, 1.0, size=5)
-    np.testing.assert_allclose(intrusion_cost(clear, scores, weights, 0.5),
-                               intrusion_cost_reference(clear, scores, weights, 0.5), rtol=1e-12)
+    np.testing.assert_allclose(
+        intrusion_cost(clear, scores, weights, 0.5), intrusion_cost_reference(clear, scores, weights, 0.5), rtol=1e-12
+    )
 
 
 def _drive(planner, start, goal, obstacles=None, agent_fn=None, steps=400, dt=0.1, costmap=None):
@@ -80,8 +81,9 @@ def _crossing_pedestrian(t, pred_steps=20, dt=0.1):
     """A pedestrian crossing the robot's straight path at 1 m/s, from (5, -4) northwards; predicted exactly (CV)."""
     x0 = np.array([5.0, -4.0 + 1.0 * t])
     future = x0 + np.arange(pred_steps + 1)[:, None] * dt * np.array([0.0, 1.0])
-    return AgentForecast(future[None, None], np.ones((1, 1)), np.array([[0.3, 0.3]]), np.array([np.pi / 2]),
-                         np.array([0]), dt)
+    return AgentForecast(
+        future[None, None], np.ones((1, 1)), np.array([[0.3, 0.3]]), np.array([np.pi / 2]), np.array([0]), dt
+    )
 
 
 def test_avoids_a_crossing_pedestrian_it_would_otherwise_hit():
