@@ -73,6 +73,28 @@ def _point_at(pts: np.ndarray, s: float) -> np.ndarray:
     return pts[k] + (s - cum[k]) / seg[k] * (pts[k + 1] - pts[k])
 
 
+def _git_commit() -> str:
+    """The repository's commit (with ``+modified`` when the working tree differs), or 'unknown' outside git."""
+    import subprocess
+
+    from simval.paths import REPO_ROOT
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+        if head.returncode:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return head.stdout.strip() + ("+modified" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 def software_versions() -> dict:
     import cv2
     import mujoco
@@ -81,6 +103,7 @@ def software_versions() -> dict:
 
     return {
         "simval": simval.__version__,
+        "simval_commit": _git_commit(),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "mujoco": mujoco.__version__,
