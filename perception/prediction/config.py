@@ -50,6 +50,9 @@ class RTMCTConfig:
     # near 0 (straight ahead, beside) gives 1/1e-4 = 1e4 otherwise, which swamps the attention memory.
     reciprocal_max: float = 0.0
     smooth_l1_beta: float = 1.0  # metres, SmoothL1 transition of the trajectory loss (PyTorch default)
+    # Divide the agent's history and references by its class speed scale before encoding, and scale the head's offsets
+    # back: every class then sees inputs of similar magnitude (pedestrians move ~10x less per frame than cars).
+    scale_inputs: bool = False
 
     def __post_init__(self):
         n = len(self.classes)
@@ -108,6 +111,7 @@ class RTMCTConfig:
             "residual": self.residual,
             "reciprocal_max": self.reciprocal_max,
             "smooth_l1_beta": self.smooth_l1_beta,
+            "scale_inputs": self.scale_inputs,
         }
 
     @classmethod
@@ -178,6 +182,7 @@ SIM = RTMCTConfig(
     ffn_dim=128,
     reciprocal_max=10.0,
     smooth_l1_beta=0.1,
+    scale_inputs=True,
 )
 
 CONFIGS: tuple[RTMCTConfig, ...] = (CODA, WHEELCHAIR, ETH_UCY, SIM)

@@ -67,6 +67,7 @@ class RTMCT(nn.Module):
         self.traj_head = ClassLinear(C, d, 2 * cfg.pred_len)
         self.score_head = ClassLinear(C, d, 1)
         self.num_modes = n
+        self.register_buffer("class_scale", torch.tensor(cfg.speed_scale, dtype=torch.float32), persistent=False)
 
     def forward(
         self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
@@ -87,6 +88,8 @@ class RTMCT(nn.Module):
         pad = torch.cat([nbr_mask.new_zeros(B, 1), ~nbr_mask], dim=1)  # (B, 1 + K) True = ignore
         out = self.decoder(queries, memory, memory_key_padding_mask=pad)  # (B, n, d)
         trajs = self.traj_head(out, cls).reshape(B, n, T, 2)
+        if self.cfg.scale_inputs:
+            trajs = trajs * self.class_scale[cls][:, None, None, None]
         if self.cfg.residual:
             trajs = trajs + refs
         scores = self.score_head(out, cls).squeeze(-1).softmax(dim=-1)  # (B, n)
@@ -101,7 +104,11 @@ class RTMCT(nn.Module):
         """
         B, split = obs.shape[0], 2 * self.cfg.obs_len
         w, b = self.self_encoder.weight, self.self_encoder.bias  # (C, in, d), (C, d)
-        ref_part = self.references.flatten(2) @ w[:, split:] + b[:, None]  # (C, n, d)
+        refs = self.references
+        if self.cfg.scale_inputs:
+            obs = obs / self.class_scale[cls][:, None, None]
+            refs = refs / self.class_scale[:, None, None, None]
+        ref_part = refs.flatten(2) @ w[:, split:] + b[:, None]  # (C, n, d)
         obs_part = torch.bmm(obs.reshape(B, 1, split), w[cls, :split])  # (B, 1, d)
         return obs_part + ref_part[cls]
 
@@ -109,6 +116,9 @@ class RTMCT(nn.Module):
         """Readable version of :meth:`encode_self`: concatenate, then apply the class's linear layer."""
         B, n = obs.shape[0], self.num_modes
         refs = self.references[cls]  # (B, n, T_pred, 2)
+        if self.cfg.scale_inputs:
+            obs = obs / self.class_scale[cls][:, None, None]
+            refs = refs / self.class_scale[cls][:, None, None, None]
         x = torch.cat([obs.reshape(B, 1, -1).expand(B, n, -1), refs.reshape(B, n, -1)], dim=-1)  # (B, n, 2(To+Tp))
         return self.self_encoder(x, cls)
 

@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from perception.prediction.config import CODA, ETH_UCY
+from perception.prediction.config import CODA, ETH_UCY, SIM
 from perception.prediction.data import TrajectorySamples, class_balanced_indices
 from perception.prediction.model import RTMCT, ClassLinear, rtmct_loss, winner_modes
 from perception.prediction.preprocess import build_agent_batch, to_local
@@ -111,7 +111,7 @@ def test_class_balanced_sampling():
 
 def test_split_self_encoding_equals_concatenation():
     torch.manual_seed(0)
-    for cfg in (CODA, ETH_UCY):
+    for cfg in (CODA, ETH_UCY, SIM):
         model = RTMCT(cfg)
         obs, cls, *_ = _random_inputs(cfg, 7, 5)
         torch.testing.assert_close(model.encode_self(obs, cls), model.encode_self_reference(obs, cls))
