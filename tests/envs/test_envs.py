@@ -100,3 +100,14 @@ def test_bad_input_is_named():
         EnvConfig(max_agents=0)
     with pytest.raises(FileNotFoundError, match="nowhere"):
         WheelchairEnv(EnvConfig(scenario="nowhere"))
+
+
+@pytest.mark.slow
+def test_async_vector_env_with_spawn():
+    envs = gym.vector.AsyncVectorEnv(
+        [lambda: gym.make("simval.envs:simval/WheelchairPlaza-v0") for _ in range(2)], context="spawn"
+    )
+    obs, _ = envs.reset(seed=[1, 2])
+    obs, reward, *_ = envs.step(np.array([[0.5, 0.0], [0.5, 0.1]], np.float32))
+    assert obs["trajs"].shape == (2, 8, 5, 12, 2) and reward.shape == (2,)
+    envs.close()
