@@ -179,3 +179,25 @@ def test_summary_and_kitti_export_of_a_run(one_worker, tmp_path):
         boxes = cam_to_lidar_boxes(rows.boxes_cam, calib)
         np.testing.assert_allclose(boxes[:, :6], truth.boxes[kept, :6], atol=1e-4)
         assert np.abs(wrap_angle(boxes[:, 6] - truth.boxes[kept, 6])).max(initial=0) < 1e-4
+
+
+def test_exported_tracking_labels_score_perfectly_against_themselves(one_worker, tmp_path):
+    """The export is consumable by the project's KITTI tracking scorer (simval score)."""
+    from simval.cli import main
+    from simval.datasets.export import export_kitti
+    from simval.io.kitti import read_tracking_labels, write_tracking_labels
+
+    out, _ = one_worker
+    export_kitti(out, tmp_path / "kitti")
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    for f in sorted((tmp_path / "kitti" / "tracking" / "label_02").glob("*.txt")):
+        labels = read_tracking_labels(f)
+        labels.score = np.ones(len(labels))
+        write_tracking_labels(pred / f.name, labels)
+    report = tmp_path / "score.json"
+    truth = tmp_path / "kitti" / "tracking" / "label_02"
+    assert main(["score", "--truth", str(truth), "--pred", str(pred), "--json", str(report)]) == 0
+    ped = json.loads(report.read_text())["tracking"]["per_class"]["pedestrian"]
+    assert ped["tp"] > 0 and ped["fp"] == 0 and ped["fn"] == 0 and ped["id_switches"] == 0
+    assert ped["mota"] == pytest.approx(1.0)  # a fraction (the table prints percent)
