@@ -201,3 +201,42 @@ def test_exported_tracking_labels_score_perfectly_against_themselves(one_worker,
     ped = json.loads(report.read_text())["tracking"]["per_class"]["pedestrian"]
     assert ped["tp"] > 0 and ped["fp"] == 0 and ped["fn"] == 0 and ped["id_switches"] == 0
     assert ped["mota"] == pytest.approx(1.0)  # a fraction (the table prints percent)
+
+
+def test_killed_run_resumes_to_the_same_files(one_worker, tmp_path):
+    """A generation process killed (SIGKILL) after its first sequence: the rerun completes it with identical hashes."""
+    import subprocess
+    import sys
+    import time
+
+    _, reference = one_worker
+    cmd = [
+        sys.executable,
+        "-m",
+        "simval.cli",
+        "generate",
+        "--suite",
+        "smoke",
+        "--out",
+        str(tmp_path),
+        "--sequences",
+        "2",
+        "--frames",
+        str(FRAMES),
+        "--seed",
+        "5",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not (tmp_path / "smoke_0000" / "done.json").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, "generation ended before the first sequence"
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert not (tmp_path / "manifest.json").exists()  # written only at the end of a run
+    m = generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=5), progress=False)
+    assert [s["arrays"] for s in m["sequences"]] == [s["arrays"] for s in reference["sequences"]]
+    assert [s["files"] for s in m["sequences"]] == [s["files"] for s in reference["sequences"]]
+    assert not list(tmp_path.glob(".*partial"))
