@@ -85,6 +85,40 @@ class DetectionDataset(torch.utils.data.Dataset):
         return DetectionSample(frame, boxes, np.asarray(truth.labels)[keep], np.asarray(truth.track_ids)[keep])
 
 
+def frame_classes(dataset: DetectionDataset) -> list[np.ndarray]:
+    """Per item, the ObjectClass values of its targets (truth only: points and images are not read where the source
+    has ``truth(i)``, as NativeSequence does)."""
+    out = []
+    for s, i in dataset.index:
+        src = dataset.sources[s]
+        truth = src.truth(i) if hasattr(src, "truth") else src[i][1]
+        out.append(np.unique(np.asarray(truth.labels)[select_targets(truth, dataset.cfg)]))
+    return out
+
+
+def class_balanced_indices(
+    classes_per_item: list[np.ndarray], rng: np.random.Generator, num_classes: int = NUM_CLASSES
+) -> np.ndarray:
+    """One epoch of CBGS-style class-balanced sampling (Zhu et al. 2019, used by UniMT's training).
+
+    For each class c present in a fraction f_c of the item-class pairs, the items holding c are drawn (with
+    replacement) ``round(n_c * (1 / C) / f_c)`` times, C being the number of classes present; the epoch is shuffled.
+    Rare classes (cyclists here) are then seen about as often as common ones.
+    """
+    holders = [np.flatnonzero([c in cl for cl in classes_per_item]) for c in range(num_classes)]
+    present = [h for h in holders if len(h)]
+    if not present:
+        return rng.permutation(len(classes_per_item))
+    total = sum(len(h) for h in present)
+    parts = []
+    for h in present:
+        frac = len(h) / total
+        n = int(round(len(h) * (1.0 / len(present)) / frac))
+        parts.append(rng.choice(h, size=n, replace=True))
+    out = np.concatenate(parts)
+    return out[rng.permutation(len(out))]
+
+
 def collate_detection(samples: list[DetectionSample]) -> DetectionBatch:
     return DetectionBatch(
         frames=[s.frame for s in samples],

@@ -106,5 +106,24 @@ def test_detection_dataset_is_reproducible_and_filters_targets(synthetic):
     assert len(a.boxes) == int((truth.num_points >= 10).sum())
     ds.set_epoch(1)
     assert not np.array_equal(ds[2].frame.points, a.frame.points)
+    from perception.data.detection import frame_classes
+
+    classes = frame_classes(ds)
+    assert len(classes) == 4
+    np.testing.assert_array_equal(classes[2], np.unique(truth.labels[truth.num_points >= 10]))
     batch = collate_detection([ds[0], ds[1]])
     assert len(batch) == 2 and batch.boxes[0].shape[1] == 7 and batch.frames[0].images[0].shape == (40, 56, 3)
+
+
+def test_class_balanced_sampling_evens_out_classes():
+    from perception.data.detection import class_balanced_indices
+
+    rng = np.random.default_rng(0)
+    # 90 frames with pedestrians only, 10 with a cyclist too, none with cars
+    items = [np.array([0])] * 90 + [np.array([0, 2])] * 10
+    idx = class_balanced_indices(items, rng)
+    with_cyclist = np.mean([2 in items[i] for i in idx])
+    with_ped = np.mean([0 in items[i] for i in idx])
+    assert 0.45 < with_cyclist < 0.65 and with_ped == 1.0  # cyclist frames go from 10 % to about half
+    assert set(idx.tolist()) <= set(range(100))
+    np.testing.assert_array_equal(idx, class_balanced_indices(items, np.random.default_rng(0)))
