@@ -215,6 +215,7 @@ class SamplingPlanner:
         static = np.clip(1.0 - sclear / c.static_margin, 0.0, None).mean(axis=1)
 
         feasible = ~static_hit
+        risk = np.zeros(len(v))  # largest summed mode probability of contact within the hard horizon
         intrusion = np.zeros(len(v))
         min_clear = np.full(len(v), np.inf)
         if len(forecast):
@@ -223,7 +224,8 @@ class SamplingPlanner:
             intrusion = intrusion_cost(clear, forecast.scores, weights, c.discomfort_distance)
             contact = np.einsum("smkt,mk->smt", (clear <= 0.0).astype(np.float64), forecast.scores)  # (S, M, T + 1)
             hard = times <= c.hard_horizon
-            feasible &= ~(contact[..., hard] > c.max_collision_prob).any(axis=(1, 2))
+            risk = contact[..., hard].max(axis=(1, 2), initial=0.0)
+            feasible &= risk <= c.max_collision_prob
             best_mode = forecast.scores.argmax(axis=1)
             clear_best = np.take_along_axis(clear, best_mode[None, :, None, None], axis=2)[:, :, 0]  # (S, M, T + 1)
             min_clear = clear_best.min(axis=(1, 2))
@@ -238,8 +240,8 @@ class SamplingPlanner:
         total = sum(terms.values())
         if feasible.any():
             i = int(np.argmin(np.where(feasible, total, np.inf)))
-        else:  # nothing is safe: the least intrusive sample, preferring slow ones
-            i = int(np.argmin(terms["intrusion"] + 10.0 * static_hit + 0.1 * v))
+        else:  # nothing is safe: the smallest risk of contact soon, then the least intrusion, preferring slow ones
+            i = int(np.argmin(10.0 * static_hit + 5.0 * risk + terms["intrusion"] + 0.1 * v))
         return Plan(
             v=float(v[i]),
             omega=float(w[i]),
