@@ -13,7 +13,8 @@ the tracker's velocity, so every reported track has a future.
 
 Any object with ``cfg`` (obs_len, pred_len, dt, min_obs) and ``predict(histories, labels, track_ids, robot_history,
 top_k) -> Predictions`` is a predictor (``perception.prediction.predictor.Predictor`` for RTMCT;
-``ConstantVelocityPredictor`` when no weights are shipped).
+``ConstantVelocityPredictor`` when no weights are shipped). ``build_pipeline(config, rtmct_weights, unimt_weights)``
+assembles one from weight files and returns notes saying what ran (the CV baseline, untrained UniMT weights).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 
 import numpy as np
 
@@ -360,3 +362,51 @@ def resample_reference(times, positions, want) -> np.ndarray:
                     out[m, i] = positions[m, f - 1] * (1 - a) + positions[m, f] * a
                     break
     return out
+
+
+def load_predictor(path: Path, top_k: int = 5, device: str = "cpu"):
+    """The shipped RTMCT, or a constant-velocity predictor when no weights are shipped. Returns (predictor, note)."""
+    if path.is_file():
+        from perception.prediction.predictor import Predictor
+
+        return Predictor.from_file(path, top_k=top_k, device=device), f"predictor: RTMCT weights {path}"
+    return (
+        ConstantVelocityPredictor(num_modes=top_k),
+        f"predictor: no RTMCT weights at {path}; using the constant-velocity baseline ({top_k} heading modes)",
+    )
+
+
+def load_detector(path: Path, seed: int = 0, device: str = "cpu"):
+    """UniMT (``wheelchair_cpu`` config) with the shipped weights, or with untrained weights when none are shipped.
+    Returns (detector, note); the note says loudly when the weights are untrained."""
+    import torch
+
+    from perception.detection.config import wheelchair_cpu
+    from perception.detection.detector import Detector
+
+    det = Detector(wheelchair_cpu(), seed=seed, device=device)
+    if not path.is_file():
+        return det, (
+            f"detector: UNTRAINED UniMT weights (none shipped at {path}); detection scores are meaningless "
+            "until a trained model is shipped"
+        )
+    blob = torch.load(path, map_location=device, weights_only=True)
+    state = blob["model"] if isinstance(blob, dict) and "model" in blob else blob
+    det.model.load_state_dict(state)
+    return det, f"detector: UniMT weights {path}"
+
+
+def build_pipeline(
+    config: PipelineConfig, rtmct_weights: Path, unimt_weights: Path, device: str = "cpu"
+) -> tuple[Pipeline, list[str]]:
+    """Pipeline on ``device`` from weight files. Mode ``full`` builds UniMT; without its weights it runs with
+    untrained (random) weights, and says so in the notes (as it says when the CV baseline replaces RTMCT)."""
+    from perception.tracking import Tracker
+
+    predictor, note = load_predictor(rtmct_weights, top_k=config.top_k, device=device)
+    notes = [f"perception mode: {config.mode.value}", note]
+    detector = None
+    if config.mode is PerceptionMode.FULL:
+        detector, det_note = load_detector(unimt_weights, device=device)
+        notes.append(det_note)
+    return Pipeline(config, tracker=Tracker(device=device), predictor=predictor, detector=detector), notes

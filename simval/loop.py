@@ -17,18 +17,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from perception.core.types import Detections, Frame, Truth
-from perception.pipeline import (
-    ConstantVelocityPredictor,
-    PerceptionMode,
-    Pipeline,
-    PipelineConfig,
-    PipelineOutput,
-)
+from perception.pipeline import PerceptionMode, Pipeline, PipelineConfig, PipelineOutput
+from perception.pipeline import build_pipeline as build_from_weights
 from simval.paths import WEIGHTS_DIR
 from simval.planner import CostToGo, Plan, PlannerConfig, SamplingPlanner, forecast_from
 from simval.world import Scenario, Simulation, World
@@ -93,50 +87,9 @@ class LoopResult:
         return self.scenario.frame_period
 
 
-def load_predictor(path: Path = RTMCT_WEIGHTS, top_k: int = 5, device: str = "cpu"):
-    """The shipped RTMCT, or a constant-velocity predictor when no weights are shipped. Returns (predictor, note)."""
-    if path.is_file():
-        from perception.prediction.predictor import Predictor
-
-        return Predictor.from_file(path, top_k=top_k, device=device), f"predictor: RTMCT weights {path}"
-    return (
-        ConstantVelocityPredictor(num_modes=top_k),
-        f"predictor: no RTMCT weights at {path}; using the constant-velocity baseline ({top_k} heading modes)",
-    )
-
-
-def load_detector(path: Path = UNIMT_WEIGHTS, seed: int = 0, device: str = "cpu"):
-    """UniMT (``wheelchair_cpu`` config) with the shipped weights, or with untrained weights when none are shipped.
-    Returns (detector, note); the note says loudly when the weights are untrained."""
-    import torch
-
-    from perception.detection.config import wheelchair_cpu
-    from perception.detection.detector import Detector
-
-    det = Detector(wheelchair_cpu(), seed=seed, device=device)
-    if not path.is_file():
-        return det, (
-            f"detector: UNTRAINED UniMT weights (none shipped at {path}); detection scores are meaningless "
-            "until a trained model is shipped"
-        )
-    blob = torch.load(path, map_location=device, weights_only=True)
-    state = blob["model"] if isinstance(blob, dict) and "model" in blob else blob
-    det.model.load_state_dict(state)
-    return det, f"detector: UniMT weights {path}"
-
-
 def build_pipeline(config: PipelineConfig, device: str = "cpu") -> tuple[Pipeline, list[str]]:
-    """Pipeline with the shipped weights on ``device``. Mode ``full`` builds UniMT; without shipped detector weights
-    it runs with untrained (random) weights, and says so in the notes."""
-    from perception.tracking import Tracker
-
-    predictor, note = load_predictor(top_k=config.top_k, device=device)
-    notes = [f"perception mode: {config.mode.value}", note]
-    detector = None
-    if config.mode is PerceptionMode.FULL:
-        detector, det_note = load_detector(device=device)
-        notes.append(det_note)
-    return Pipeline(config, tracker=Tracker(device=device), predictor=predictor, detector=detector), notes
+    """``perception.pipeline.build_pipeline`` with the weights shipped in ``weights/``."""
+    return build_from_weights(config, RTMCT_WEIGHTS, UNIMT_WEIGHTS, device)
 
 
 def oracle_detections(truth: Truth, max_range: float, min_points: int | None) -> Detections:
