@@ -164,11 +164,14 @@ ETH_UCY = RTMCTConfig(
 )
 
 # The simulator: the wheelchair horizon (8 / 12 at 10 Hz) with all three simulated classes, radii as in CODa. Speed
-# scales from the simulated agents: the mean step of the training recordings, 0.09 / 0.35 / 0.21 m per frame for
-# pedestrians / cars / cyclists, rounded, so speed factors 0..2 span 0..2x the typical speed. Half the paper's width
+# scales from the motion capability of the simulated classes: about half the fastest scenario speed (cyclists 5.5 m/s,
+# cars 8 m/s), so the fastest references (speed factor 2) reach it: 0.3 and 0.4 m per frame; pedestrians keep the
+# CODa 0.1 m (1 m/s; social forces push them above their preferred 1.0-1.5 m/s). With a mean-speed scale (0.2 m for
+# cyclists) a cyclist at 4.2 m/s lay beyond every reference and was predicted ~1 m off. Half the paper's width
 # (d_model 64, FFN 128): the paper's 4.3 ms was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x
 # 49 modes is ~1.6 GFLOP per frame, and d_model 64 cuts that ~4x (see `simval bench predictor`). Agents here move
-# centimetres per frame, so the reciprocal inputs are clipped and the SmoothL1 turns linear at 0.1 m.
+# centimetres per frame, so the reciprocal inputs are clipped, the SmoothL1 turns linear at 0.1 m and inputs are
+# scaled per class.
 SIM = RTMCTConfig(
     name="sim",
     obs_len=8,
@@ -177,7 +180,7 @@ SIM = RTMCTConfig(
     classes=(P, C, Y),
     radii=(2.0, 5.0, 3.0),
     robot_radius=2.0,
-    speed_scale=(0.1, 0.35, 0.2),
+    speed_scale=(0.1, 0.4, 0.3),
     d_model=64,
     ffn_dim=128,
     reciprocal_max=10.0,

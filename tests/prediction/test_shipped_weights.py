@@ -46,8 +46,9 @@ def test_sim_weights_beat_constant_velocity_per_class(tmp_path):
 
 @pytest.mark.parametrize("weights", ["zara1.pt", "sim.pt"])
 def test_padded_short_history_predicts_like_the_full_one(weights):
-    """A walker seen for only T_min positions (padded with its earliest) vs the same straight motion seen in full."""
-    predictor = Predictor.from_file(RTMCT_WEIGHTS / weights, top_k=1)
+    """A walker seen for only T_min positions (padded with its earliest) vs the same straight motion seen in full:
+    the expected positions (score-weighted over the modes) at the horizon are close, and both continue forward."""
+    predictor = Predictor.from_file(RTMCT_WEIGHTS / weights)
     cfg = predictor.cfg
     step = cfg.speed_scale[0]  # metres per frame: a typical pedestrian
     t = np.arange(cfg.obs_len)[:, None]
@@ -55,8 +56,8 @@ def test_padded_short_history_predicts_like_the_full_one(weights):
     short = full.copy()
     short[: -cfg.min_obs] = np.nan
     p = predictor.predict(np.stack([full, short]), [0, 0])
-    end_full, end_short = p.trajs[0, 0, -1], p.trajs[1, 0, -1]
+    expected_end = (p.trajs[:, :, -1] * p.scores[..., None]).sum(axis=1) - full[-1]  # (2, 2) relative to now
     travelled = step * cfg.pred_len
-    assert np.linalg.norm(end_full - end_short) < 0.35 * travelled
-    # both continue forward (+x), as the motion did
-    assert end_full[0] - full[-1, 0] > 0.5 * travelled and end_short[0] - full[-1, 0] > 0.5 * travelled
+    assert np.linalg.norm(expected_end[0] - expected_end[1]) < 0.25 * travelled, expected_end
+    assert np.all(expected_end[:, 0] > 0.5 * travelled), expected_end  # forward (+x), as the motion went
+    assert np.all(np.abs(expected_end[:, 1]) < 0.25 * travelled), expected_end  # no sideways drift
