@@ -37,6 +37,7 @@ def make_frame(cfg, n: int, rng: np.random.Generator):
 
 
 def main(args) -> int:
+    from dataclasses import replace
     from pathlib import Path
 
     import torch
@@ -56,6 +57,10 @@ def main(args) -> int:
         print(f"{weights} not found: timing an untrained model of the sim config")
         predictor = Predictor(RTMCT(SIM), top_k=5)
     cfg = predictor.cfg
+    # the shipped model, and the paper's width (d_model 128, FFN 256) on the same inputs for comparison
+    variants = {"shipped": predictor}
+    if cfg.d_model != 128:
+        variants["d_model 128"] = Predictor(RTMCT(replace(cfg, d_model=128, ffn_dim=256)), top_k=5)
     rng = np.random.default_rng(args.seed)
     rows, out = [], {}
     robot_cls = np.array([cfg.robot_slot])
@@ -63,40 +68,43 @@ def main(args) -> int:
         hist, labels, robot = make_frame(cfg, n, rng)
         slots = np.array([cfg.class_slot(int(c)) for c in labels])
 
-        def full(hist=hist, labels=labels, robot=robot):
-            return predictor.predict(hist, labels, robot_history=robot)
-
         def preprocess(hist=hist, slots=slots, robot=robot):
             return build_agent_batch(cfg, hist, slots, robot[None], robot_cls)
 
+        pre = time_call(preprocess, repeats=args.repeats, warmup=3)
         b = preprocess()
         inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+        for name, pred in variants.items():
 
-        def forward(inputs=inputs):
-            with torch.inference_mode():
-                predictor.model(*inputs)
+            def full(hist=hist, labels=labels, robot=robot, pred=pred):
+                return pred.predict(hist, labels, robot_history=robot)
 
-        total = time_call(full, repeats=args.repeats, warmup=3)
-        pre = time_call(preprocess, repeats=args.repeats, warmup=3)
+            def forward(inputs=inputs, pred=pred):
+                with torch.inference_mode():
+                    pred.model(*inputs)
 
-        fwd = time_call(forward, repeats=args.repeats, warmup=3)
-        rows.append([n, total.median_ms, pre.median_ms, fwd.median_ms, total.min_s * 1e3, total.max_s * 1e3])
-        out[n] = {
-            "total_ms": total.median_ms,
-            "preprocess_ms": pre.median_ms,
-            "forward_ms": fwd.median_ms,
-            "total_min_ms": total.min_s * 1e3,
-            "total_max_ms": total.max_s * 1e3,
-            "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
-        }
+            total = time_call(full, repeats=args.repeats, warmup=3)
+            fwd = time_call(forward, repeats=args.repeats, warmup=3)
+            rows.append([name, n, total.median_ms, pre.median_ms, fwd.median_ms, total.min_s * 1e3, total.max_s * 1e3])
+            out.setdefault(name, {})[n] = {
+                "total_ms": total.median_ms,
+                "preprocess_ms": pre.median_ms,
+                "forward_ms": fwd.median_ms,
+                "total_min_ms": total.min_s * 1e3,
+                "total_max_ms": total.max_s * 1e3,
+                "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
+            }
     print_table(
         f"RTMCT predictor latency in ms, median of {args.repeats} ({args.threads} thread(s), top-5 modes)",
-        ["agents", "total", "pre-process", "forward", "min", "max"],
+        ["model", "agents", "total", "pre-process", "forward", "min", "max"],
         rows,
         width=160,
     )
-    goal = out.get(50, {}).get("total_ms")
+    goal = out["shipped"].get(50, {}).get("total_ms")
     if goal is not None:
         print(f"50 agents: {goal:.2f} ms (goal <= {GOAL_MS} ms): {'met' if goal <= GOAL_MS else 'NOT met'}")
-    write_json(args.json, {"benchmark": NAME, "machine": machine_info(), "weights": str(weights), "agents": out})
+    write_json(
+        args.json,
+        {"benchmark": NAME, "machine": machine_info(), "weights": str(weights), "d_model": cfg.d_model, "results": out},
+    )
     return 0
