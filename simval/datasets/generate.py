@@ -160,13 +160,12 @@ def simulate_sequence(spec: SequenceSpec, out: Path, image_format: str = "jpeg",
 _QUEUE = None
 
 
-def _init_worker(queue, gl_threads: int) -> None:
+def _init_worker(queue) -> None:
     global _QUEUE
     _QUEUE = queue
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    # llvmpipe renders with one thread per core by default: W workers each with all cores oversubscribe the CPU.
-    # Pixels do not depend on it (measured byte-identical across LP_NUM_THREADS); set before the GL driver loads.
-    os.environ.setdefault("LP_NUM_THREADS", str(gl_threads))
+    # LP_NUM_THREADS (llvmpipe render threads) is left at its default: one thread per worker measured slower here
+    # (2 workers x 40 frames: 3.4 frames/s with LP_NUM_THREADS=1, 4.6 with the default, on the shared 2-core machine).
 
 
 def _worker(spec: SequenceSpec, out: str, image_format: str) -> dict:
@@ -299,9 +298,8 @@ def _run(
         ctx = mp.get_context("spawn")
         queue = ctx.Queue()
         workers = min(cfg.workers, len(todo))
-        gl_threads = max(1, (os.cpu_count() or 1) // workers)
         with ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, gl_threads)
+            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(queue,)
         ) as pool:
             futures = {pool.submit(_worker, spec, str(out), cfg.image_format): spec for spec in todo}
             pending = set(futures)
