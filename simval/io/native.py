@@ -18,7 +18,7 @@ import numpy as np
 from perception.core.types import POINT_FIELDS, Frame, Truth
 from perception.data import native as fmt
 
-JPEG_QUALITY = 95  # when image_format = "jpeg" (mean abs error ~1.4 levels, below the simulated read noise)
+JPEG_QUALITY = 95  # when image_format = "jpeg" (mean abs error ~1.2 levels, below the simulated read noise)
 PNG_COMPRESSION = 1  # zlib level of OpenCV's PNG writer (1 = fastest; see docs/formats.md for the measurement)
 CALIB_TOLERANCE = 1e-6  # largest change of a calibration entry between frames of one sequence
 
