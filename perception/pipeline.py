@@ -90,6 +90,8 @@ class PipelineConfig:
     top_k: int = 5  # predicted modes per agent
     history_seconds: float = 3.0  # s of track history kept per track
     predict_classes: tuple[ObjectClass, ...] = (ObjectClass.PEDESTRIAN, ObjectClass.CAR, ObjectClass.CYCLIST)
+    model_agents: int | None = None  # the predictor model runs on this many tracks nearest the ego (None: all);
+    # the others get the tracker's constant velocity (the model's cost grows with the number of agents)
 
 
 @dataclass
@@ -306,6 +308,10 @@ class Pipeline:
         hist = resample(times, self.history_matrix(tracks.track_ids), want)  # (M, obs_len, 2)
         observed = np.isfinite(hist).all(-1).sum(-1)
         model_ok = (observed >= self.min_obs) & np.isin(tracks.labels, [int(c) for c in self.config.predict_classes])
+        if self.config.model_agents is not None and M > self.config.model_agents:
+            ego = np.asarray(self.robot_xy[-1])
+            rank = np.argsort(np.argsort(np.hypot(*(tracks.boxes[:, :2] - ego).T), kind="stable"), kind="stable")
+            model_ok &= rank < self.config.model_agents
         idx = np.nonzero(model_ok)[0]
         if len(idx):
             robot = resample(times, np.asarray(self.robot_xy)[None], want)[0]

@@ -68,6 +68,8 @@ class WheelchairEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array'")
         self.render_mode = render_mode
+        if cfg.perception.model_agents is None:  # the observation holds max_agents: predict those with the model
+            cfg = self.config = replace(cfg, perception=replace(cfg.perception, model_agents=cfg.max_agents))
         self.scenario = load_scenario(cfg.scenario)
         self.pipeline: Pipeline
         self.pipeline, self.notes = build_pipeline(cfg.perception)

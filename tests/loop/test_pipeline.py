@@ -146,6 +146,18 @@ def test_full_mode_feeds_the_detector_output_to_the_tracker():
     np.testing.assert_allclose(a.predictions.trajs, b.predictions.trajs)
 
 
+def test_model_runs_on_the_nearest_tracks_only_when_capped():
+    capped = _run(PipelineConfig(mode=PerceptionMode.ORACLE, top_k=3, model_agents=1), 20)
+    _, out = capped[-1]
+    p = out.predictions
+    # the nearest agent (the pedestrian) gets the model's modes; the car gets the tracker's velocity in one mode
+    ped = int(np.argmin(np.hypot(*(out.tracks.boxes[:, :2] - [0.5 * 1.9, 0.0]).T)))
+    car = 1 - ped
+    assert p.scores[car, 0] == 1.0 and (p.scores[car, 1:] == 0).all()
+    assert (p.scores[ped] > 0).sum() == 3
+    np.testing.assert_allclose(p.trajs[car, 0, -1], out.tracks.boxes[car, :2] + 1.2 * out.tracks.velocities[car, :2])
+
+
 def test_bad_input_is_named():
     with pytest.raises(ValueError, match="needs a detector"):
         Pipeline(PipelineConfig(mode=PerceptionMode.FULL))
