@@ -61,7 +61,7 @@ class LoopConfig:
 class FrameRecord:
     index: int
     time: float  # s
-    robot: np.ndarray  # (5,) x, y, yaw, v, omega of the base when the frame was taken
+    robot: np.ndarray  # (5,) x, y, yaw, v, omega of the base at the frame's time (the plan's start)
     truth: Truth
     oracle: Detections  # truth boxes that the oracle modes were given (ego frame)
     output: PipelineOutput
@@ -92,15 +92,21 @@ def build_pipeline(config: PipelineConfig, device: str = "cpu") -> tuple[Pipelin
     return build_from_weights(config, RTMCT_WEIGHTS, UNIMT_WEIGHTS, device)
 
 
-def oracle_detections(truth: Truth, max_range: float, min_points: int | None) -> Detections:
-    """Truth boxes (ego frame) within ``max_range`` m of the LiDAR and, when ``min_points`` is given, seen by a sensor
-    (at least that many LiDAR points, or visible in the camera). Scores are 1."""
+def seen_truth(truth: Truth, max_range: float, min_points: int | None) -> np.ndarray:
+    """(N,) bool: truth within ``max_range`` m of the LiDAR and, when ``min_points`` is given, seen by a sensor (at
+    least that many LiDAR points, or visible in the camera). The oracle's input and the scored truth."""
     keep = np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]) <= max_range
     if min_points is not None:
         seen = truth.num_points >= min_points
         if len(truth.visible) == len(truth):
             seen |= truth.visible > 0
         keep &= seen
+    return keep
+
+
+def oracle_detections(truth: Truth, max_range: float, min_points: int | None) -> Detections:
+    """The ``seen_truth`` boxes (ego frame) as detections with score 1."""
+    keep = seen_truth(truth, max_range, min_points)
     return Detections(truth.boxes[keep].copy(), np.ones(int(keep.sum())), truth.labels[keep].astype(np.int64))
 
 
@@ -173,6 +179,7 @@ class ClosedLoop:
 
             self.camera = Camera(self.world.model, CameraConfig())
         self.records: list[FrameRecord] = []
+        self.last_frame: Frame | None = None  # the full frame of the last step (records keep only some)
         self.reached_goal = False
         self.goal_time: float | None = None
 
@@ -235,14 +242,14 @@ class ClosedLoop:
         t1 = time.perf_counter()
         oracle = oracle_detections(truth, cfg.oracle_range, cfg.oracle_min_points if cfg.sensors else None)
         out = self.pipeline.step(frame, oracle=oracle)
-        self.last_frame = frame  # the full frame of the last step (records keep only some)
+        self.last_frame = frame
         return frame, truth, oracle, out, (t1 - t0) * 1e3
 
     def step(self) -> FrameRecord:
         """One frame of the loop with the planner choosing the command."""
         cfg = self.config
-        robot = self.robot_state()
         frame, truth, oracle, out, sensor_ms = self.perceive()
+        robot = self.robot_state()  # at the frame's time, where the plan starts
         t2 = time.perf_counter()
         r = self.world.robot
         forecast = forecast_from(out.tracks, out.predictions)

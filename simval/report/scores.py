@@ -25,7 +25,7 @@ from scipy.optimize import linear_sum_assignment
 
 from perception.core.classes import CLASS_NAMES
 from perception.core.types import Truth
-from simval.loop import LoopResult
+from simval.loop import LoopResult, seen_truth
 from simval.metrics.detection import DetectionSet, RangeFilter, evaluate_detection
 from simval.metrics.navigation import NavigationConfig, navigation_metrics
 from simval.metrics.prediction import DEFAULT_KS, PredictionEvaluator
@@ -69,17 +69,6 @@ class RunScores:
         }
 
 
-def scored_truth(truth: Truth, max_range: float, min_points: int | None) -> np.ndarray:
-    """(N,) bool: the truth the sensors could see within range (every box in range without sensors)."""
-    keep = np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]) <= max_range
-    if min_points is not None:
-        seen = truth.num_points >= min_points
-        if len(truth.visible) == len(truth):
-            seen |= truth.visible > 0
-        keep &= seen
-    return keep
-
-
 def _pct(x: float) -> float:
     return float(100.0 * x) if np.isfinite(x) else float("nan")
 
@@ -110,7 +99,7 @@ def detection_scores(result: LoopResult, scores: RunScores) -> None:
 def _truth_sets(result: LoopResult):
     cfg = result.config
     min_pts = cfg.oracle_min_points if cfg.sensors else None
-    return [scored_truth(r.truth, cfg.oracle_range, min_pts) for r in result.records]
+    return [seen_truth(r.truth, cfg.oracle_range, min_pts) for r in result.records]
 
 
 def tracking_scores(result: LoopResult, scores: RunScores) -> None:
