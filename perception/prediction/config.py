@@ -53,6 +53,9 @@ class RTMCTConfig:
     # Divide the agent's history and references by its class speed scale before encoding, and scale the head's offsets
     # back: every class then sees inputs of similar magnitude (pedestrians move ~10x less per frame than cars).
     scale_inputs: bool = False
+    # Winner-take-all by the *prediction* closest to the truth instead of the closest reference (paper Eq. 1). With
+    # references built for CODa's 2.4 s, most 1.2 s pedestrian futures share one winning reference: modes barely spread.
+    winner_by_prediction: bool = False
 
     def __post_init__(self):
         n = len(self.classes)
@@ -112,6 +115,7 @@ class RTMCTConfig:
             "reciprocal_max": self.reciprocal_max,
             "smooth_l1_beta": self.smooth_l1_beta,
             "scale_inputs": self.scale_inputs,
+            "winner_by_prediction": self.winner_by_prediction,
         }
 
     @classmethod
@@ -186,6 +190,7 @@ SIM = RTMCTConfig(
     reciprocal_max=10.0,
     smooth_l1_beta=0.1,
     scale_inputs=True,
+    winner_by_prediction=True,
 )
 
 CONFIGS: tuple[RTMCTConfig, ...] = (CODA, WHEELCHAIR, ETH_UCY, SIM)

@@ -135,9 +135,12 @@ def rtmct_loss(
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Winner-take-all loss: SmoothL1(pred_winner, GT) + BCE(score_winner, 1), averaged per class, summed over classes.
 
-    The winner is chosen by the *reference* ADE (paper Eq. 1), not by the prediction.
+    The winner is chosen by the *reference* ADE (paper Eq. 1), or by the prediction's with ``winner_by_prediction``.
     """
-    win = winner_modes(model.references, cls, fut)  # (B,)
+    if model.cfg.winner_by_prediction:
+        win = (trajs.detach() - fut[:, None]).norm(dim=-1).mean(dim=-1).argmin(dim=-1)  # (B,)
+    else:
+        win = winner_modes(model.references, cls, fut)  # (B,)
     idx = torch.arange(len(cls), device=cls.device)
     beta = model.cfg.smooth_l1_beta
     reg = F.smooth_l1_loss(trajs[idx, win], fut, reduction="none", beta=beta).mean(dim=(1, 2))  # (B,)

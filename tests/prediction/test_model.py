@@ -143,3 +143,18 @@ def test_truncation_augmentation_equals_preprocessing_a_short_history():
     torch.testing.assert_close(nbr, torch.as_tensor(short.nbr), atol=1e-4, rtol=1e-5)
     expected = torch.as_tensor(to_local(world[:1, T:], short.origin, short.angle), dtype=torch.float32)
     torch.testing.assert_close(fut_t, expected, atol=1e-4, rtol=1e-5)
+
+
+def test_winner_by_reference_or_by_prediction():
+    cfg = dataclasses.replace(ETH_UCY, d_model=32, ffn_dim=64)
+    model = RTMCT(cfg)
+    cls = torch.zeros(2, dtype=torch.long)
+    fut = model.references.detach()[cls, torch.tensor([3, 7])]  # each future equals one reference exactly
+    trajs = torch.randn(2, 49, cfg.pred_len, 2) * 5
+    trajs[0, 11], trajs[1, 20] = fut[0], fut[1]  # ... and one (other) predicted mode equals it too
+    scores = torch.full((2, 49), 1 / 49)
+    _, by_ref = rtmct_loss(model, trajs, scores, cls, fut)
+    assert by_ref["reg"] > 0.1  # supervised on the modes of references 3 and 7, whose predictions are off
+    model.cfg = dataclasses.replace(cfg, winner_by_prediction=True)
+    _, by_pred = rtmct_loss(model, trajs, scores, cls, fut)
+    assert by_pred["reg"] == 0.0  # supervised on the modes that already predict the truth
