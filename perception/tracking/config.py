@@ -59,6 +59,8 @@ class ClassConfig:
     second_stage_score: float | None = 0.1  # stage 2 detections have second_stage_score <= score < score_threshold;
     # None switches the second stage off
     second_stage_threshold: float = -0.2  # stage 2: affinity a low-score detection needs to extend a track
+    second_stage_update: bool = False  # stage 2 corrects the filter with the low-score box (False: with its own
+    # prediction, as the paper's released code)
     max_age: int = 4  # a track survives this many consecutive frames without a match; removed at the next miss
     min_hits: int = 2  # matches (the birth included) before a track is confirmed and reported
     score_decay: float = 0.01  # a track's score is multiplied by this at every frame without a stage-1 match
@@ -131,19 +133,40 @@ def simpletrack_config() -> TrackerConfig:
 def kitti_config() -> TrackerConfig:
     """Per-class settings for KITTI with PointRCNN detections (scores as probabilities, sigmoid of the logits).
 
-    Chosen on the KITTI tracking *training* sequences (the ten not in the val split); see
-    ``simval.bench.tracking_kitti`` for the search and the figures.
+    Chosen by ``simval bench tracking-kitti --tune``: a coordinate search from the paper's settings over the
+    association rule, score thresholds, max_age, min_hits, reporting of extended tracks and the matcher, scored by
+    sAMOTA on the ten KITTI tracking *training* sequences (not the val split). Train-split sAMOTA: Car 87.76 -> 90.35,
+    Pedestrian 59.96 -> 68.93, Cyclist 29.16 -> 34.60 (few cyclists in those sequences).
     """
     car = ClassConfig(
         affinity=Affinity.DIOU_3D,
-        match_threshold=-0.2,
-        score_threshold=0.5,
-        second_stage_score=0.1,
-        second_stage_threshold=-0.2,
-        max_age=4,
+        match_threshold=-0.1,
+        second_stage_threshold=-0.1,
+        matching=Matching.GREEDY,
+        score_threshold=0.3,  # every PointRCNN car (lowest logit -0.85, probability 0.30) may start a track
+        second_stage_score=0.0,
+        max_age=8,
         min_hits=2,
     )
-    ped = replace(car)
-    cyc = replace(car)
+    ped = ClassConfig(
+        affinity=Affinity.GIOU_3D,
+        match_threshold=-0.2,
+        second_stage_threshold=-0.2,
+        matching=Matching.HUNGARIAN,
+        score_threshold=0.5,
+        second_stage_score=0.0,
+        max_age=8,
+        min_hits=2,
+    )
+    cyc = ClassConfig(
+        affinity=Affinity.DIOU_3D,
+        match_threshold=-0.2,
+        second_stage_threshold=-0.2,
+        matching=Matching.HUNGARIAN,
+        score_threshold=0.4,
+        second_stage_score=0.0,
+        max_age=4,
+        min_hits=3,
+    )
     by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
     return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="kitti")

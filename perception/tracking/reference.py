@@ -197,6 +197,7 @@ class ReferenceTracker:
         ]
         free_tracks = [self.tracks[k] for k in free]
         matches2 = [(i, free[k]) for i, k in self._associate(boxes, labels, second, free_tracks, stage=2)]
+        low_box = {k: i for i, k in matches2}
 
         for i, k in matches1:
             trk = self.tracks[k]
@@ -207,7 +208,10 @@ class ReferenceTracker:
         extended = {k for _, k in matches2}
         for k in extended:
             trk = self.tracks[k]
-            trk.kf.update(trk.kf.x[:7].copy())  # its own prediction: the low-score box is not trusted
+            if cfgs[trk.label].second_stage_update:
+                trk.kf.update(boxes[low_box[k]])
+            else:
+                trk.kf.update(trk.kf.x[:7].copy())  # its own prediction: the low-score box is not trusted
             trk.misses = 0
             trk.extended = True
         for k in range(len(self.tracks)):

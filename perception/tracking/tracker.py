@@ -55,6 +55,7 @@ class Tracker:
         self._max_age = np.array([c.max_age for c in cls])
         self._min_hits = np.array([c.min_hits for c in cls])
         self._out_ext = np.array([c.output_extended for c in cls])
+        self._use_low = np.array([c.second_stage_update for c in cls])
         noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
         self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)
         self.reset()
@@ -94,8 +95,8 @@ class Tracker:
         self.last_timestamp = float(timestamp)
         self.frame_count += 1
         if self._use_nms and len(boxes) > 1:
-            keep = nms_keep(self._tensor(boxes).cpu(), torch.as_tensor(scores), torch.as_tensor(labels), self._nms)
-            keep = keep.numpy()
+            # on the host, where the detections arrive: a handful of boxes per class
+            keep = nms_keep(torch.as_tensor(boxes), torch.as_tensor(scores), torch.as_tensor(labels), self._nms).numpy()
             boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
         # the detections of either stage, with the threshold each must exceed
         first = scores >= self._score1[labels]  # (N,)
@@ -123,18 +124,21 @@ class Tracker:
         matched[t1] = True
         free = np.flatnonzero(~matched)
         t2 = free[:0]
+        d2 = r2[:0]
         if r2.size and free.size:
-            _, t2 = match(gain[np.ix_(r2, free)], self.labels[free], self._matchings)
-            t2 = free[t2]
+            d2, t2 = match(gain[np.ix_(r2, free)], self.labels[free], self._matchings)
+            d2, t2 = r2[d2], free[t2]
         extended = np.zeros(n_trk, dtype=bool)
         extended[t2] = True
 
         # Kalman update: stage-1 matches with their detection, stage-2 matches with their own prediction (the
-        # low-score box is not trusted)
+        # low-score box is not trusted) or, where the class says so, with the low-score box
         upd = np.concatenate([t1, t2])
         if upd.size:
             upd_t, t2_t = self._index(upd), self._index(t2)
-            z = torch.cat([det_boxes[self._index(d1)], x[t2_t, :7]])  # (U, 7)
+            low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
+            z2 = torch.where(low, det_boxes[self._index(d2)], x[t2_t, :7])
+            z = torch.cat([det_boxes[self._index(d1)], z2])  # (U, 7)
             x_u, cov_u = kf_update(x[upd_t], cov[upd_t], z, self._r[self.labels_t[upd_t]])
             x = x.index_copy(0, upd_t, x_u)
             cov = cov.index_copy(0, upd_t, cov_u)

@@ -90,6 +90,7 @@ CONFIGS = {
                 second_stage_threshold=0.1,
                 nms_threshold=0.3,
                 output_extended=False,
+                second_stage_update=True,
             ),
             ClassConfig(
                 affinity=Affinity.GIOU_BEV,
