@@ -156,7 +156,7 @@ def main(args) -> int:
             ["tracking: AB3DMOT eval (3 classes)", "KITTI val, 11 seqs", trk_t.median_s, trk_t.min_s, trk_t.max_s]
         )
         rows.append(["tracking: AB3DMOT eval, CPU time of one run", "same", trk_cpu_s, float("nan"), float("nan")])
-        from simval.io.kitti import read_seqmap, read_tracking_labels
+        from perception.data.kitti_format import read_seqmap, read_tracking_labels
         from simval.metrics.kitti_eval import kitti_mot_sequence
 
         seqs = read_seqmap(kt / "evaluate_tracking.seqmap.val")

@@ -52,7 +52,7 @@ def add_arguments(parser) -> None:
 class KittiSequence:
     name: str
     num_frames: int  # frames of the evaluation (seqmap); tracking runs over the frames with a pose
-    calib: object  # simval.io.kitti.KittiCalib
+    calib: object  # perception.data.kitti_format.KittiCalib
     poses: np.ndarray  # (F, 4, 4) world-from-LiDAR
     gt: object  # KittiLabels, label_02
     detections: object  # KittiLabels, the three PointRCNN files
@@ -69,7 +69,7 @@ def data_root(path: Path | None = None) -> Path:
 
 def split_sequences(root: Path, split: str) -> list[tuple[str, int]]:
     """[(sequence, number of frames)] of the val seqmap, or of the label_02 sequences outside it."""
-    from simval.io.kitti import read_oxts, read_seqmap
+    from perception.data.kitti_format import read_oxts, read_seqmap
 
     val = read_seqmap(root / "evaluate_tracking.seqmap.val")
     if split == "val":
@@ -80,8 +80,8 @@ def split_sequences(root: Path, split: str) -> list[tuple[str, int]]:
 
 
 def load_sequence(root: Path, name: str, num_frames: int) -> KittiSequence:
-    from simval.io.kitti import lidar_poses as kitti_lidar_poses
-    from simval.io.kitti import (
+    from perception.data.kitti_format import lidar_poses as kitti_lidar_poses
+    from perception.data.kitti_format import (
         read_calib,
         read_oxts,
         read_pointrcnn_detections,
@@ -109,7 +109,7 @@ def load_sequence(root: Path, name: str, num_frames: int) -> KittiSequence:
 
 
 def _concat(parts):
-    from simval.io.kitti import KittiLabels
+    from perception.data.kitti_format import KittiLabels
 
     fields = ("frame", "track_id", "type_name", "truncation", "occlusion", "alpha", "bbox2d", "boxes_cam", "score")
     return KittiLabels(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields), source=parts[0].source)
@@ -118,7 +118,7 @@ def _concat(parts):
 def project_2d(boxes_cam: np.ndarray, P2: np.ndarray) -> np.ndarray:
     """(N, 7) KITTI camera boxes -> (N, 4) [x1, y1, x2, y2] bounding boxes of the projected corners, in the image."""
     from perception.core.boxes import corners_3d
-    from simval.io.kitti import cam_to_upright_boxes
+    from perception.data.kitti_format import cam_to_upright_boxes
 
     if len(boxes_cam) == 0:
         return np.zeros((0, 4))
@@ -142,7 +142,7 @@ def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float, 
     from perception.core.classes import CLASS_NAMES
     from perception.core.types import Detections
     from perception.tracking import Tracker
-    from simval.io.kitti import KittiLabels, cam_to_lidar_boxes, lidar_to_cam_boxes
+    from perception.data.kitti_format import KittiLabels, cam_to_lidar_boxes, lidar_to_cam_boxes
 
     torch.set_num_threads(1)
     det = seq.detections

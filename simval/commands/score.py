@@ -73,7 +73,7 @@ def _pair_files(truth: Path, pred: Path) -> tuple[dict[str, Path], dict[str, Pat
 
 def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: float | None = None):
     """DetectionResult of per-frame KITTI object label folders."""
-    from simval.io.kitti import read_object_labels
+    from perception.data.kitti_format import read_object_labels
     from simval.metrics.detection import LOOSE_IOU, STRICT_IOU, RangeFilter, evaluate_detection
     from simval.metrics.kitti_eval import KITTI_DIFFICULTIES, kitti_detection_set
 
@@ -90,7 +90,7 @@ def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: 
 
 def score_tracking(truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap: Path | None = None) -> dict:
     """AB3DMOT report, CLEAR MOT / IDF1 and HOTA per class of KITTI tracking folders."""
-    from simval.io.kitti import read_seqmap, read_tracking_labels
+    from perception.data.kitti_format import read_seqmap, read_tracking_labels
     from simval.metrics.kitti_eval import (
         KITTI_MOT_CLASSES,
         evaluate_kitti_tracking,

@@ -1,7 +1,7 @@
 """Export of (Frame, Truth) sequences to the KITTI object and KITTI tracking layouts.
 
 So that KITTI tools (OpenPCDet, mmdetection3d, AB3DMOT, the KITTI devkits) read our data. The files read back through
-``simval.io.kitti`` (the same readers used for the real KITTI data), which the tests check to 1e-4.
+``perception.data.kitti_format`` (the same readers used for the real KITTI data), which the tests check to 1e-4.
 
 Object layout (one KITTI "frame" per (sequence, frame); ``mapping.txt`` says which)::
 
@@ -35,7 +35,13 @@ import numpy as np
 from perception.core.boxes import corners_3d, wrap_angle
 from perception.core.classes import CLASS_NAMES
 from perception.core.types import CameraCalib, Frame, Truth
-from simval.io.kitti import EARTH_RADIUS, KittiCalib, KittiLabels, lidar_to_cam_boxes, write_tracking_labels
+from perception.data.kitti_format import (
+    EARTH_RADIUS,
+    KittiCalib,
+    KittiLabels,
+    lidar_to_cam_boxes,
+    write_tracking_labels,
+)
 from simval.io.native import atomic_write, encode_image
 
 MIN_DEPTH = 0.1  # m, corners closer to the camera plane are clamped there before projection
@@ -189,8 +195,8 @@ def tracking_labels(truths: list[Truth], calib: CameraCalib) -> KittiLabels:
 def oxts_text(ego_poses: np.ndarray) -> str:
     """(F, 4, 4) world-from-LiDAR poses -> KITTI OXTS lines (IMU = LiDAR frame).
 
-    Inverts the devkit's Mercator projection around ``OXTS_ORIGIN``: ``simval.io.kitti.lidar_poses`` of these lines
-    gives the poses relative to the first one. Velocities and accelerations are written as 0.
+    Inverts the devkit's Mercator projection around ``OXTS_ORIGIN``: ``perception.data.kitti_format.lidar_poses`` of
+    these lines gives the poses relative to the first one. Velocities and accelerations are written as 0.
     """
     poses = np.asarray(ego_poses, dtype=np.float64)
     lat0, lon0, alt0 = OXTS_ORIGIN

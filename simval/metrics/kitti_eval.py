@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.core.classes import ObjectClass
-from simval.io.kitti import KittiLabels, cam_to_upright_boxes, read_seqmap, read_tracking_labels
+from perception.data.kitti_format import KittiLabels, cam_to_upright_boxes, read_seqmap, read_tracking_labels
 from simval.metrics.detection import DetectionSet, Difficulty
 from simval.metrics.tracking import (
     AmotaResult,

@@ -158,9 +158,9 @@ def test_cli_reports_bad_suite(capsys, tmp_path):
 
 def test_summary_and_kitti_export_of_a_run(one_worker, tmp_path):
     from perception.core.boxes import wrap_angle
+    from perception.data.kitti_format import cam_to_lidar_boxes, read_calib, read_tracking_labels
     from simval.datasets.export import export_kitti
     from simval.datasets.summary import summarize
-    from simval.io.kitti import cam_to_lidar_boxes, read_calib, read_tracking_labels
     from simval.io.kitti_export import camera_objects
 
     out, _ = one_worker
@@ -183,9 +183,9 @@ def test_summary_and_kitti_export_of_a_run(one_worker, tmp_path):
 
 def test_exported_tracking_labels_score_perfectly_against_themselves(one_worker, tmp_path):
     """The export is consumable by the project's KITTI tracking scorer (simval score)."""
+    from perception.data.kitti_format import read_tracking_labels, write_tracking_labels
     from simval.cli import main
     from simval.datasets.export import export_kitti
-    from simval.io.kitti import read_tracking_labels, write_tracking_labels
 
     out, _ = one_worker
     export_kitti(out, tmp_path / "kitti")

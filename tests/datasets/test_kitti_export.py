@@ -1,10 +1,10 @@
-"""KITTI export read back through the project's KITTI readers (simval.io.kitti)."""
+"""KITTI export read back through the project's KITTI readers (perception.data.kitti_format)."""
 
 import numpy as np
 import pytest
 
 from perception.core.boxes import wrap_angle
-from simval.io.kitti import (
+from perception.data.kitti_format import (
     cam_to_lidar_boxes,
     lidar_poses,
     read_calib,

@@ -4,8 +4,8 @@ import numpy as np
 
 from perception.core.boxes import corners_3d, wrap_angle
 from perception.data.augment import project
+from perception.data.kitti_format import read_object_labels
 from perception.data.kitti_source import KittiObjectFrames
-from simval.io.kitti import read_object_labels
 from simval.io.kitti_export import camera_objects, export_object
 
 

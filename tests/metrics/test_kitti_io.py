@@ -3,7 +3,7 @@ import pytest
 
 from perception.core.boxes import wrap_angle
 from perception.core.iou import reference_iou
-from simval.io.kitti import (
+from perception.data.kitti_format import (
     cam_to_lidar_boxes,
     cam_to_upright_boxes,
     lidar_poses,

@@ -1,5 +1,7 @@
 """Readers for the KITTI text formats, and conversion of KITTI camera boxes to the project's box convention.
 
+Used by the frame loader (``perception.data.kitti``), the scoring harness, the KITTI export and the tracking benchmark.
+
 Formats (whitespace separated unless noted):
 
 - object labels (``label_2/000123.txt``), one object per line, 15 columns, 16 with a detection score::
@@ -43,6 +45,7 @@ import numpy as np
 
 from perception.core.boxes import wrap_angle
 from perception.core.classes import ObjectClass
+from perception.core.types import CameraCalib
 
 # Every object type KITTI uses, with the project class it maps to (None: not one of our three classes).
 KITTI_TYPES: dict[str, ObjectClass | None] = {
@@ -124,6 +127,14 @@ class KittiCalib:
     def lidar2img(self) -> np.ndarray:
         """(4, 4) image-from-LiDAR, ``[u*d, v*d, d, 1] = lidar2img @ [x, y, z, 1]``."""
         return _homogeneous(self.P2) @ self.velo_to_rect
+
+    def camera(self, width: int, height: int) -> CameraCalib:
+        """Camera 2 as a ``CameraCalib``: intrinsics K = P2[:, :3]; P2's baseline offset K^-1 P2[:, 3] is folded into
+        ``lidar2cam``, so that ``K @ lidar2cam`` equals ``lidar2img``."""
+        K = self.P2[:, :3]
+        offset = np.eye(4)
+        offset[:3, 3] = np.linalg.solve(K, self.P2[:, 3])
+        return CameraCalib(intrinsics=K.copy(), lidar2cam=offset @ self.velo_to_rect, width=width, height=height)
 
 
 def _homogeneous(m34: np.ndarray) -> np.ndarray:
