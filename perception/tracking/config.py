@@ -66,6 +66,9 @@ class ClassConfig:
     score_decay: float = 0.01  # a track's score is multiplied by this at every frame without a stage-1 match
     nms_threshold: float | None = None  # BEV IoU of same-class NMS before tracking; None switches NMS off
     output_extended: bool = True  # report confirmed tracks kept alive by a stage-2 detection (at their prediction)
+    output_coasted: int = 0  # also report a confirmed track for up to this many consecutive frames without any
+    # match, at its prediction and its decayed score; 0: only tracks matched, extended or born this frame.
+    # AB3DMOT reports every track it keeps (output_coasted >= max_age, score_decay 1.0)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
 
     def __post_init__(self) -> None:
@@ -73,6 +76,8 @@ class ClassConfig:
             raise ValueError(f"match_threshold: an IoU affinity needs a threshold >= 0, got {self.match_threshold}")
         if self.max_age < 0:
             raise ValueError(f"max_age: must be >= 0 frames, got {self.max_age}")
+        if self.output_coasted < 0:
+            raise ValueError(f"output_coasted: must be >= 0 frames, got {self.output_coasted}")
         if self.min_hits < 1:
             raise ValueError(f"min_hits: must be >= 1, got {self.min_hits}")
         if self.second_stage_score is not None:

@@ -230,7 +230,7 @@ class ReferenceTracker:
         for trk in self.tracks:
             cfg = cfgs[trk.label]
             confirmed = trk.hits >= cfg.min_hits or self.frame_count <= cfg.min_hits
-            if trk.misses == 0 and confirmed and (not trk.extended or cfg.output_extended):
+            if trk.misses <= cfg.output_coasted and confirmed and (not trk.extended or cfg.output_extended):
                 out.append(trk)
         state = np.array([t.kf.x for t in out]).reshape(-1, 10)
         return Tracks(

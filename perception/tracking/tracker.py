@@ -55,6 +55,7 @@ class Tracker:
         self._max_age = np.array([c.max_age for c in cls])
         self._min_hits = np.array([c.min_hits for c in cls])
         self._out_ext = np.array([c.output_extended for c in cls])
+        self._out_coast = np.array([c.output_coasted for c in cls])
         self._use_low = np.array([c.second_stage_update for c in cls])
         noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
         self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)
@@ -167,7 +168,13 @@ class Tracker:
         ext = np.concatenate([extended[alive], np.zeros(n_born, dtype=bool)])
 
         out = lifecycle.reported(
-            self.hits, self.misses, ext, self._min_hits[self.labels], self._out_ext[self.labels], self.frame_count
+            self.hits,
+            self.misses,
+            ext,
+            self._min_hits[self.labels],
+            self._out_ext[self.labels],
+            self._out_coast[self.labels],
+            self.frame_count,
         )
         out_idx = np.flatnonzero(out)
         state = self.x[self._index(out_idx)].cpu().numpy()

@@ -45,6 +45,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--iou", type=float, default=0.25, help="3D IoU threshold of the evaluation (default 0.25)")
     parser.add_argument("--tune", action="store_true", help="search per-class settings on the train split")
     parser.add_argument("--tune-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes to search")
+    parser.add_argument(
+        "--tune-from", choices=("kitti", "paper", "simpletrack"), default="paper", help="preset the search starts at"
+    )
+    parser.add_argument(
+        "--scores",
+        choices=("logit", "probability"),
+        default="logit",
+        help="scale of the written track scores (default logit: PointRCNN's raw scale, as AB3DMOT's output)",
+    )
     parser.add_argument("--data", type=Path, default=None, help="kitti_tracking folder (default ../shared/data/...)")
 
 
@@ -131,8 +140,12 @@ def project_2d(boxes_cam: np.ndarray, P2: np.ndarray) -> np.ndarray:
     return np.stack([lo[:, 0].clip(0, w), lo[:, 1].clip(0, h), hi[:, 0].clip(0, w), hi[:, 1].clip(0, h)], axis=1)
 
 
-def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float, float]:
+def track_sequence(seq: KittiSequence, config, classes, logit_scores: bool = True) -> tuple[object, float, float]:
     """Run one tracker over the sequence with the detections of ``classes``.
+
+    ``logit_scores``: write the track scores back on PointRCNN's logit scale (as AB3DMOT's output, whose scores are
+    the raw detection scores); the evaluation ranks tracks by their *mean* score, which is not invariant to the
+    monotone sigmoid. False: write the probabilities the tracker works with.
 
     Returns (KittiLabels output, wall seconds in ``update``, CPU seconds of this thread in ``update``).
     """
@@ -141,8 +154,8 @@ def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float, 
     from perception.core.boxes import transform_boxes
     from perception.core.classes import CLASS_NAMES
     from perception.core.types import Detections
-    from perception.tracking import Tracker
     from perception.data.kitti_format import KittiLabels, cam_to_lidar_boxes, lidar_to_cam_boxes
+    from perception.tracking import Tracker
 
     torch.set_num_threads(1)
     det = seq.detections
@@ -185,10 +198,16 @@ def track_sequence(seq: KittiSequence, config, classes) -> tuple[object, float, 
         alpha=ry - np.arctan2(boxes_cam[:, 0], boxes_cam[:, 2]),
         bbox2d=project_2d(boxes_cam, seq.calib.P2),
         boxes_cam=boxes_cam,
-        score=cat(out_score, (0,)),
+        score=_logit(cat(out_score, (0,))) if logit_scores else cat(out_score, (0,)),
         source=f"tracker:{seq.name}",
     )
     return out, seconds, cpu
+
+
+def _logit(p: np.ndarray) -> np.ndarray:
+    """Inverse of the sigmoid the detections went through; decayed scores stay finite (clipped at 1e-12)."""
+    p = np.clip(p, 1e-12, 1.0 - 1e-12)
+    return np.log(p) - np.log1p(-p)
 
 
 def _class_of(key: str):
@@ -197,14 +216,16 @@ def _class_of(key: str):
     return {"car": ObjectClass.CAR, "pedestrian": ObjectClass.PEDESTRIAN, "cyclist": ObjectClass.CYCLIST}[key]
 
 
-def evaluate_class(seqs: list[KittiSequence], config, key: str, iou: float) -> tuple[object, tuple[float, float], int]:
+def evaluate_class(
+    seqs: list[KittiSequence], config, key: str, iou: float, logit_scores: bool = True
+) -> tuple[object, tuple[float, float], int]:
     """Track one class over ``seqs`` and score it. -> (AmotaResult, (wall, CPU) update seconds, frames)."""
     from simval.metrics.kitti_eval import kitti_mot_sequence
     from simval.metrics.tracking import evaluate_amota
 
     mot, wall, cpu, frames = [], 0.0, 0.0, 0
     for seq in seqs:
-        out, w, c = track_sequence(seq, config, (_class_of(key),))
+        out, w, c = track_sequence(seq, config, (_class_of(key),), logit_scores)
         wall, cpu = wall + w, cpu + c
         frames += min(seq.num_frames, len(seq.poses))
         mot.append(kitti_mot_sequence(seq.gt, out, key, seq.num_frames))
@@ -236,6 +257,8 @@ def _search_space():
         "max_age": (2, 3, 4, 6, 8),
         "min_hits": (1, 2, 3),
         "output_extended": (True, False),
+        "output_coasted": (0, 1, 2, 3),
+        "score_decay": (0.01, 1.0),
         "matching": (Matching.HUNGARIAN, Matching.GREEDY),
     }
 
@@ -255,6 +278,8 @@ def _class_config(setting: dict):
         max_age=setting["max_age"],
         min_hits=setting["min_hits"],
         output_extended=setting["output_extended"],
+        output_coasted=setting["output_coasted"],
+        score_decay=setting["score_decay"],
     )
 
 
@@ -266,33 +291,43 @@ def _describe(setting: dict) -> str:
     return " ".join(parts)
 
 
-def tune(seqs: list[KittiSequence], iou: float, classes=CLASS_KEYS, passes: int = 2) -> dict:
+def _setting_of(cfg) -> dict:
+    """The search coordinates of a ClassConfig (its two stages share one association rule)."""
+    return {
+        "rule": (cfg.affinity, cfg.match_threshold),
+        "score_threshold": cfg.score_threshold,
+        "second_stage_score": cfg.second_stage_score,
+        "max_age": cfg.max_age,
+        "min_hits": cfg.min_hits,
+        "output_extended": cfg.output_extended,
+        "output_coasted": cfg.output_coasted,
+        "score_decay": cfg.score_decay,
+        "matching": cfg.matching,
+    }
+
+
+def tune(
+    seqs: list[KittiSequence], iou: float, classes=CLASS_KEYS, passes: int = 2, start_config=None, logit_scores=True
+) -> dict:
     """Coordinate search of each class's settings on ``seqs`` (the train split), by sAMOTA.
 
-    Starts from the paper's settings and changes one setting at a time to its best value, for ``passes`` rounds over
-    all settings. Prints every improvement; returns the trail per class.
+    Starts from ``start_config``'s settings for the class (default the paper's) and changes one setting at a time to
+    its best value, for ``passes`` rounds over all settings. Prints every improvement; returns the trail per class.
     """
-    from perception.tracking import Affinity, Matching, TrackerConfig
+    from perception.tracking import TrackerConfig, paper_diou_config
 
     space = _search_space()
-    start = {
-        "rule": (Affinity.DIOU_3D, -0.2),
-        "score_threshold": 0.5,
-        "second_stage_score": 0.0,
-        "max_age": 4,
-        "min_hits": 2,
-        "output_extended": True,
-        "matching": Matching.HUNGARIAN,
-    }
+    start_config = start_config or paper_diou_config()
     out = {}
     for key in classes:
+        start = _setting_of(start_config.for_class(_class_of(key)))
         cache: dict[str, float] = {}
 
         def score(setting: dict, key=key, cache=cache) -> float:
             name = _describe(setting)
             if name not in cache:
                 tc = TrackerConfig().with_class(_class_of(key), _class_config(setting))
-                res, _, _ = evaluate_class(seqs, tc, key, iou)
+                res, _, _ = evaluate_class(seqs, tc, key, iou, logit_scores)
                 cache[name] = res.samota * 100
             return cache[name]
 
@@ -322,17 +357,20 @@ def main(args) -> int:
 
     root = data_root(args.data)
     split = "train" if args.tune else args.split
+    logit = args.scores == "logit"
     seqs = [load_sequence(root, n, nf) for n, nf in split_sequences(root, split)]
     if args.tune:
-        search = tune(seqs, args.iou, tuple(args.tune_classes))
-        payload = {"split": "train", "iou": args.iou, "search": search, "machine": machine_info()}
+        start = _preset(args.tune_from)
+        search = tune(seqs, args.iou, tuple(args.tune_classes), start_config=start, logit_scores=logit)
+        payload = {"split": "train", "iou": args.iou, "scores": args.scores, "search": search}
+        payload["machine"] = machine_info()
         write_json(args.json, payload)
         return 0
     config = _preset(args.config)
     ab3dmot_run = _ab3dmot_output_scores(root, args.iou) if split == "val" else None
     rows, per_class = [], {}
     for key in CLASS_KEYS:
-        res, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou)
+        res, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit)
         ref = AB3DMOT[key]
         per_class[key] = {
             **res.as_dict(),

@@ -83,6 +83,8 @@ CONFIGS = {
                 matching=Matching.GREEDY,
                 max_age=2,
                 min_hits=3,
+                output_coasted=2,  # AB3DMOT's rule: every kept track reported
+                score_decay=1.0,
             ),
             ClassConfig(
                 affinity=Affinity.IOU_BEV,
@@ -91,6 +93,8 @@ CONFIGS = {
                 nms_threshold=0.3,
                 output_extended=False,
                 second_stage_update=True,
+                output_coasted=1,
+                score_decay=0.5,
             ),
             ClassConfig(
                 affinity=Affinity.GIOU_BEV,
@@ -238,6 +242,27 @@ def test_life_cycle_max_age_and_min_hits():
     )
 
 
+@pytest.mark.parametrize("tracker_cls", [Tracker, ReferenceTracker])
+def test_coasted_tracks_are_reported_at_their_prediction(tracker_cls):
+    cfg = paper_diou_config().with_class(1, replace(ClassConfig(), output_coasted=2, score_decay=0.5, max_age=4))
+    tracker = tracker_cls(cfg)
+    for f in range(3):  # a car moving at 5 m/s, confirmed
+        out = tracker.update(one_box(x=0.5 * f, score=0.8), np.eye(4), f * DT)
+    assert out.track_ids.tolist() == [0]
+    for k in range(1, 5):  # misses 1 and 2 reported at the prediction with the decayed score; 3 and 4 kept, silent
+        out = tracker.update(empty_detections(), np.eye(4), (2 + k) * DT)
+        if k <= 2:
+            assert out.track_ids.tolist() == [0]
+            assert out.boxes[0, 0] == pytest.approx(1.0 + 0.5 * k, abs=0.05)
+            assert out.scores[0] == pytest.approx(0.8 * 0.5**k)
+        else:
+            assert len(out) == 0
+        assert len(tracker.tracks if tracker_cls is ReferenceTracker else tracker) == 1
+    # an unconfirmed birth is not reported while it coasts either
+    tracker.update(one_box(x=30.0), np.eye(4), 0.7)
+    assert len(tracker.update(empty_detections(), np.eye(4), 0.8)) == 0
+
+
 def test_low_score_detections_extend_but_never_start_tracks():
     tracker = Tracker()
     for f in range(12):
@@ -297,6 +322,8 @@ def test_bad_config_is_rejected_clearly():
         ClassConfig(affinity=Affinity.IOU_3D, match_threshold=-0.1)
     with pytest.raises(ValueError, match="min_hits"):
         ClassConfig(min_hits=0)
+    with pytest.raises(ValueError, match="output_coasted: must be >= 0 frames, got -1"):
+        ClassConfig(output_coasted=-1)
     with pytest.raises(ValueError, match="second_stage_score 0.6 must not exceed"):
         ClassConfig(second_stage_score=0.6)
     with pytest.raises(ValueError, match="one ClassConfig per class"):
