@@ -190,7 +190,6 @@ SIM = RTMCTConfig(
     reciprocal_max=10.0,
     smooth_l1_beta=0.1,
     scale_inputs=True,
-    winner_by_prediction=True,
 )
 
 CONFIGS: tuple[RTMCTConfig, ...] = (CODA, WHEELCHAIR, ETH_UCY, SIM)
