@@ -280,37 +280,24 @@ def _not_inside_edge(p: torch.Tensor, pj: torch.Tensor, has_edge: torch.Tensor) 
     return ~strictly_inside.any(dim=-2)
 
 
+def _all_pairs(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 7), (M, 7) -> both (N * M, 7), row i * M + j holding the pair (a_i, b_j)."""
+    n, m, d = a.shape[0], b.shape[0], a.shape[1]
+    return a[:, None].expand(n, m, d).reshape(-1, d), b[None].expand(n, m, d).reshape(-1, d)
+
+
 def pairwise_giou_bev(boxes_a, boxes_b) -> torch.Tensor:
     """Generalised IoU in BEV: IoU - (hull - union) / hull, in [-1, 1]. (N, 7), (M, 7) -> (N, M)."""
     a, b = _as_tensor(boxes_a), _as_tensor(boxes_b)
     b = b.to(a)
-    n, m = a.shape[0], b.shape[0]
-    if n == 0 or m == 0:
-        return a.new_zeros((n, m))
-    ca = bev_corners_torch(a)[:, None].expand(n, m, 4, 2)
-    cb = bev_corners_torch(b)[None, :].expand(n, m, 4, 2)
-    inter = _polygon_intersection_area(ca, cb)
-    union = (a[:, 3] * a[:, 4])[:, None] + (b[:, 3] * b[:, 4])[None, :] - inter
-    hull = _convex_hull_area(torch.cat([ca, cb], dim=-2))
-    return inter / union.clamp_min(_EPS) - (hull - union) / hull.clamp_min(_EPS)
+    return giou_pairs(*_all_pairs(a, b), mode="bev").reshape(a.shape[0], b.shape[0])
 
 
 def pairwise_giou_3d(boxes_a, boxes_b) -> torch.Tensor:
     """3D GIoU as in SimpleTrack: volumes, with the enclosing volume = BEV hull area x enclosing height."""
     a, b = _as_tensor(boxes_a), _as_tensor(boxes_b)
     b = b.to(a)
-    n, m = a.shape[0], b.shape[0]
-    if n == 0 or m == 0:
-        return a.new_zeros((n, m))
-    ca = bev_corners_torch(a)[:, None].expand(n, m, 4, 2)
-    cb = bev_corners_torch(b)[None, :].expand(n, m, 4, 2)
-    inter = _polygon_intersection_area(ca, cb) * _vertical_overlap(a, b)
-    vol_a, vol_b = a[:, 3] * a[:, 4] * a[:, 5], b[:, 3] * b[:, 4] * b[:, 5]
-    union = vol_a[:, None] + vol_b[None, :] - inter
-    top = torch.maximum((a[:, 2] + a[:, 5] / 2)[:, None], (b[:, 2] + b[:, 5] / 2)[None, :])
-    bottom = torch.minimum((a[:, 2] - a[:, 5] / 2)[:, None], (b[:, 2] - b[:, 5] / 2)[None, :])
-    enclosing = _convex_hull_area(torch.cat([ca, cb], dim=-2)) * (top - bottom)
-    return inter / union.clamp_min(_EPS) - (enclosing - union) / enclosing.clamp_min(_EPS)
+    return giou_pairs(*_all_pairs(a, b), mode="3d").reshape(a.shape[0], b.shape[0])
 
 
 def pairwise_diou_3d(boxes_a, boxes_b) -> torch.Tensor:
