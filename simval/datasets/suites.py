@@ -36,7 +36,7 @@ from simval.paths import SCENES_DIR
 from simval.sensors.camera import LIGHTING_PRESETS, CalibrationError, CameraConfig, ImageNoise
 from simval.sensors.lidar import LidarConfig, LidarNoise
 from simval.sensors.rig import SensorRigConfig
-from simval.world.scenario import _Table, parse_scenario
+from simval.world.scenario import TomlTable, parse_scenario
 
 SUITES_DIR = SCENES_DIR / "suites"
 
@@ -152,7 +152,7 @@ class SequenceSpec:
 # parsing
 
 
-def _range(t: _Table, key: str, default: Range, lo: float = 0.0, integer: bool = False) -> Range:
+def _range(t: TomlTable, key: str, default: Range, lo: float = 0.0, integer: bool = False) -> Range:
     if not t.has(key):
         t.read.add(key)
         return default
@@ -168,7 +168,7 @@ def _range(t: _Table, key: str, default: Range, lo: float = 0.0, integer: bool =
     return Range(*v)
 
 
-def _region(t: _Table, key: str):
+def _region(t: TomlTable, key: str):
     sub = t.sub(key)
     if sub is None:
         return None
@@ -182,7 +182,7 @@ def _region(t: _Table, key: str):
 _DRAWN_AGENT_KEYS = ("count", "speed", "spawn", "goal")
 
 
-def _agent_template(t: _Table) -> AgentTemplate:
+def _agent_template(t: TomlTable) -> AgentTemplate:
     count = _range(t, "count", Range(1, 1), integer=True)
     speed = _range(t, "speed", Range(0, 0)) if t.has("speed") else None
     t.read.add("speed")
@@ -193,7 +193,7 @@ def _agent_template(t: _Table) -> AgentTemplate:
     return AgentTemplate(passthrough, count, speed, spawn, goal)
 
 
-def _template(t: _Table) -> Template:
+def _template(t: TomlTable) -> Template:
     d = Template(map="")
     lighting = t.table.get("lighting", list(d.lighting))
     t.read.add("lighting")
@@ -236,7 +236,7 @@ def _template(t: _Table) -> Template:
 
 
 def parse_suite(data: dict, source: str, name: str) -> Suite:
-    t = _Table(source, "", data)
+    t = TomlTable(source, "", data)
     sequences = t.integer("sequences", 4, lo=1)
     frames = t.integer("frames", 50, lo=1)
     templates = tuple(_template(x) for x in t.subs("templates"))

@@ -155,7 +155,7 @@ GROUP_KEYS = (
 REGION_KEYS = ("center", "size")
 
 
-class _Table:
+class TomlTable:
     """Reads one TOML table, checking types and ranges, and rejects keys nobody read."""
 
     def __init__(self, file: str, path: str, table: object, keys: tuple[str, ...] | None = None):
@@ -264,20 +264,20 @@ class _Table:
             out.append(self.vector(f"{key}[{i}]", n, value=item if isinstance(item, list) else [item]))
         return tuple(out)
 
-    def sub(self, key: str, keys: tuple[str, ...] | None = None) -> _Table | None:
+    def sub(self, key: str, keys: tuple[str, ...] | None = None) -> TomlTable | None:
         value = self._take(key)
         if value is None:
             return None
-        return _Table(self.file, f"{self.path}.{key}" if self.path else key, value, keys)
+        return TomlTable(self.file, f"{self.path}.{key}" if self.path else key, value, keys)
 
-    def subs(self, key: str, keys: tuple[str, ...] | None = None) -> list[_Table]:
+    def subs(self, key: str, keys: tuple[str, ...] | None = None) -> list[TomlTable]:
         value = self._take(key)
         if value is None:
             return []
         if not isinstance(value, list):
             raise self.error(key, f"expected an array of tables ([[{key}]]), got {value!r}")
         prefix = f"{self.path}.{key}" if self.path else key
-        return [_Table(self.file, f"{prefix}[{i}]", v, keys) for i, v in enumerate(value)]
+        return [TomlTable(self.file, f"{prefix}[{i}]", v, keys) for i, v in enumerate(value)]
 
     def finish(self) -> None:
         unknown = sorted(set(self.table) - self.read)
@@ -288,7 +288,7 @@ class _Table:
             )
 
 
-def _region(t: _Table | None) -> Region | None:
+def _region(t: TomlTable | None) -> Region | None:
     if t is None:
         return None
     center = t.vector("center", 2)
@@ -299,7 +299,7 @@ def _region(t: _Table | None) -> Region | None:
     return Region(center, size)
 
 
-def _agent_group(t: _Table) -> AgentGroup:
+def _agent_group(t: TomlTable) -> AgentGroup:
     cls_name = t.string("class")
     try:
         cls = class_from_name(cls_name)
@@ -369,7 +369,7 @@ def _agent_group(t: _Table) -> AgentGroup:
 
 def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario") -> Scenario:
     """Build a Scenario from a parsed TOML document (a dict). Raises ValueError naming source, field and value."""
-    t = _Table(source, "", data, SCENARIO_KEYS)
+    t = TomlTable(source, "", data, SCENARIO_KEYS)
     map_name = t.string("map")
     if not (MAPS_DIR / f"{map_name}.xml").is_file():
         known = sorted(p.stem for p in MAPS_DIR.glob("*.xml"))
