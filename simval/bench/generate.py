@@ -29,10 +29,20 @@ def _bytes_per_frame(root: Path, frames: int) -> dict:
     return {k: v / frames for k, v in sorted(sizes.items())} | {"total": sum(sizes.values()) / frames}
 
 
-def _stages(suite: str, frames: int, repeats: int) -> tuple[list[list], list]:
-    """Per-frame cost of each stage in one process (median over frames): the rig's parts, then writing.
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process (every thread: llvmpipe's render threads too) and of its waited-for
+    children (spawned workers)."""
+    import resource
 
-    Returns the table rows and the rendered images (lossless, for the encoding table)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _stages(suite: str, frames: int, repeats: int) -> tuple[list[list], list]:
+    """Per-frame cost of each stage in one process (median over frames): the rig's parts, then writing; wall and CPU
+    ms (CPU: every thread of the process, so a render on llvmpipe's threads can cost more CPU than wall time).
+
+    Returns the table rows [stage, wall ms, CPU ms] and the rendered images (lossless, for the encoding table)."""
     import statistics
 
     import numpy as np
@@ -48,6 +58,7 @@ def _stages(suite: str, frames: int, repeats: int) -> tuple[list[list], list]:
     spec = draw_sequence(load_suite(suite), 0, 0, frames)
     world = World(spec.scenario_obj())
     follower = RouteFollower(spec.route, spec.robot_speed)
+    cpu: dict[str, list[float]] = {}
     times: dict[str, list[float]] = {
         "lidar sweep (world advanced inside)": [],
         "camera RGB": [],
@@ -60,15 +71,15 @@ def _stages(suite: str, frames: int, repeats: int) -> tuple[list[list], list]:
         for i in range(frames * repeats):
             world.set_robot_command(*follower.command(world.robot.x, world.robot.y, world.robot.yaw))
             rng = np.random.default_rng([0, i])
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sweep = rig.sweep(world, rng)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             cam_pose = world.site_pose(rig.config.camera_site)
             image = rig.camera.render_rgb(world.data, cam_pose, rng)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             truth = world.truth(sweep.ref_pose)
-            rig.fill_visibility(truth, sweep, world, cam_pose)
-            t3 = time.perf_counter()
+            rig.fill_visibility(truth, sweep, world, cam_pose, rig.camera.scene_depth)
+            t3, c3 = time.perf_counter(), time.process_time()
             frame = Frame(
                 points=sweep.points,
                 images=[image],
@@ -77,13 +88,15 @@ def _stages(suite: str, frames: int, repeats: int) -> tuple[list[list], list]:
                 timestamp=world.time,
             )
             writer.add(frame, truth)
-            t4 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+            t4, c4 = time.perf_counter(), time.process_time()
+            walls, cpus = (t1 - t0, t2 - t1, t3 - t2, t4 - t3), (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
+            for key, dt, dc in zip(times, walls, cpus, strict=True):
                 times[key].append(dt)
+                cpu.setdefault(key, []).append(dc)
             if len(images) < 8:
                 images.append(image)
-    rows = [[k, statistics.median(v) * 1e3] for k, v in times.items()]
-    rows.append(["total", sum(r[1] for r in rows)])
+    rows = [[k, statistics.median(v) * 1e3, statistics.median(cpu[k]) * 1e3] for k, v in times.items()]
+    rows.append(["total", sum(r[1] for r in rows), sum(r[2] for r in rows)])
     return rows, images
 
 
@@ -138,13 +151,14 @@ def main(args) -> int:
         tmp = Path(tmp)
         last = None
         for workers in args.workers:
-            samples = []
+            samples, cpu_samples = [], []
             for _ in range(args.repeats):
                 out = tmp / f"run{next(counter)}"
                 cfg = GenerateConfig(args.suite, out, sequences=args.sequences, frames=args.frames, workers=workers)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), _cpu_s()
                 generate(cfg, progress=False)
                 samples.append(time.perf_counter() - t0)
+                cpu_samples.append(_cpu_s() - c0)
                 last = out
             med = statistics.median(samples)
             results.append(
@@ -155,6 +169,7 @@ def main(args) -> int:
                     "max_s": max(samples),
                     "frames": frames_total,
                     "frames_per_s": frames_total / med,
+                    "cpu_ms_per_frame": statistics.median(cpu_samples) / frames_total * 1e3,
                 }
             )
         sizes = _bytes_per_frame(last, frames_total)
@@ -164,11 +179,16 @@ def main(args) -> int:
     print_table(
         f"generate {args.suite}: {args.sequences} sequences x {args.frames} frames, median of {args.repeats} "
         "(process start, world build and writing included)",
-        ["workers", "median s", "frames/s", f"speed-up vs {results[0]['workers']}"],
-        [[r["workers"], r["median_s"], r["frames_per_s"], r["frames_per_s"] / base] for r in results],
+        ["workers", "median s", "frames/s", f"speed-up vs {results[0]['workers']}", "CPU ms/frame"],
+        [
+            [r["workers"], r["median_s"], r["frames_per_s"], r["frames_per_s"] / base, r["cpu_ms_per_frame"]]
+            for r in results
+        ],
     )
     print_table("bytes per frame (kB)", ["part", "kB"], [[k, v / 1e3] for k, v in sizes.items()])
-    print_table(f"per-frame stages in one process (median of {args.frames} frames)", ["stage", "ms"], stages)
+    print_table(
+        f"per-frame stages in one process (median of {args.frames} frames)", ["stage", "wall ms", "CPU ms"], stages
+    )
     print_table(
         "image encodings of rendered frames (640x480 RGB, lossless originals, OpenCV)",
         ["encoding", "kB", "encode ms", "decode ms", "mean abs error"],
@@ -185,6 +205,7 @@ def main(args) -> int:
             "runs": results,
             "bytes_per_frame": sizes,
             "stages_ms": {r[0]: r[1] for r in stages},
+            "stages_cpu_ms": {r[0]: r[2] for r in stages},
             "image_encodings": [
                 dict(zip(["encoding", "kB", "encode_ms", "decode_ms", "mean_abs_error"], r, strict=True)) for r in enc
             ],

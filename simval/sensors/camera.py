@@ -173,6 +173,10 @@ class Camera:
         finally:
             glob.offwidth, glob.offheight, quality.offsamples = saved
         self._seg_enabled = False
+        self._rgb = np.empty((intr.height, intr.width, 3), dtype=np.uint8)  # read buffers, reused by every render
+        self._depth = np.empty((intr.height, intr.width), dtype=np.float32)
+        self.scene_depth = np.empty((intr.height, intr.width), dtype=np.float32)  # of the last render_rgb (see there)
+        self._depth_iso = np.empty((intr.height, intr.width), dtype=np.float32)
 
     # -- lifecycle --------------------------------------------------------------------------------------------------
     def close(self) -> None:
@@ -237,11 +241,33 @@ class Camera:
         self._set_lighting()
 
     def render_rgb(self, data: mujoco.MjData, mount_pose: np.ndarray, rng: np.random.Generator | None = None):
-        """(H, W, 3) uint8 RGB. ``rng`` draws the read noise (required when read_sigma > 0)."""
+        """(H, W, 3) uint8 RGB. ``rng`` draws the read noise (required when read_sigma > 0).
+
+        The same render's depth buffer is kept in ``scene_depth`` (raw window depth, (H, W) float32, image rows top
+        down): the visibility truth compares agents' depths against it instead of rendering the scene again."""
         self.update(data, mount_pose)
         self._segmentation(False)
-        img = self.renderer.render()
+        img = self._render_pixels(self.scene_depth)
         return self._photometric(img, rng)
+
+    def render_rgb_reference(self, data: mujoco.MjData, mount_pose: np.ndarray) -> np.ndarray:
+        """(H, W, 3) uint8 RGB through ``mujoco.Renderer.render`` (no photometric model); ``render_rgb``'s reference."""
+        self.update(data, mount_pose)
+        self._segmentation(False)
+        return self.renderer.render()
+
+    def _render_pixels(self, depth_out: np.ndarray | None) -> np.ndarray:
+        """Render the current scene with its flags; returns a new (H, W, 3) uint8 image and writes the depth buffer
+        into ``depth_out`` if given. ``mujoco.Renderer.render`` reads colour or depth, each from a render of its own;
+        here one ``mjr_render`` gives both (through the renderer's context and viewport, which it does not expose)."""
+        r = self.renderer
+        if r._gl_context:
+            r._gl_context.make_current()
+        mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
+        mujoco.mjr_readPixels(self._rgb, None if depth_out is None else self._depth, r._rect, r._mjr_context)
+        if depth_out is not None:
+            np.copyto(depth_out, self._depth[::-1])
+        return self._rgb[::-1].copy()  # OpenGL rows run bottom up
 
     def _photometric(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         noise = self.config.noise
@@ -261,8 +287,9 @@ class Camera:
             self.renderer.disable_segmentation_rendering()
         self._seg_enabled = on
 
-    def render_segids(self) -> np.ndarray:
-        """(H, W) int32 raw segmentation ids of the current scene: the scene geom's segid + 1, 0 for background.
+    def render_segids(self, depth_out: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) int32 raw segmentation ids of the current scene: the scene geom's segid + 1, 0 for background; the
+        same render's raw depth into ``depth_out`` ((H, W) float32) if given.
 
         Renders the ID colours in RGB mode and decodes them, which skips ``mujoco.Renderer``'s per-pixel remapping
         (``render_geom_ids_reference`` is that path). Needs ``msaa_samples = 0``: multisampling blends ID colours."""
@@ -273,7 +300,7 @@ class Camera:
         saved = (flags[seg], flags[idc])
         flags[seg], flags[idc] = 1, 1
         try:
-            rgb = r.render()
+            rgb = self._render_pixels(depth_out)
         finally:
             flags[seg], flags[idc] = saved
         ids = rgb[..., 0].astype(np.int32)
@@ -327,6 +354,32 @@ class Camera:
         finally:
             for g, t in hidden:
                 g.type = t
+
+    def geom_pixel_counts_in_front(self, keep_geoms: np.ndarray, scene_depth: np.ndarray) -> tuple:
+        """Isolation render of ``keep_geoms`` (bool (ngeom,)) -> ((ngeom,) int64 pixels of each kept geom, (ngeom,)
+        int64 of those pixels where the geom is also the front surface of the full scene whose depth buffer is
+        ``scene_depth`` (``render_rgb``'s): where its depth equals the scene's there).
+
+        Equal depth means the same surface: the scene and the isolation render rasterise the geom with the same
+        transforms, so its fragments get bit-identical depths, and any other surface in front has another depth."""
+        if self.config.msaa_samples:
+            raise ValueError("Camera.geom_pixel_counts_in_front needs CameraConfig.msaa_samples = 0")
+        hidden = self._hide_others(keep_geoms)
+        try:
+            lut = self.segid_geoms()
+            segids = self.render_segids(self._depth_iso)
+        finally:
+            for g, t in hidden:
+                g.type = t
+        ids = np.where(segids < len(lut), segids, 0).ravel()
+        front = (self._depth_iso == scene_depth).ravel()
+        counts = np.zeros((2, self.model.ngeom), dtype=np.int64)
+        is_geom = lut >= 0
+        for row, per_segid in enumerate(
+            (np.bincount(ids, minlength=len(lut)), np.bincount(ids[front], minlength=len(lut)))
+        ):
+            np.add.at(counts[row], lut[is_geom], per_segid[: len(lut)][is_geom])
+        return counts[0], counts[1]
 
     def geom_pixel_counts(self, keep_geoms: np.ndarray | None = None) -> np.ndarray:
         """(ngeom,) int64 pixels of each model geom in the current scene (only ``keep_geoms`` drawn, if given)."""

@@ -129,17 +129,21 @@ class SensorRig:
             frame_index=self.frame_index,
         )
         truth = world.truth(ego_pose)
-        if cfg.visibility:
-            self.fill_visibility(truth, sweep, world, cam_pose)
+        if cfg.visibility:  # right after render_rgb: its depth buffer is this scene's
+            depth = self.camera.scene_depth if self.camera is not None else None
+            self.fill_visibility(truth, sweep, world, cam_pose, depth)
         self.frame_index += 1
         return frame, truth
 
-    def fill_visibility(self, truth: Truth, sweep: LidarSweep, world: SensorWorld, cam_pose) -> None:
-        """Set ``truth.num_points``, ``visible`` and ``occlusion`` in place."""
+    def fill_visibility(
+        self, truth: Truth, sweep: LidarSweep, world: SensorWorld, cam_pose, scene_depth: np.ndarray | None = None
+    ) -> None:
+        """Set ``truth.num_points``, ``visible`` and ``occlusion`` in place. ``scene_depth``: ``camera.scene_depth``
+        when ``camera.render_rgb`` has just rendered this world from ``cam_pose`` (else None: rendered again)."""
         truth.num_points = lidar_point_counts(sweep.agent_ids, truth.track_ids)
         if self.camera is not None:
             _, unoccluded, frac = camera_visibility(
-                self.camera, world.data, cam_pose, world.geom_agent_ids, truth.track_ids
+                self.camera, world.data, cam_pose, world.geom_agent_ids, truth.track_ids, scene_depth
             )
         else:
             unoccluded, frac = np.zeros(len(truth), dtype=np.int64), np.zeros(len(truth))

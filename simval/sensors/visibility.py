@@ -5,6 +5,14 @@ Camera visibility of an agent = its pixels in the normal segmentation render / i
 The unoccluded counts come from renders in which only a group of agents is drawn; agents whose screen rectangles
 (projected bounding boxes of their geoms) do not overlap share one render, so a crowd needs a few renders, not one
 per agent, and each count stays exact.
+
+Two ways to get the visible counts: ``camera_visibility_reference`` renders the full scene's segmentation again;
+``camera_visibility`` (the default) reuses the depth buffer of the RGB render (``Camera.render_rgb`` keeps it) and
+counts, in each isolation render, the agent's pixels whose depth equals the scene's there: the agent is the front
+surface of those pixels. That saves the full segmentation render, which costs about as much as the RGB one. The two
+agree exactly on the unoccluded counts (the same renders) and on the visible counts except where another surface has
+bit-for-bit the same depth as the agent at a pixel (coplanar contact, or depths closer than the 24-bit depth buffer
+resolves: tested to within 0.5% of an agent's pixels on generated frames).
 """
 
 from __future__ import annotations
@@ -102,12 +110,43 @@ def group_disjoint(rects: np.ndarray) -> list[list[int]]:
 
 
 def camera_visibility(
-    camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
+    camera: Camera,
+    data: mujoco.MjData,
+    mount_pose: np.ndarray,
+    geom_agent_ids: np.ndarray,
+    track_ids: np.ndarray,
+    scene_depth: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per agent: (visible pixels (N,), unoccluded pixels (N,), visible fraction (N,) in [0, 1], 0 when off-screen).
 
-    Renders the scene from ``mount_pose`` (a segmentation render plus one per group of non-overlapping agents).
+    ``scene_depth``: the depth buffer of the full scene from ``mount_pose`` (``camera.scene_depth`` right after
+    ``camera.render_rgb(data, mount_pose)``); None renders the RGB image for it. One isolation render per group of
+    non-overlapping agents, each counting its agents' pixels and those where they are in front of the scene.
     """
+    if camera.config.msaa_samples:  # multisampled depth and ID colours blend at edges: only the reference is exact
+        return camera_visibility_reference(camera, data, mount_pose, geom_agent_ids, track_ids)
+    geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
+    track_ids = np.asarray(track_ids, dtype=np.int64)
+    if scene_depth is None:
+        camera.render_rgb(data, mount_pose)  # (read noise does not touch the depth buffer)
+        scene_depth = camera.scene_depth
+    else:
+        camera.update(data, mount_pose)
+    visible = np.zeros(len(track_ids), dtype=np.int64)
+    unoccluded = np.zeros(len(track_ids), dtype=np.int64)
+    for grp in group_disjoint(screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)):
+        keep = np.isin(geom_agent_ids, track_ids[grp])
+        drawn, in_front = camera.geom_pixel_counts_in_front(keep, scene_depth)
+        unoccluded[grp] = track_sums(drawn, geom_agent_ids, track_ids[grp])
+        visible[grp] = track_sums(in_front, geom_agent_ids, track_ids[grp])
+    frac = np.where(unoccluded > 0, visible / np.maximum(unoccluded, 1), 0.0)
+    return visible, unoccluded, np.clip(frac, 0.0, 1.0)
+
+
+def camera_visibility_reference(
+    camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``camera_visibility`` from a segmentation render of the full scene plus one isolation render per group."""
     geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
     track_ids = np.asarray(track_ids, dtype=np.int64)
     camera.update(data, mount_pose)

@@ -174,3 +174,20 @@ def test_fast_segmentation_equals_the_renderer_segmentation(crowd_world):
         assert np.all(keep[iso[iso >= 0]]) and np.all(iso[np.isin(ref, np.flatnonzero(keep))] >= 0)
         np.testing.assert_array_equal(iso_counts, np.bincount(iso[iso >= 0], minlength=model.ngeom))
         assert len(np.unique(ref)) > 4
+
+
+def test_rgb_with_depth_equals_the_renderer_image(crowd_world):
+    """render_rgb reads colour and depth from one render: the colour is mujoco.Renderer's, the depth that of the
+    same scene rendered again in ID colours (the surfaces are the same whatever is painted on them)."""
+    w = crowd_world
+    with Camera(w.model) as cam:
+        img = cam.render_rgb(w.data, pose((0, 0, 1.0)))
+        ref = cam.render_rgb_reference(w.data, pose((0, 0, 1.0)))
+        depth = cam.scene_depth.copy()
+        seg_depth = np.empty_like(depth)
+        ids = cam.render_segids(seg_depth)
+        again = cam.render_segids()
+    np.testing.assert_array_equal(img, ref)
+    np.testing.assert_array_equal(ids, again)
+    np.testing.assert_array_equal(seg_depth, depth)
+    assert np.unique(depth[ids > 0]).size > 100 and np.all((depth >= 0) & (depth <= 1))
