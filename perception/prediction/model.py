@@ -37,10 +37,17 @@ class ClassLinear(nn.Module):
         if self.weight.shape[0] == 1:
             return x @ self.weight[0] + self.bias[0]
         lead = cls.shape
-        xf = x.reshape(lead.numel(), -1, x.shape[-1])  # (N, R, in): N class-labelled rows of R vectors each
+        rows = x.shape[len(lead) : -1].numel()
+        xf = x.reshape(lead.numel(), rows, x.shape[-1])  # (N, R, in): N class-labelled rows of R vectors each
         cf = cls.reshape(-1)
+        C, n_in, n_out = self.weight.shape
+        if rows == 1:  # one vector per label: all classes in one matmul, then pick (cheaper than gathering W)
+            w_all = self.weight.transpose(0, 1).reshape(n_in, C * n_out)  # (in, C out)
+            every = xf[:, 0] @ w_all + self.bias.reshape(-1)  # (N, C out)
+            out = every.reshape(-1, C, n_out)[torch.arange(len(cf), device=cf.device), cf]  # (N, out)
+            return out.reshape(*x.shape[:-1], n_out)
         out = torch.bmm(xf, self.weight[cf]) + self.bias[cf][:, None, :]  # (N, R, out)
-        return out.reshape(*x.shape[:-1], -1)
+        return out.reshape(*x.shape[:-1], n_out)
 
     def forward_reference(self, x: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
         """Readable per-class loop, equal to :meth:`forward`."""
@@ -74,17 +81,21 @@ class RTMCT(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (B, T_obs, 2), cls (B,), nbr (B, K, T_obs, 2), nbr_cls (B, K), nbr_mask (B, K) bool.
 
-        Returns trajs (B, n, T_pred, 2) in the normalised frame and scores (B, n) summing to 1.
+        Returns trajs (B, n, T_pred, 2) in the normalised frame and scores (B, n) summing to 1. In training mode this is
+        :meth:`forward_reference` (with its dropout); in eval mode the equal, faster :meth:`forward_fast`.
         """
+        if self.training:
+            return self.forward_reference(obs, cls, nbr, nbr_cls, nbr_mask)
+        return self.forward_fast(obs, cls, nbr, nbr_cls, nbr_mask)
+
+    def forward_reference(
+        self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The readable forward pass with ``nn.TransformerDecoder``; arguments and results as :meth:`forward`."""
         B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
         refs = self.references[cls]  # (B, n, T_pred, 2)
         queries = self.encode_self(obs, cls)  # (B, n, d)
-        K = nbr.shape[1]
-        rec = reciprocal(nbr)  # (B, K, T_obs, 2)
-        if self.cfg.reciprocal_max > 0:
-            rec = rec.clamp(-self.cfg.reciprocal_max, self.cfg.reciprocal_max)
-        memory = self.neighbor_encoder(rec.reshape(B, K, 1, -1), nbr_cls).reshape(B, K, -1)  # (B, K, d)
-        memory = torch.cat([self.null_neighbor.expand(B, 1, -1), memory], dim=1)  # (B, 1 + K, d)
+        memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         pad = torch.cat([nbr_mask.new_zeros(B, 1), ~nbr_mask], dim=1)  # (B, 1 + K) True = ignore
         out = self.decoder(queries, memory, memory_key_padding_mask=pad)  # (B, n, d)
         trajs = self.traj_head(out, cls).reshape(B, n, T, 2)
@@ -95,13 +106,51 @@ class RTMCT(nn.Module):
         scores = self.score_head(out, cls).squeeze(-1).softmax(dim=-1)  # (B, n)
         return trajs, scores
 
-    def encode_self(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
-        """The class-specific linear layer on [obs || reference] for every mode: (B, T_obs, 2) -> (B, n, d).
+    def forward_fast(
+        self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Inference forward pass, equal to :meth:`forward_reference` in eval mode (no dropout); same arguments.
 
-        Computed as ``obs @ W_obs + (reference @ W_ref + b)``: the linear layer on a concatenation split into its two
-        blocks, so the reference part is computed once per class, not once per agent and mode (equal to
-        :meth:`encode_self_reference`).
+        What makes it fast on the CPU: the decoder layers are written out, the self-attention with
+        ``scaled_dot_product_attention``, the cross-attention to the few neighbours with the query and output
+        projections folded into the keys and values (:func:`_cross_attention`); the neighbour encoder is one matmul for
+        all classes and the two heads one batched matmul. Trailing empty neighbour slots can be cut by the caller
+        without changing the result (``build_agent_batch(compact=True)``).
         """
+        B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
+        obs_part, ref_part = self._encode_self_parts(obs, cls)  # (B, 1, d), (C, n, d)
+        x = obs_part + ref_part[cls]  # (B, n, d) the mode tokens, as encode_self
+        memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
+        attend = torch.cat([nbr_mask.new_ones(B, 1), nbr_mask], dim=1)  # (B, 1 + K) True = attend
+        for layer in self.decoder.layers:
+            sa = layer.self_attn
+            q, k, v = F.linear(x, sa.in_proj_weight, sa.in_proj_bias).chunk(3, dim=-1)  # (B, n, d) each
+            x = layer.norm1(x + sa.out_proj(_attend(q, k, v, sa.num_heads)))
+            x = layer.norm2(x + _cross_attention(layer.multihead_attn, x, memory, attend))
+            x = layer.norm3(x + layer.linear2(F.relu(layer.linear1(x))))
+        if self.decoder.norm is not None:
+            x = self.decoder.norm(x)
+        w = torch.cat([self.traj_head.weight, self.score_head.weight], dim=-1)  # (C, d, 2 T_pred + 1)
+        bias = torch.cat([self.traj_head.bias, self.score_head.bias], dim=-1)  # (C, 2 T_pred + 1)
+        heads = torch.baddbmm(bias[cls][:, None, :], x, w[cls])  # (B, n, 2 T_pred + 1)
+        trajs = heads[..., : 2 * T].reshape(B, n, T, 2)
+        if self.cfg.scale_inputs:
+            trajs = trajs * self.class_scale[cls][:, None, None, None]
+        if self.cfg.residual:
+            trajs = trajs + self.references[cls]
+        return trajs, heads[..., -1].softmax(dim=-1)
+
+    def encode_neighbors(self, nbr: torch.Tensor, nbr_cls: torch.Tensor) -> torch.Tensor:
+        """Neighbour memory: nbr (B, K, T_obs, 2), nbr_cls (B, K) -> (B, 1 + K, d), the "no neighbour" token first."""
+        B, K = nbr_cls.shape
+        rec = reciprocal(nbr)  # (B, K, T_obs, 2)
+        if self.cfg.reciprocal_max > 0:
+            rec = rec.clamp(-self.cfg.reciprocal_max, self.cfg.reciprocal_max)
+        memory = self.neighbor_encoder(rec.reshape(B, K, 1, 2 * self.cfg.obs_len), nbr_cls)  # (B, K, 1, d)
+        return torch.cat([self.null_neighbor.expand(B, 1, -1), memory.reshape(B, K, self.cfg.d_model)], dim=1)
+
+    def _encode_self_parts(self, obs: torch.Tensor, cls: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The two blocks of the self encoder: obs (B, T_obs, 2) -> obs part (B, 1, d), reference part (C, n, d)."""
         B, split = obs.shape[0], 2 * self.cfg.obs_len
         w, b = self.self_encoder.weight, self.self_encoder.bias  # (C, in, d), (C, d)
         refs = self.references
@@ -110,6 +159,16 @@ class RTMCT(nn.Module):
             refs = refs / self.class_scale[:, None, None, None]
         ref_part = refs.flatten(2) @ w[:, split:] + b[:, None]  # (C, n, d)
         obs_part = torch.bmm(obs.reshape(B, 1, split), w[cls, :split])  # (B, 1, d)
+        return obs_part, ref_part
+
+    def encode_self(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """The class-specific linear layer on [obs || reference] for every mode: (B, T_obs, 2) -> (B, n, d).
+
+        Computed as ``obs @ W_obs + (reference @ W_ref + b)``: the linear layer on a concatenation split into its two
+        blocks, so the reference part is computed once per class, not once per agent and mode (equal to
+        :meth:`encode_self_reference`).
+        """
+        obs_part, ref_part = self._encode_self_parts(obs, cls)  # (B, 1, d), (C, n, d)
         return obs_part + ref_part[cls]
 
     def encode_self_reference(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
@@ -121,6 +180,42 @@ class RTMCT(nn.Module):
             refs = refs / self.class_scale[cls][:, None, None, None]
         x = torch.cat([obs.reshape(B, 1, -1).expand(B, n, -1), refs.reshape(B, n, -1)], dim=-1)  # (B, n, 2(To+Tp))
         return self.self_encoder(x, cls)
+
+
+def _attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, heads: int) -> torch.Tensor:
+    """Multi-head scaled dot-product attention: q (B, Lq, d), k / v (B, Lk, d) -> (B, Lq, d), the heads concatenated
+    (before the output projection)."""
+    B, Lq, d = q.shape
+    split = lambda t: t.reshape(B, -1, heads, d // heads).transpose(1, 2)  # noqa: E731  (B, heads, L, d / heads)
+    out = F.scaled_dot_product_attention(split(q), split(k), split(v))  # (B, heads, Lq, d / heads)
+    return out.transpose(1, 2).reshape(B, Lq, d)
+
+
+def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.Tensor, attend: torch.Tensor):
+    """``mha(x, memory, memory, key_padding_mask=~attend)`` for many queries and few keys: x (B, n, d), memory
+    (B, L, d), attend (B, L) bool True = attend -> (B, n, d).
+
+    With head h's blocks Wq_h (hd, d), bq_h, Wo_h (d, hd) and its keys / values k_hl, v_hl (hd,):
+    score_hl = (Wq_h x + bq_h) . k_hl / sqrt(hd) = x . (Wq_h^T k_hl) / sqrt(hd) + bq_h . k_hl / sqrt(hd), and the
+    output Wo (concat_h sum_l p_hl v_hl) + bo = sum_hl p_hl (Wo_h v_hl) + bo. So the H L keys are mapped into the token
+    space once per agent (L << n rows), and the attention is two batched matmuls over all heads at once, without the
+    per-token query and output projections (same result up to float rounding).
+    """
+    B, n, d = x.shape
+    L, H = memory.shape[1], mha.num_heads
+    hd = d // H
+    scale = hd**-0.5
+    w_q, b_q = mha.in_proj_weight[:d].reshape(H, hd, d), mha.in_proj_bias[:d].reshape(H, hd)
+    k, v = F.linear(memory, mha.in_proj_weight[d:], mha.in_proj_bias[d:]).reshape(B, L, 2, H, hd).unbind(2)
+    keys = torch.einsum("hei,blhe->bihl", w_q, k).reshape(B, d, H * L) * scale  # (B, d, H L) keys in token space
+    bias = torch.einsum("he,blhe->bhl", b_q, k) * scale  # (B, H, L) the query bias' part of the scores
+    bias = bias.masked_fill(~attend[:, None, :], float("-inf")).reshape(B, 1, H * L)
+    values = torch.einsum("ohe,blhe->bhlo", mha.out_proj.weight.reshape(d, H, hd), v).reshape(B, H * L, d)
+    scores = torch.baddbmm(bias, x, keys).reshape(B, n, H, L)  # (B, n, H, L)
+    # softmax over L written out: torch's CPU softmax over a last dim this short is ~7x slower than these four ops
+    p = (scores - scores.amax(dim=-1, keepdim=True)).exp_()  # the null token is never masked: the max is finite
+    p = p.div_(p.sum(dim=-1, keepdim=True))  # (B, n, H, L) attention of each head
+    return torch.baddbmm(mha.out_proj.bias, p.reshape(B, n, H * L), values)  # (B, n, d)
 
 
 def winner_modes(references: torch.Tensor, cls: torch.Tensor, fut: torch.Tensor) -> torch.Tensor:

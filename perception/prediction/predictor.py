@@ -22,8 +22,13 @@ from perception.prediction.preprocess import build_agent_batch, to_world
 def stack_histories(histories, obs_len: int, what: str = "histories") -> np.ndarray:
     """A (M, T, 2) array or a sequence of (T_i, 2) arrays -> (M, obs_len, 2) float64, NaN-padded at the front."""
     if isinstance(histories, np.ndarray) and histories.ndim == 3:
-        items = list(histories)
-    elif isinstance(histories, Sequence) or isinstance(histories, np.ndarray):
+        if histories.shape[2] != 2 or histories.shape[1] == 0:
+            raise ValueError(f"{what}: expected an (M, T, 2) array with T >= 1, got shape {histories.shape}")
+        h = np.asarray(histories[:, -obs_len:], dtype=np.float64)  # (M, min(T, obs_len), 2)
+        out = np.full((len(h), obs_len, 2), np.nan)
+        out[:, obs_len - h.shape[1] :] = h
+        return out
+    if isinstance(histories, Sequence) or isinstance(histories, np.ndarray):
         items = list(histories)
     else:
         raise ValueError(f"{what}: expected an (M, T, 2) array or a list of (T, 2) arrays, got {type(histories)}")
@@ -52,11 +57,15 @@ def load_model(path: Path, device: torch.device | str = "cpu") -> RTMCT:
 
 
 class Predictor:
-    def __init__(self, model: RTMCT, top_k: int | None = None, device: torch.device | str = "cpu"):
+    def __init__(self, model: RTMCT, top_k: int | None = None, device: torch.device | str = "cpu", fast: bool = True):
         self.model = model.to(device).eval()
         self.cfg: RTMCTConfig = model.cfg
         self.top_k = top_k  # modes returned per agent (None: all 49), highest score first
         self.device = torch.device(device)
+        # fast: RTMCT.forward_fast on the neighbour slots cut to the frame's largest count; False: the readable
+        # RTMCT.forward_reference on cfg.max_neighbors slots (same predictions, kept for tests and benchmarks)
+        self.fast = fast
+        self._slot_of = {int(c): i for i, c in enumerate(self.cfg.classes)}  # ObjectClass value -> class slot
 
     @classmethod
     def from_file(cls, path: Path, top_k: int | None = None, device: torch.device | str = "cpu") -> Predictor:
@@ -95,7 +104,9 @@ class Predictor:
                 scores=np.zeros((0, k)),
                 dt=cfg.dt,
             )
-        slots = np.array([cfg.class_slot(int(c)) for c in labels])
+        slots = np.array([self._slot_of.get(int(c), -1) for c in labels])
+        if (slots < 0).any():
+            cfg.class_slot(int(labels[np.argmin(slots)]))  # raises the ValueError naming the unknown class
         self._check(hist, ids)
         robot = robot_cls = None
         if robot_history is not None:
@@ -103,10 +114,11 @@ class Predictor:
             if np.isinf(robot).any():
                 raise ValueError("robot_history: infinite value")
             robot_cls = np.array([cfg.robot_slot])
-        b = build_agent_batch(cfg, hist, slots, robot, robot_cls)
+        b = build_agent_batch(cfg, hist, slots, robot, robot_cls, compact=self.fast)
+        forward = self.model.forward_fast if self.fast else self.model.forward_reference
         with torch.inference_mode():
             t = lambda a: torch.as_tensor(a, device=self.device)  # noqa: E731
-            trajs, scores = self.model(t(b.obs), t(b.cls), t(b.nbr), t(b.nbr_cls), t(b.nbr_mask))
+            trajs, scores = forward(t(b.obs), t(b.cls), t(b.nbr), t(b.nbr_cls), t(b.nbr_mask))
             scores, order = scores.topk(k, dim=1)  # (M, k), highest first
             trajs = torch.gather(trajs, 1, order[:, :, None, None].expand(-1, -1, cfg.pred_len, 2))
         scores = scores.double().cpu().numpy()

@@ -39,12 +39,14 @@ def fill_history(hist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return filled, valid
 
 
-def min_distances(pos: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(A, T, 2), (A, T) -> (A, A) minimum same-time distance over slots where both are valid (inf if none)."""
-    diff = pos[:, None] - pos[None, :]  # (A, A, T, 2)
-    dist = np.sqrt(np.nansum(diff**2, axis=-1))  # (A, A, T)
-    both = valid[:, None] & valid[None, :]
-    return np.where(both, dist, np.inf).min(axis=-1, initial=np.inf)
+def min_distances(pos: np.ndarray, valid: np.ndarray, num_targets: int | None = None) -> np.ndarray:
+    """(A, T, 2), (A, T) -> (M, A) minimum same-time distance of the first M = ``num_targets`` agents (default all)
+    to every agent, over the slots where both are valid (inf if none)."""
+    M = pos.shape[0] if num_targets is None else num_targets
+    diff = pos[:M, None] - pos[None, :]  # (M, A, T, 2), NaN where either is missing
+    d2 = diff[..., 0] ** 2 + diff[..., 1] ** 2  # (M, A, T)
+    both = valid[:M, None] & valid[None, :]
+    return np.sqrt(np.where(both, d2, np.inf).min(axis=-1, initial=np.inf))
 
 
 def select_neighbors(
@@ -56,7 +58,7 @@ def select_neighbors(
     int64, nearest first, -1 in empty slots.
     """
     A = pos.shape[0]
-    d = min_distances(pos, valid)[:num_targets]  # (M, A)
+    d = min_distances(pos, valid, num_targets)  # (M, A)
     thresh = np.maximum(radius[:num_targets, None], radius[None, :])  # (M, A)
     keep = (d < thresh) & (np.arange(A)[None, :] != np.arange(num_targets)[:, None])
     d = np.where(keep, d, np.inf)
@@ -146,12 +148,14 @@ def build_agent_batch(
     cls: np.ndarray,
     others: np.ndarray | None = None,
     others_cls: np.ndarray | None = None,
+    compact: bool = False,
 ) -> AgentBatch:
     """Model inputs for every agent of one frame.
 
     hist (M, T_obs, 2) world xy with NaN for missing slots (last slot valid), cls (M,) class slots; ``others``
     (A', T_obs, 2) / ``others_cls`` (A',) are extra neighbour-only agents (the robot, with class ``cfg.robot_slot``,
-    or agents whose current position is unknown).
+    or agents whose current position is unknown). ``compact``: K = the largest neighbour count of the frame instead of
+    ``cfg.max_neighbors`` (the cut slots are empty for every agent and masked in the model, so its output is the same).
     """
     hist = np.asarray(hist, dtype=np.float64)
     cls = np.asarray(cls, dtype=np.int64)
@@ -167,6 +171,8 @@ def build_agent_batch(
     all_cls = np.concatenate([cls, others_cls])
     radii = np.asarray(cfg.radii + (cfg.robot_radius,))
     nbr_idx = select_neighbors(all_pos, all_valid, radii[all_cls], M, cfg.max_neighbors)  # (M, K)
+    if compact:
+        nbr_idx = nbr_idx[:, : int((nbr_idx >= 0).sum(axis=1).max(initial=0))]  # neighbours fill the slots first
     origin, angle = normalization(filled)
     obs = to_local(filled, origin, angle)
     obs[:, -1] = 0.0  # exactly the origin

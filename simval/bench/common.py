@@ -15,22 +15,51 @@ class Timing:
     min_s: float
     max_s: float
     repeats: int
+    cpu_median_s: float = float("nan")  # median CPU time of this process (less sensitive to other load on the machine)
 
     @property
     def median_ms(self) -> float:
         return self.median_s * 1e3
 
+    @property
+    def cpu_median_ms(self) -> float:
+        return self.cpu_median_s * 1e3
+
 
 def time_call(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> Timing:
-    """Run ``fn`` ``warmup`` times untimed, then ``repeats`` times; return median/min/max wall time."""
+    """Run ``fn`` ``warmup`` times untimed, then ``repeats`` times; return median/min/max wall time and median CPU
+    time."""
     for _ in range(warmup):
         fn()
-    samples = []
+    samples, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         samples.append(time.perf_counter() - t0)
-    return Timing(statistics.median(samples), min(samples), max(samples), repeats)
+        cpu.append(time.process_time() - c0)
+    return Timing(statistics.median(samples), min(samples), max(samples), repeats, statistics.median(cpu))
+
+
+def time_calls_interleaved(
+    fns: dict[str, Callable[[], object]], repeats: int = 5, warmup: int = 1
+) -> dict[str, Timing]:
+    """:func:`time_call` for several functions called in turn within each repeat, so that a change of the load on the
+    machine affects all of them alike (for ratios measured in the same run)."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    wall: dict[str, list[float]] = {name: [] for name in fns}
+    cpu: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            fn()
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
+    return {
+        name: Timing(statistics.median(w), min(w), max(w), repeats, statistics.median(cpu[name]))
+        for name, w in wall.items()
+    }
 
 
 def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[object]], width: int | None = None) -> None:

@@ -44,21 +44,22 @@ def main(args) -> int:
 
     from perception.prediction.config import SIM
     from perception.prediction.model import RTMCT
-    from perception.prediction.predictor import Predictor
+    from perception.prediction.predictor import Predictor, load_model
     from perception.prediction.preprocess import build_agent_batch
-    from simval.bench.common import machine_info, print_table, time_call
+    from simval.bench.common import machine_info, print_table, time_calls_interleaved
     from simval.commands.bench import write_json
 
     torch.set_num_threads(args.threads)
     weights = Path(args.weights)
     if weights.is_file():
-        predictor = Predictor.from_file(weights, top_k=5)
+        model = load_model(weights)
     else:  # latency does not depend on the weights' values
         print(f"{weights} not found: timing an untrained model of the sim config")
-        predictor = Predictor(RTMCT(SIM), top_k=5)
-    cfg = predictor.cfg
-    # the shipped model, and the paper's width (d_model 128, FFN 256) on the same inputs for comparison
-    variants = {"shipped": predictor}
+        model = RTMCT(SIM).eval()
+    cfg = model.cfg
+    # the shipped model on the fast path, the same on the readable reference path (forward_reference on
+    # cfg.max_neighbors slots: the baseline of the speed-up), and the paper's width (d_model 128, FFN 256)
+    variants = {"shipped": Predictor(model, top_k=5), "shipped, reference path": Predictor(model, top_k=5, fast=False)}
     if cfg.d_model != 128:
         variants["d_model 128"] = Predictor(RTMCT(replace(cfg, d_model=128, ffn_dim=256)), top_k=5)
     rng = np.random.default_rng(args.seed)
@@ -67,44 +68,75 @@ def main(args) -> int:
     for n in args.agents:
         hist, labels, robot = make_frame(cfg, n, rng)
         slots = np.array([cfg.class_slot(int(c)) for c in labels])
-
-        def preprocess(hist=hist, slots=slots, robot=robot):
-            return build_agent_batch(cfg, hist, slots, robot[None], robot_cls)
-
-        pre = time_call(preprocess, repeats=args.repeats, warmup=3)
-        b = preprocess()
-        inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+        batches = {fast: build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast) for fast in (1, 0)}
+        calls = {}
         for name, pred in variants.items():
+            b = batches[pred.fast]
+            inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+            forward = pred.model.forward_fast if pred.fast else pred.model.forward_reference
 
             def full(hist=hist, labels=labels, robot=robot, pred=pred):
                 return pred.predict(hist, labels, robot_history=robot)
 
-            def forward(inputs=inputs, pred=pred):
-                with torch.inference_mode():
-                    pred.model(*inputs)
+            def pre(hist=hist, slots=slots, robot=robot, fast=pred.fast):
+                return build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast)
 
-            total = time_call(full, repeats=args.repeats, warmup=3)
-            fwd = time_call(forward, repeats=args.repeats, warmup=3)
-            rows.append([name, n, total.median_ms, pre.median_ms, fwd.median_ms, total.min_s * 1e3, total.max_s * 1e3])
+            def fwd(inputs=inputs, forward=forward):
+                with torch.inference_mode():
+                    forward(*inputs)
+
+            calls.update({f"{name}/total": full, f"{name}/pre": pre, f"{name}/forward": fwd})
+        timings = time_calls_interleaved(calls, repeats=args.repeats, warmup=3)
+        for name in variants:
+            total, pre, fwd = (timings[f"{name}/{part}"] for part in ("total", "pre", "forward"))
+            b = batches[variants[name].fast]
+            rows.append(
+                [name, n, total.median_ms, total.cpu_median_ms, pre.cpu_median_ms, fwd.median_ms, fwd.cpu_median_ms]
+                + [total.min_s * 1e3, total.max_s * 1e3]
+            )
             out.setdefault(name, {})[n] = {
                 "total_ms": total.median_ms,
+                "total_cpu_ms": total.cpu_median_ms,
                 "preprocess_ms": pre.median_ms,
+                "preprocess_cpu_ms": pre.cpu_median_ms,
                 "forward_ms": fwd.median_ms,
+                "forward_cpu_ms": fwd.cpu_median_ms,
                 "total_min_ms": total.min_s * 1e3,
                 "total_max_ms": total.max_s * 1e3,
                 "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
+                "neighbour_slots": int(b.nbr.shape[1]),
             }
     print_table(
-        f"RTMCT predictor latency in ms, median of {args.repeats} ({args.threads} thread(s), top-5 modes)",
-        ["model", "agents", "total", "pre-process", "forward", "min", "max"],
+        f"RTMCT predictor latency in ms, median of {args.repeats} interleaved runs ({args.threads} thread(s), top-5 "
+        "modes)",
+        ["model", "agents", "total", "total CPU", "pre-process CPU", "forward", "forward CPU", "min", "max"],
         rows,
         width=160,
     )
+    speedup = {}
+    for n in args.agents:
+        fast, ref = out["shipped"][n], out["shipped, reference path"][n]
+        speedup[n] = {
+            "total": ref["total_ms"] / fast["total_ms"],
+            "total_cpu": ref["total_cpu_ms"] / fast["total_cpu_ms"],
+        }
+        print(
+            f"{n} agents: fast path {fast['total_ms']:.2f} ms (CPU {fast['total_cpu_ms']:.2f}), reference path "
+            f"{ref['total_ms']:.2f} ms (CPU {ref['total_cpu_ms']:.2f}): x{speedup[n]['total']:.2f} "
+            f"(CPU x{speedup[n]['total_cpu']:.2f})"
+        )
     goal = out["shipped"].get(50, {}).get("total_ms")
     if goal is not None:
         print(f"50 agents: {goal:.2f} ms (goal <= {GOAL_MS} ms): {'met' if goal <= GOAL_MS else 'NOT met'}")
     write_json(
         args.json,
-        {"benchmark": NAME, "machine": machine_info(), "weights": str(weights), "d_model": cfg.d_model, "results": out},
+        {
+            "benchmark": NAME,
+            "machine": machine_info(),
+            "weights": str(weights),
+            "d_model": cfg.d_model,
+            "results": out,
+            "speedup_vs_reference_path": speedup,
+        },
     )
     return 0

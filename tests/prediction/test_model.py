@@ -52,6 +52,70 @@ def test_masked_neighbours_have_no_effect():
     torch.testing.assert_close(s1, s2)
 
 
+def _perturbed(cfg, seed=0):
+    """An eval-mode RTMCT whose parameters are all non-trivial (random biases, null token, references moved)."""
+    torch.manual_seed(seed)
+    model = RTMCT(cfg).eval()
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.1)
+    return model
+
+
+def _double(inputs):
+    return [a.double() if a.is_floating_point() else a for a in inputs]
+
+
+def test_fast_forward_equals_reference():
+    """In float64, so that the float32 rounding of two summation orders does not hide a real difference (the float32
+    comparison on the shipped weights is in test_shipped_weights.py)."""
+    for cfg in (CODA, SIM, ETH_UCY):
+        model = _perturbed(cfg).double()
+        for K in (0, 1, 6):
+            inputs = _double(_random_inputs(cfg, 11, K, seed=K))
+            with torch.inference_mode():
+                t_ref, s_ref = model.forward_reference(*inputs)
+                t_fast, s_fast = model.forward_fast(*inputs)
+            torch.testing.assert_close(t_fast, t_ref, atol=1e-5, rtol=1e-5, msg=f"{cfg.name}, K={K}")
+            torch.testing.assert_close(s_fast, s_ref, atol=1e-5, rtol=1e-5, msg=f"{cfg.name}, K={K}")
+    # eval mode dispatches to the fast path, training mode to the reference (with its dropout)
+    model = _perturbed(SIM)
+    inputs = _random_inputs(SIM, 5, 3)
+    torch.testing.assert_close(model(*inputs)[0], model.forward_fast(*inputs)[0])
+    model.train()
+    torch.manual_seed(3)
+    a = model(*inputs)[0]
+    torch.manual_seed(3)
+    torch.testing.assert_close(a, model.forward_reference(*inputs)[0])
+    assert not torch.allclose(a, model.eval().forward_reference(*inputs)[0])  # dropout was active
+
+
+def test_compacted_neighbour_slots_give_the_same_outputs():
+    """build_agent_batch(compact=True) cuts the slots to the frame's largest neighbour count: same predictions."""
+    rng = np.random.default_rng(0)
+    vel = rng.normal(0, 0.1, (40, 1, 2))
+    hist = rng.uniform(-20, 20, size=(40, 1, 2)) + np.arange(SIM.obs_len)[None, :, None] * vel
+    hist[::5, :3] = np.nan  # young tracks
+    cls = rng.integers(0, SIM.num_classes, 40)
+    robot, robot_cls = hist[:1] + 0.5, np.array([SIM.robot_slot])
+    full = build_agent_batch(SIM, hist, cls, robot, robot_cls)
+    cut = build_agent_batch(SIM, hist, cls, robot, robot_cls, compact=True)
+    count = full.nbr_mask.sum(1)
+    assert 0 < count.max() < SIM.max_neighbors and cut.nbr.shape[1] == count.max()
+    np.testing.assert_array_equal(cut.nbr_mask, full.nbr_mask[:, : count.max()])
+    np.testing.assert_array_equal(cut.nbr, full.nbr[:, : count.max()])
+    model = _perturbed(SIM).double()
+    t = lambda b: _double([torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)])  # noqa: E731
+    with torch.inference_mode():
+        t_ref, s_ref = model.forward_reference(*t(full))
+        t_fast, s_fast = model.forward_fast(*t(cut))
+    torch.testing.assert_close(t_fast, t_ref, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(s_fast, s_ref, atol=1e-5, rtol=1e-5)
+    alone = build_agent_batch(SIM, hist[:1], cls[:1], compact=True)  # nobody around: no slot at all
+    assert alone.nbr.shape == (1, 0, SIM.obs_len, 2)
+
+
 def test_winner_is_reference_with_lowest_ade():
     model = RTMCT(CODA)
     cls = torch.tensor([0, 1, 2])

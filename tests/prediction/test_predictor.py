@@ -5,7 +5,7 @@ import torch
 from perception.core.classes import ObjectClass
 from perception.prediction.config import CODA, ETH_UCY
 from perception.prediction.model import RTMCT
-from perception.prediction.predictor import Predictor
+from perception.prediction.predictor import Predictor, stack_histories
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +84,14 @@ def test_bad_inputs_are_named(predictor):
     eth = Predictor(RTMCT(ETH_UCY))
     with pytest.raises(ValueError, match="unknown class label 1.*predicts 0 \\(Pedestrian\\)"):
         eth.predict(hist[:, -8:], [0, ObjectClass.CAR])
+
+
+def test_stack_histories_array_equals_list():
+    rng = np.random.default_rng(4)
+    hist = _scene(rng, m=4, T=5)  # shorter than obs_len: NaN-padded at the front
+    hist[1, :2] = np.nan
+    np.testing.assert_array_equal(stack_histories(hist, 16), stack_histories(list(hist), 16))
+    long = _scene(rng, m=3, T=20)  # longer: the last obs_len kept
+    np.testing.assert_array_equal(stack_histories(long, 16), stack_histories(list(long), 16))
+    with pytest.raises(ValueError, match=r"histories: expected an \(M, T, 2\) array"):
+        stack_histories(np.zeros((2, 5, 3)), 16)

@@ -61,3 +61,23 @@ def test_padded_short_history_predicts_like_the_full_one(weights):
     assert np.linalg.norm(expected_end[0] - expected_end[1]) < 0.25 * travelled, expected_end
     assert np.all(expected_end[:, 0] > 0.5 * travelled), expected_end  # forward (+x), as the motion went
     assert np.all(np.abs(expected_end[:, 1]) < 0.25 * travelled), expected_end  # no sideways drift
+
+
+def test_fast_path_gives_the_shipped_predictions():
+    """The predictor's fast path (RTMCT.forward_fast on compacted neighbour slots) and the readable reference path
+    (RTMCT.forward_reference on cfg.max_neighbors slots) give the same world-frame predictions with the shipped
+    simulator weights, in float32, for a crowded frame with young tracks and the robot."""
+    model = load_model(RTMCT_WEIGHTS / "sim.pt")
+    fast, reference = Predictor(model, top_k=49), Predictor(model, top_k=49, fast=False)
+    cfg = model.cfg
+    rng = np.random.default_rng(0)
+    m = 60
+    labels = np.asarray(cfg.classes)[rng.integers(0, cfg.num_classes, m)]
+    vel = rng.normal(0.0, 0.3, size=(m, 1, 2))
+    hist = rng.uniform(-12, 12, size=(m, 1, 2)) + np.arange(cfg.obs_len)[None, :, None] * vel
+    hist[rng.random(m) < 0.3, : cfg.obs_len // 2] = np.nan
+    robot = np.stack([np.linspace(-1, 0, cfg.obs_len), np.zeros(cfg.obs_len)], -1)
+    a = fast.predict(hist, labels, robot_history=robot)
+    b = reference.predict(hist, labels, robot_history=robot)
+    np.testing.assert_allclose(a.scores, b.scores, atol=1e-5)
+    np.testing.assert_allclose(a.trajs, b.trajs, atol=1e-5)
