@@ -177,6 +177,7 @@ class Camera:
         self._depth = np.empty((intr.height, intr.width), dtype=np.float32)
         self.scene_depth = np.empty((intr.height, intr.width), dtype=np.float32)  # of the last render_rgb (see there)
         self._depth_iso = np.empty((intr.height, intr.width), dtype=np.float32)
+        self._noise = np.empty((intr.height, intr.width, 3), dtype=np.float32)
 
     # -- lifecycle --------------------------------------------------------------------------------------------------
     def close(self) -> None:
@@ -273,12 +274,17 @@ class Camera:
         noise = self.config.noise
         if noise.exposure == 1.0 and noise.read_sigma == 0.0:
             return img
-        out = img.astype(np.float32) * np.float32(noise.exposure)
+        if noise.read_sigma > 0 and rng is None:
+            raise ValueError("Camera.render_rgb: ImageNoise.read_sigma > 0 needs an rng")
+        out = img.astype(np.float32)  # in place from here (the same values as out-of-place, fewer 3.7 MB buffers)
+        out *= np.float32(noise.exposure)
         if noise.read_sigma > 0:
-            if rng is None:
-                raise ValueError("Camera.render_rgb: ImageNoise.read_sigma > 0 needs an rng")
-            out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(noise.read_sigma)
-        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+            read = rng.standard_normal(out.shape, dtype=np.float32, out=self._noise)
+            read *= np.float32(noise.read_sigma)
+            out += read
+        np.rint(out, out=out)
+        np.clip(out, 0, 255, out=out)
+        return out.astype(np.uint8)
 
     def _segmentation(self, on: bool) -> None:
         if on and not self._seg_enabled:
