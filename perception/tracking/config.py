@@ -6,6 +6,7 @@ Presets:
 - ``simpletrack_config``: the original SimpleTrack defaults (3D GIoU > -0.5, score 0.7, max_age 2, min_hits 3,
   NMS 0.25).
 - ``kitti_config``: per-class settings for KITTI with PointRCNN detections (see ``simval.bench.tracking_kitti``).
+- ``ab3dmot_kitti_config``: AB3DMOT's published per-class KITTI / PointRCNN settings in this tracker, for comparison.
 
 Affinities are "higher is better"; a detection-track pair may match only when its affinity is strictly above the
 class's threshold (centre distance enters as its negative, so ``match_threshold=-2.0`` means "closer than 2 m").
@@ -138,10 +139,11 @@ def simpletrack_config() -> TrackerConfig:
 def kitti_config() -> TrackerConfig:
     """Per-class settings for KITTI with PointRCNN detections (scores as probabilities, sigmoid of the logits).
 
-    Chosen by ``simval bench tracking-kitti --tune``: a coordinate search from the paper's settings over the
-    association rule, score thresholds, max_age, min_hits, reporting of extended tracks and the matcher, scored by
-    sAMOTA on the ten KITTI tracking *training* sequences (not the val split). Train-split sAMOTA: Car 87.76 -> 90.35,
-    Pedestrian 59.96 -> 68.93, Cyclist 29.16 -> 34.60 (few cyclists in those sequences).
+    Chosen by ``simval bench tracking-kitti --tune --tune-from kitti`` (track scores written on the logit scale):
+    a coordinate search over the association rule, score thresholds, max_age, min_hits, reporting of extended and
+    of coasted tracks (with the score decay) and the matcher, scored by sAMOTA on the ten KITTI tracking *training*
+    sequences (not the val split). Train-split sAMOTA from the previous preset: Car 90.56 -> 91.10, Pedestrian
+    66.40 -> 67.84, Cyclist 62.82 -> 66.07.
     """
     car = ClassConfig(
         affinity=Affinity.DIOU_3D,
@@ -152,26 +154,71 @@ def kitti_config() -> TrackerConfig:
         second_stage_score=0.0,
         max_age=8,
         min_hits=2,
+        output_coasted=2,  # reported for two frames without a match, at the prediction with the last score
+        score_decay=1.0,
     )
     ped = ClassConfig(
-        affinity=Affinity.GIOU_3D,
+        affinity=Affinity.DIOU_3D,
         match_threshold=-0.2,
         second_stage_threshold=-0.2,
         matching=Matching.HUNGARIAN,
-        score_threshold=0.5,
+        score_threshold=0.7,  # the train split's pedestrian detections are mostly false (6648 for 1346 truths)
         second_stage_score=0.0,
         max_age=8,
         min_hits=2,
     )
     cyc = ClassConfig(
         affinity=Affinity.DIOU_3D,
-        match_threshold=-0.2,
-        second_stage_threshold=-0.2,
+        match_threshold=-0.1,
+        second_stage_threshold=-0.1,
         matching=Matching.HUNGARIAN,
         score_threshold=0.4,
-        second_stage_score=0.0,
-        max_age=4,
-        min_hits=3,
+        second_stage_score=None,
+        max_age=3,
+        min_hits=2,
+        output_coasted=1,
     )
     by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
     return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="kitti")
+
+
+def ab3dmot_kitti_config() -> TrackerConfig:
+    """AB3DMOT's own per-class settings for KITTI with PointRCNN detections, expressed in this tracker.
+
+    AB3DMOT (its ``get_param`` for KITTI / pointrcnn): Car 3D GIoU > -0.2, Hungarian, min_hits 3, max_age 2;
+    Pedestrian 3D GIoU > -0.4, greedy, min_hits 1, max_age 4; Cyclist centre distance < 2 m, Hungarian, min_hits 3,
+    max_age 4. Every detection is used (no score threshold, one stage), a track keeps the score of its last
+    detection and is reported while it is kept. AB3DMOT removes a track once ``time_since_update >= max_age``, so
+    its max_age N is ``max_age = N - 1`` here, with ``output_coasted = max_age``. These settings were chosen by
+    AB3DMOT's authors, not by our train-split search; they are a baseline, not ``kitti_config``.
+    """
+    common = {"score_threshold": 0.0, "second_stage_score": None, "score_decay": 1.0}
+    car = ClassConfig(
+        affinity=Affinity.GIOU_3D,
+        match_threshold=-0.2,
+        matching=Matching.HUNGARIAN,
+        min_hits=3,
+        max_age=1,
+        output_coasted=1,
+        **common,
+    )
+    ped = ClassConfig(
+        affinity=Affinity.GIOU_3D,
+        match_threshold=-0.4,
+        matching=Matching.GREEDY,
+        min_hits=1,
+        max_age=3,
+        output_coasted=3,
+        **common,
+    )
+    cyc = ClassConfig(
+        affinity=Affinity.CENTRE_DISTANCE,
+        match_threshold=-2.0,
+        matching=Matching.HUNGARIAN,
+        min_hits=3,
+        max_age=3,
+        output_coasted=3,
+        **common,
+    )
+    by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
+    return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="ab3dmot-kitti")

@@ -40,13 +40,19 @@ FRAME_DT = 0.1  # s, KITTI 10 Hz
 def add_arguments(parser) -> None:
     parser.add_argument("--split", choices=("val", "train"), default="val", help="sequences to run (default val)")
     parser.add_argument(
-        "--config", choices=("kitti", "paper", "simpletrack"), default="kitti", help="tracker preset (default kitti)"
+        "--config",
+        choices=("kitti", "paper", "simpletrack", "ab3dmot"),
+        default="kitti",
+        help="tracker preset (default kitti; ab3dmot: AB3DMOT's own KITTI settings in this tracker)",
     )
     parser.add_argument("--iou", type=float, default=0.25, help="3D IoU threshold of the evaluation (default 0.25)")
     parser.add_argument("--tune", action="store_true", help="search per-class settings on the train split")
     parser.add_argument("--tune-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes to search")
     parser.add_argument(
-        "--tune-from", choices=("kitti", "paper", "simpletrack"), default="paper", help="preset the search starts at"
+        "--tune-from",
+        choices=("kitti", "paper", "simpletrack", "ab3dmot"),
+        default="paper",
+        help="preset the search starts at",
     )
     parser.add_argument(
         "--scores",
@@ -233,9 +239,15 @@ def evaluate_class(
 
 
 def _preset(name: str):
-    from perception.tracking import kitti_config, paper_diou_config, simpletrack_config
+    from perception.tracking import ab3dmot_kitti_config, kitti_config, paper_diou_config, simpletrack_config
 
-    return {"kitti": kitti_config, "paper": paper_diou_config, "simpletrack": simpletrack_config}[name]()
+    presets = {
+        "kitti": kitti_config,
+        "paper": paper_diou_config,
+        "simpletrack": simpletrack_config,
+        "ab3dmot": ab3dmot_kitti_config,
+    }
+    return presets[name]()
 
 
 def _search_space():
@@ -257,8 +269,8 @@ def _search_space():
         "max_age": (2, 3, 4, 6, 8),
         "min_hits": (1, 2, 3),
         "output_extended": (True, False),
-        "output_coasted": (0, 1, 2, 3),
-        "score_decay": (0.01, 1.0),
+        # (output_coasted, score_decay): reporting coasted tracks pays only with their last score kept (AB3DMOT)
+        "coasting": ((0, 0.01), (0, 1.0), (1, 0.01), (1, 1.0), (2, 1.0), (3, 1.0)),
         "matching": (Matching.HUNGARIAN, Matching.GREEDY),
     }
 
@@ -278,8 +290,8 @@ def _class_config(setting: dict):
         max_age=setting["max_age"],
         min_hits=setting["min_hits"],
         output_extended=setting["output_extended"],
-        output_coasted=setting["output_coasted"],
-        score_decay=setting["score_decay"],
+        output_coasted=setting["coasting"][0],
+        score_decay=setting["coasting"][1],
     )
 
 
@@ -300,8 +312,7 @@ def _setting_of(cfg) -> dict:
         "max_age": cfg.max_age,
         "min_hits": cfg.min_hits,
         "output_extended": cfg.output_extended,
-        "output_coasted": cfg.output_coasted,
-        "score_decay": cfg.score_decay,
+        "coasting": (cfg.output_coasted, cfg.score_decay),
         "matching": cfg.matching,
     }
 

@@ -14,6 +14,7 @@ from perception.tracking import (
     ReferenceTracker,
     Tracker,
     TrackerConfig,
+    ab3dmot_kitti_config,
     paper_diou_config,
     simpletrack_config,
 )
@@ -74,6 +75,7 @@ def random_sequence(seed: int, frames: int = 40, agents: int = 30, moving_ego: b
 CONFIGS = {
     "paper-diou": paper_diou_config(),
     "simpletrack-giou-nms": simpletrack_config(),
+    "ab3dmot-kitti": ab3dmot_kitti_config(),  # every detection, one stage, coasted tracks reported
     "mixed": TrackerConfig(
         classes=(
             ClassConfig(
