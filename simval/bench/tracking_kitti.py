@@ -7,8 +7,9 @@ scores the tracks with the AB3DMOT-compatible evaluation of ``simval.metrics.kit
 on one thread.
 
 PointRCNN scores are logits; the tracker receives ``sigmoid(logit)`` (monotone, so the evaluation's score sweep is
-unchanged) so that its score thresholds are probabilities. Output 2D boxes (used by the evaluation's small-object
-and DontCare rules) are the image projection of the tracked 3D box, clipped to the image.
+unchanged) so that its score thresholds are probabilities; the written track scores go back to logits (``--scores``),
+as AB3DMOT's output, because the evaluation averages the scores of each track. Output 2D boxes (used by the
+evaluation's small-object and DontCare rules) are the image projection of the tracked 3D box, clipped to the image.
 
 ``--split train`` runs on the ten KITTI tracking training sequences outside the val split; ``--tune`` searches the
 per-class settings there (never on val) and prints the ranking.

@@ -47,3 +47,10 @@ def test_projected_2d_boxes_cover_the_detectors_boxes(kitti_root):
     area = lambda b: (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])  # noqa: E731
     iou = inter_w * inter_h / (area(ours) + area(theirs) - inter_w * inter_h)
     assert np.median(iou) > 0.9
+
+
+def test_written_scores_return_to_the_detector_logits():
+    logits = np.array([-0.85, 0.0, 2.2, 6.1])
+    np.testing.assert_allclose(tk._logit(1.0 / (1.0 + np.exp(-logits))), logits, atol=1e-9)
+    decayed = tk._logit(np.array([0.0, 1e-20, 1.0]))  # a fully decayed score stays finite and ordered
+    assert np.isfinite(decayed).all() and decayed[0] <= decayed[1] < decayed[2]
