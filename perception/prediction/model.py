@@ -112,10 +112,10 @@ class RTMCT(nn.Module):
         """Inference forward pass, equal to :meth:`forward_reference` in eval mode (no dropout); same arguments.
 
         What makes it fast on the CPU: the decoder layers are written out, the self-attention with
-        ``scaled_dot_product_attention``, the cross-attention to the few neighbours with the query and output
-        projections folded into the keys and values (:func:`_cross_attention`); the neighbour encoder is one matmul for
-        all classes and the two heads one batched matmul. Trailing empty neighbour slots can be cut by the caller
-        without changing the result (``build_agent_batch(compact=True)``).
+        ``scaled_dot_product_attention`` (:func:`_self_attention`), the cross-attention to the few neighbours with the
+        query and output projections folded into the keys and values (:func:`_cross_attention`); the neighbour encoder
+        is one matmul for all classes and the two heads one batched matmul. Trailing empty neighbour slots can be cut
+        by the caller without changing the result (``build_agent_batch(compact=True)``).
         """
         B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
         obs_part, ref_part = self._encode_self_parts(obs, cls)  # (B, 1, d), (C, n, d)
@@ -123,11 +123,10 @@ class RTMCT(nn.Module):
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         attend = torch.cat([nbr_mask.new_ones(B, 1), nbr_mask], dim=1)  # (B, 1 + K) True = attend
         for layer in self.decoder.layers:
-            sa = layer.self_attn
-            q, k, v = F.linear(x, sa.in_proj_weight, sa.in_proj_bias).chunk(3, dim=-1)  # (B, n, d) each
-            x = layer.norm1(x + sa.out_proj(_attend(q, k, v, sa.num_heads)))
-            x = layer.norm2(x + _cross_attention(layer.multihead_attn, x, memory, attend))
-            x = layer.norm3(x + layer.linear2(F.relu(layer.linear1(x))))
+            # residual adds in place on the fresh sub-layer outputs: fewer large allocations
+            x = layer.norm1(_self_attention(layer.self_attn, x).add_(x))
+            x = layer.norm2(_cross_attention(layer.multihead_attn, x, memory, attend).add_(x))
+            x = layer.norm3(layer.linear2(layer.linear1(x).relu_()).add_(x))
         if self.decoder.norm is not None:
             x = self.decoder.norm(x)
         w = torch.cat([self.traj_head.weight, self.score_head.weight], dim=-1)  # (C, d, 2 T_pred + 1)
@@ -182,13 +181,22 @@ class RTMCT(nn.Module):
         return self.self_encoder(x, cls)
 
 
-def _attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, heads: int) -> torch.Tensor:
-    """Multi-head scaled dot-product attention: q (B, Lq, d), k / v (B, Lk, d) -> (B, Lq, d), the heads concatenated
-    (before the output projection)."""
-    B, Lq, d = q.shape
-    split = lambda t: t.reshape(B, -1, heads, d // heads).transpose(1, 2)  # noqa: E731  (B, heads, L, d / heads)
-    out = F.scaled_dot_product_attention(split(q), split(k), split(v))  # (B, heads, Lq, d / heads)
-    return out.transpose(1, 2).reshape(B, Lq, d)
+def _self_attention(mha: nn.MultiheadAttention, x: torch.Tensor) -> torch.Tensor:
+    """``mha(x, x, x)`` with ``scaled_dot_product_attention``: x (B, n, d) -> (B, n, d).
+
+    The projection biases are moved where they cost least: the key bias adds q . b_k to all scores of a query, which
+    the softmax cancels; the value bias passes through the attention unchanged (its rows sum to 1), so it joins the
+    output bias as Wo b_v; only the query bias is added (same result up to float rounding).
+    """
+    B, n, d = x.shape
+    H = mha.num_heads
+    b_q, _, b_v = mha.in_proj_bias.chunk(3)
+    qkv = (x.reshape(B * n, d) @ mha.in_proj_weight.t()).reshape(B, n, 3, H, d // H)  # no bias: no bias copy
+    q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, H, n, d / H) each
+    q = q + b_q.reshape(H, 1, d // H)
+    out = F.scaled_dot_product_attention(q, k, v)  # (B, H, n, d / H)
+    out = out.transpose(1, 2).reshape(B * n, d)  # heads concatenated
+    return torch.addmm(mha.out_proj.bias + mha.out_proj.weight @ b_v, out, mha.out_proj.weight.t()).reshape(B, n, d)
 
 
 def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.Tensor, attend: torch.Tensor):
