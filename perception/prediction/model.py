@@ -181,6 +181,12 @@ class RTMCT(nn.Module):
         return self.self_encoder(x, cls)
 
 
+# From this many key slots (the null token + neighbours) on, nn.MultiheadAttention's cross-attention is faster than
+# the folded one (its fused masked softmax is vectorised over 16 float lanes): for 100 agents and 17 slots 2.8 ms vs
+# 4.3 ms per layer, for 50 agents and 7 slots 2.4 ms vs 1.1 ms (1 thread, development machine).
+LIBRARY_CROSS_FROM = 16
+
+
 def _self_attention(mha: nn.MultiheadAttention, x: torch.Tensor) -> torch.Tensor:
     """``mha(x, x, x)`` with ``scaled_dot_product_attention``: x (B, n, d) -> (B, n, d).
 
@@ -207,8 +213,11 @@ def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.
     score_hl = (Wq_h x + bq_h) . k_hl / sqrt(hd) = x . (Wq_h^T k_hl) / sqrt(hd) + bq_h . k_hl / sqrt(hd), and the
     output Wo (concat_h sum_l p_hl v_hl) + bo = sum_hl p_hl (Wo_h v_hl) + bo. So the H L keys are mapped into the token
     space once per agent (L << n rows), and the attention is two batched matmuls over all heads at once, without the
-    per-token query and output projections (same result up to float rounding).
+    per-token query and output projections (same result up to float rounding). From ``LIBRARY_CROSS_FROM`` key slots
+    on, the library's attention is the faster one and is used instead.
     """
+    if memory.shape[1] >= LIBRARY_CROSS_FROM:
+        return mha(x, memory, memory, key_padding_mask=~attend, need_weights=False)[0]
     B, n, d = x.shape
     L, H = memory.shape[1], mha.num_heads
     hd = d // H
