@@ -77,7 +77,7 @@ def main(args) -> int:
     from simval.sensors.lidar import Lidar, LidarConfig
     from simval.sensors.raycast import cast_rays, cast_rays_loop
     from simval.sensors.rig import SensorRig, SensorRigConfig
-    from simval.sensors.visibility import camera_visibility
+    from simval.sensors.visibility import camera_visibility, camera_visibility_reference
     from simval.world import World
 
     sc = _scenario(args.scenario, args.agents)
@@ -108,8 +108,15 @@ def main(args) -> int:
         cam_pose = lambda: world.site_pose(rig.config.camera_site)  # noqa: E731
         rows["camera RGB 640x480"] = _timed(lambda: rig.camera.render_rgb(world.data, cam_pose(), rng), args.repeats)
         truth = world.truth()
+        depth = rig.camera.scene_depth  # of the RGB render just timed (the world has not moved since)
         rows["camera visibility truth"] = _timed(
-            lambda: camera_visibility(rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids),
+            lambda: camera_visibility(rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids, depth),
+            args.repeats,
+        )
+        rows["camera visibility truth, segmentation reference"] = _timed(
+            lambda: camera_visibility_reference(
+                rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids
+            ),
             args.repeats,
         )
         rig.config = replace(rig.config, visibility=False)

@@ -165,7 +165,7 @@ def _init_worker(queue) -> None:
     _QUEUE = queue
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # LP_NUM_THREADS (llvmpipe render threads) is left at its default: one thread per worker measured slower here
-    # (2 workers x 40 frames: 3.4 frames/s with LP_NUM_THREADS=1, 4.6 with the default, on the shared 2-core machine).
+    # (2 workers x 100 frames: 6.8 frames/s with LP_NUM_THREADS=1, 9.6 with the default, on the shared 2-core machine).
 
 
 def _worker(spec: SequenceSpec, out: str, image_format: str) -> dict:
