@@ -370,6 +370,11 @@ class Camera:
         transforms, so its fragments get bit-identical depths, and any other surface in front has another depth."""
         if self.config.msaa_samples:
             raise ValueError("Camera.geom_pixel_counts_in_front needs CameraConfig.msaa_samples = 0")
+        if np.shape(scene_depth) != self._depth_iso.shape:
+            raise ValueError(
+                f"Camera.geom_pixel_counts_in_front: scene_depth has shape {np.shape(scene_depth)}, the camera renders "
+                f"{self._depth_iso.shape}"
+            )
         hidden = self._hide_others(keep_geoms)
         try:
             lut = self.segid_geoms()

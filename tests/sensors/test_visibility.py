@@ -4,7 +4,7 @@ from sensor_scenes import pose
 
 from perception.core.boxes import points_in_boxes
 from perception.core.types import Truth
-from simval.sensors.camera import Camera
+from simval.sensors.camera import Camera, CameraConfig
 from simval.sensors.lidar import NO_NOISE, Lidar, LidarConfig
 from simval.sensors.visibility import (
     VisibilityConfig,
@@ -111,3 +111,20 @@ def test_depth_visibility_equals_the_segmentation_reference(crowd_world):
             assert np.all(vis <= unocc)
             checked += int((unocc_ref > 0).sum())
     assert checked >= 10  # agents in view, partly hidden ones among them (the crowd scene's a2, a3)
+
+
+def test_depth_visibility_bad_input_and_msaa_fallback(crowd_world):
+    w, mount = crowd_world, pose((0.0, 0.0, 1.0))
+    keep = np.isin(w.geom_agent_ids, TRACKS)
+    with Camera(w.model) as cam:
+        cam.render_rgb(w.data, mount)
+        with pytest.raises(ValueError, match=r"scene_depth has shape \(48, 64\)"):
+            cam.geom_pixel_counts_in_front(keep, np.zeros((48, 64), dtype=np.float32))
+    with Camera(w.model, CameraConfig(msaa_samples=4)) as cam:  # blended depths and ID colours: the reference is used
+        with pytest.raises(ValueError, match="msaa_samples = 0"):
+            cam.geom_pixel_counts_in_front(keep, cam.scene_depth)
+        got = camera_visibility(cam, w.data, mount, w.geom_agent_ids, TRACKS)
+        ref = camera_visibility_reference(cam, w.data, mount, w.geom_agent_ids, TRACKS)
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert got[2][0] > 0.9 and got[2][2] == 0.0  # a1 in view, a3 hidden behind the wall
