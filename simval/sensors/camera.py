@@ -251,6 +251,13 @@ class Camera:
         img = self._render_pixels(self.scene_depth)
         return self._photometric(img, rng)
 
+    def render_scene_depth(self, data: mujoco.MjData, mount_pose: np.ndarray) -> np.ndarray:
+        """Render the scene as ``render_rgb`` does, for its depth buffer only: returns ``scene_depth``."""
+        self.update(data, mount_pose)
+        self._segmentation(False)
+        self._render_pixels(self.scene_depth)
+        return self.scene_depth
+
     def render_rgb_reference(self, data: mujoco.MjData, mount_pose: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB through ``mujoco.Renderer.render`` (no photometric model); ``render_rgb``'s reference."""
         self.update(data, mount_pose)

@@ -120,16 +120,16 @@ def camera_visibility(
     """Per agent: (visible pixels (N,), unoccluded pixels (N,), visible fraction (N,) in [0, 1], 0 when off-screen).
 
     ``scene_depth``: the depth buffer of the full scene from ``mount_pose`` (``camera.scene_depth`` right after
-    ``camera.render_rgb(data, mount_pose)``); None renders the RGB image for it. One isolation render per group of
-    non-overlapping agents, each counting its agents' pixels and those where they are in front of the scene.
+    ``camera.render_rgb(data, mount_pose)``); None renders it (``Camera.render_scene_depth``). One isolation render
+    per group of non-overlapping agents, each counting its agents' pixels and those where they are in front of the
+    scene.
     """
     if camera.config.msaa_samples:  # multisampled depth and ID colours blend at edges: only the reference is exact
         return camera_visibility_reference(camera, data, mount_pose, geom_agent_ids, track_ids)
     geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
     track_ids = np.asarray(track_ids, dtype=np.int64)
     if scene_depth is None:
-        camera.render_rgb(data, mount_pose)  # (read noise does not touch the depth buffer)
-        scene_depth = camera.scene_depth
+        scene_depth = camera.render_scene_depth(data, mount_pose)
     else:
         camera.update(data, mount_pose)
     visible = np.zeros(len(track_ids), dtype=np.int64)

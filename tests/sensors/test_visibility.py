@@ -4,7 +4,7 @@ from sensor_scenes import pose
 
 from perception.core.boxes import points_in_boxes
 from perception.core.types import Truth
-from simval.sensors.camera import Camera, CameraConfig
+from simval.sensors.camera import Camera, CameraConfig, ImageNoise
 from simval.sensors.lidar import NO_NOISE, Lidar, LidarConfig
 from simval.sensors.visibility import (
     VisibilityConfig,
@@ -120,6 +120,11 @@ def test_depth_visibility_bad_input_and_msaa_fallback(crowd_world):
         cam.render_rgb(w.data, mount)
         with pytest.raises(ValueError, match=r"scene_depth has shape \(48, 64\)"):
             cam.geom_pixel_counts_in_front(keep, np.zeros((48, 64), dtype=np.float32))
+    with Camera(w.model, CameraConfig(noise=ImageNoise(read_sigma=3.0))) as cam:  # no RGB image needed, no rng
+        got = camera_visibility(cam, w.data, mount, w.geom_agent_ids, TRACKS)
+        ref = camera_visibility_reference(cam, w.data, mount, w.geom_agent_ids, TRACKS)
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
     with Camera(w.model, CameraConfig(msaa_samples=4)) as cam:  # blended depths and ID colours: the reference is used
         with pytest.raises(ValueError, match="msaa_samples = 0"):
             cam.geom_pixel_counts_in_front(keep, cam.scene_depth)
