@@ -1,7 +1,7 @@
 """Visibility ground truth: LiDAR points per agent (exact, from hit ids), camera visibility fraction (segmentation
 renders) and an occlusion level.
 
-Camera visibility of an agent = its pixels in the normal segmentation render / its pixels when nothing else is drawn.
+Camera visibility of an agent = its pixels in the full scene / its pixels when nothing else is drawn.
 The unoccluded counts come from renders in which only a group of agents is drawn; agents whose screen rectangles
 (projected bounding boxes of their geoms) do not overlap share one render, so a crowd needs a few renders, not one
 per agent, and each count stays exact.
@@ -12,7 +12,7 @@ counts, in each isolation render, the agent's pixels whose depth equals the scen
 surface of those pixels. That saves the full segmentation render, which costs about as much as the RGB one. The two
 agree exactly on the unoccluded counts (the same renders) and on the visible counts except where another surface has
 bit-for-bit the same depth as the agent at a pixel (coplanar contact, or depths closer than the 24-bit depth buffer
-resolves: tested to within 0.5% of an agent's pixels on generated frames).
+resolves): the test allows 0.5% of an agent's pixels; on 80 generated frames of six suites they were all equal.
 """
 
 from __future__ import annotations
