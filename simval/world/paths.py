@@ -151,6 +151,9 @@ def _chaikin(pts: np.ndarray, loop: bool) -> np.ndarray:
     return np.concatenate([pts[:1], out[:-2], pts[-1:]])  # keep the end points of an open path
 
 
+_PRUNE_SLACK = 1.0  # m added to the candidate radius of ``yield_speed`` (rounding safety; any value >= 0 is exact)
+
+
 def yield_speed(
     cfg: DrivingConfig,  # fields are floats or (K,) arrays (stack_configs)
     pos: np.ndarray,  # (K, 2) followers
@@ -165,6 +168,99 @@ def yield_speed(
     horizon: float = 3.0,  # s, how far ahead crossing conflicts are predicted
 ) -> np.ndarray:
     """Largest speed from which each follower still stops ``min_gap`` before the nearest thing ahead. (K,).
+
+    "Ahead" is what is in the follower's corridor now, and (with velocities) what will cross it: a pair whose
+    constant-velocity closest approach within ``horizon`` is nearer than the corridor half width, at a point in
+    front of the follower. Two followers that see each other ahead (at a crossing) would both stop forever; the one
+    with the lower index keeps going and the other waits.
+
+    Same result as ``yield_speed_reference`` (exactly: the same elementwise operations on fewer pairs, and a minimum),
+    evaluated only on the pairs that can be ahead. A pair in the corridor now has ``0 < fwd < look_ahead +
+    half_length + r`` and ``lat < corridor``, so its distance is below ``look_ahead + half_length + corridor + r``; a
+    crossing conflict needs a miss distance below ``corridor``, and the miss is at least ``|d| - horizon |v_j - v_i|
+    >= |d| - horizon (|v_i| + |v_j|)``. Pairs farther apart than the larger of the two bounds (with the largest
+    radius and speed of the others) are never ahead and leave the minimum unchanged.
+    """
+    k, a = len(pos), len(others_pos)
+    if k == 0 or a == 0:
+        return yield_speed_reference(
+            cfg, pos, heading, half_length, half_width, others_pos, others_radius, self_index, vel, others_vel, horizon
+        )
+    margin = np.broadcast_to(np.asarray(cfg.corridor_margin, dtype=np.float64), (k,))
+    look_ahead = np.broadcast_to(np.asarray(cfg.look_ahead, dtype=np.float64), (k,))
+    r_max = float(others_radius.max())
+    corridor_max = half_width + r_max + margin  # (K,) m
+    reach = look_ahead + half_length + corridor_max + r_max  # (K,) m
+    if vel is not None and others_vel is not None:
+        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
+        others_speed = float(np.sqrt(others_vel[:, 0] ** 2 + others_vel[:, 1] ** 2).max())
+        reach = np.maximum(reach, corridor_max + horizon * (speed + others_speed))
+    reach = reach + _PRUNE_SLACK
+    dx = others_pos[None, :, 0] - pos[:, 0, None]  # (K, A)
+    dy = others_pos[None, :, 1] - pos[:, 1, None]
+    d2 = dx * dx
+    d2 += dy * dy
+    i, j = np.nonzero(d2 < (reach * reach)[:, None])  # (P,) candidate pairs, row-major
+    dx, dy = dx[i, j], dy[i, j]
+    heading_c, heading_s = np.cos(heading), np.sin(heading)
+    c, s = heading_c[i], heading_s[i]
+    hl, r = half_length[i], others_radius[j]
+    fwd = dx * c + dy * s
+    lat = np.abs(dy * c - dx * s)
+    gap = fwd - hl - r
+    corridor = half_width[i] + r + margin[i]  # (P,) m
+    ahead = (fwd > 0) & (gap < look_ahead[i]) & (lat < corridor)
+    if vel is not None and others_vel is not None:  # crossing conflicts: closest approach at constant velocity
+        ovx, ovy = others_vel[j, 0], others_vel[j, 1]
+        wx = ovx - vel[i, 0]
+        wy = ovy - vel[i, 1]
+        tca = np.clip(-(dx * wx + dy * wy) / np.maximum(wx * wx + wy * wy, 1e-9), 0.0, horizon)
+        mx, my = dx + wx * tca, dy + wy * tca
+        miss = np.sqrt(mx * mx + my * my)
+        fwd_then = (dx + ovx * tca) * c + (dy + ovy * tca) * s
+        gap_then = fwd_then - hl - r
+        conflict = (miss < corridor) & (tca > 0) & (gap_then > -hl)
+        conflict &= fwd > -hl
+        gap = np.where(conflict & ~ahead, np.maximum(gap_then, 0.0), gap)
+        ahead |= conflict
+    ahead_full = np.zeros((k, a), dtype=bool)  # (K, A)
+    ahead_full[i, j] = ahead
+    gap_full = np.full((k, a), np.inf)
+    gap_full[i, j] = gap
+    return _resolve_ahead(cfg, ahead_full, gap_full, self_index)
+
+
+def _resolve_ahead(cfg, ahead: np.ndarray, gap: np.ndarray, self_index: np.ndarray) -> np.ndarray:
+    """(K, A) ahead mask and gaps -> (K,) stopping speeds, without oneself and with crossings resolved by index."""
+    valid = np.flatnonzero(self_index >= 0)
+    cols = self_index[valid]
+    ahead[valid, cols] = False  # not oneself
+    # two followers that see each other ahead: the lower index keeps going (ignores the other)
+    sub = ahead[valid[:, None], cols[None, :]]  # (Kv, Kv): follower a sees follower b ahead
+    ignore = np.triu(sub & sub.T, 1)
+    if ignore.any():
+        a, b = np.nonzero(ignore)
+        ahead[valid[a], cols[b]] = False
+    gap = np.where(ahead, gap, np.inf).min(axis=1, initial=np.inf)  # (inf with nothing to yield to)
+    return np.sqrt(2.0 * cfg.decel * np.maximum(gap - cfg.min_gap, 0.0))
+
+
+def yield_speed_reference(
+    cfg: DrivingConfig,  # fields are floats or (K,) arrays (stack_configs)
+    pos: np.ndarray,  # (K, 2) followers
+    heading: np.ndarray,  # (K,)
+    half_length: np.ndarray,  # (K,) m
+    half_width: np.ndarray,  # (K,) m
+    others_pos: np.ndarray,  # (A, 2) everything to yield to (followers included: the diagonal is ignored)
+    others_radius: np.ndarray,  # (A,) m
+    self_index: np.ndarray,  # (K,) index of each follower among the others, or -1
+    vel: np.ndarray | None = None,  # (K, 2) m/s, followers' velocities (for crossing conflicts)
+    others_vel: np.ndarray | None = None,  # (A, 2) m/s
+    horizon: float = 3.0,  # s, how far ahead crossing conflicts are predicted
+) -> np.ndarray:
+    """Readable reference of ``yield_speed``: every follower against everything, as dense (K, A) arrays. (K,).
+
+    Largest speed from which each follower still stops ``min_gap`` before the nearest thing ahead.
 
     "Ahead" is what is in the follower's corridor now, and (with velocities) what will cross it: a pair whose
     constant-velocity closest approach within ``horizon`` is nearer than the corridor half width, at a point in
@@ -193,14 +289,4 @@ def yield_speed(
         conflict &= fwd > -half_length[:, None]  # not for things already behind the follower
         gap = np.where(conflict & ~ahead, np.maximum(gap_then, 0.0), gap)
         ahead |= conflict
-    valid = np.flatnonzero(self_index >= 0)
-    cols = self_index[valid]
-    ahead[valid, cols] = False  # not oneself
-    # two followers that see each other ahead: the lower index keeps going (ignores the other)
-    sub = ahead[valid[:, None], cols[None, :]]  # (Kv, Kv): follower a sees follower b ahead
-    ignore = np.triu(sub & sub.T, 1)
-    if ignore.any():
-        a, b = np.nonzero(ignore)
-        ahead[valid[a], cols[b]] = False
-    gap = np.where(ahead, gap, np.inf).min(axis=1)
-    return np.sqrt(2.0 * cfg.decel * np.maximum(gap - cfg.min_gap, 0.0))
+    return _resolve_ahead(cfg, ahead, gap, self_index)

@@ -1,0 +1,90 @@
+"""Pruned fast paths of the world's behaviour kernels against their dense references (exact equality)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simval.world.paths import CAR_DRIVING, CYCLIST_DRIVING, stack_configs, yield_speed, yield_speed_reference
+
+
+def random_traffic(seed: int, k: int = 30, extra: int = 120, size: float = 60.0):
+    """K followers (cyclists and cars) among ``extra`` other movers; the followers are also among the others."""
+    rng = np.random.default_rng(seed)
+    cfg = stack_configs([CAR_DRIVING if c else CYCLIST_DRIVING for c in rng.random(k) < 0.5])
+    pos = rng.uniform(-size / 2, size / 2, (k, 2))
+    heading = rng.uniform(-np.pi, np.pi, k)
+    speed = rng.uniform(0.0, 10.0, k)
+    vel = speed[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    half_length = np.where(cfg.look_ahead > 20, 2.2, 0.9)
+    half_width = np.where(cfg.look_ahead > 20, 0.9, 0.3)
+    others_pos = np.concatenate([pos, rng.uniform(-size / 2, size / 2, (extra, 2))])
+    others_vel = np.concatenate([vel, rng.normal(0.0, 1.5, (extra, 2))])
+    others_radius = np.concatenate([half_width, rng.uniform(0.2, 0.6, extra)])
+    order = rng.permutation(k + extra)  # followers anywhere among the others
+    where = np.argsort(order)[:k]
+    self_index = np.where(rng.random(k) < 0.9, where, -1)  # a few followers not listed among the others
+    return cfg, pos, heading, half_length, half_width, others_pos[order], others_radius[order], self_index, vel, (
+        others_vel[order]
+    )
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("with_velocities", [True, False])
+def test_pruned_yield_speed_equals_the_dense_reference(seed, with_velocities):
+    cfg, pos, heading, hl, hw, opos, orad, self_index, vel, ovel = random_traffic(seed)
+    if not with_velocities:
+        vel = ovel = None
+    fast = yield_speed(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
+    ref = yield_speed_reference(cfg, pos, heading, hl, hw, opos, orad, self_index.copy(), vel=vel, others_vel=ovel)
+    np.testing.assert_array_equal(fast, ref)
+    assert np.isfinite(ref).sum() >= 5 and np.isinf(ref).sum() >= 1  # some yield, some have a free road
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pruned_yield_speed_at_the_edge_of_the_candidate_radius(seed):
+    """Others placed just inside and outside look-ahead + corridor and the crossing reach: still exact."""
+    rng = np.random.default_rng(100 + seed)
+    cfg, pos, heading, hl, hw, _, _, _, vel, _ = random_traffic(seed, k=8, extra=0)
+    ring = []
+    for p, h, la, l_half in zip(pos, heading, cfg.look_ahead, hl):
+        for d in (la + l_half + rng.uniform(-0.5, 0.5, 20)):  # around the end of the look-ahead
+            a = h + rng.uniform(-0.3, 0.3)
+            ring.append(p + d * np.array([np.cos(a), np.sin(a)]))
+    opos = np.concatenate([pos, np.array(ring)])
+    ovel = np.concatenate([vel, rng.normal(0.0, 4.0, (len(ring), 2))])
+    orad = np.concatenate([hw, np.full(len(ring), 0.4)])
+    self_index = np.arange(len(pos))
+    fast = yield_speed(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
+    ref = yield_speed_reference(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
+    np.testing.assert_array_equal(fast, ref)
+    assert np.isfinite(ref).any()
+
+
+def test_yield_speed_with_nothing_to_yield_to():
+    cfg = stack_configs([CAR_DRIVING])
+    out = yield_speed(
+        cfg, np.zeros((1, 2)), np.zeros(1), np.ones(1), np.ones(1), np.zeros((0, 2)), np.zeros(0), np.array([-1])
+    )
+    assert out.shape == (1,) and np.isinf(out[0])
+
+
+@pytest.mark.parametrize("t_meet", [0.5, 1.5, 2.9])
+def test_pruned_yield_speed_keeps_crossing_conflicts_from_beyond_the_look_ahead(t_meet):
+    """A fast follower and a fast crosser that meet in ``t_meet`` s start farther apart than the look-ahead (at
+    the longer meetings): only the crossing part of the candidate radius keeps the pair."""
+    cfg = stack_configs([CYCLIST_DRIVING, CYCLIST_DRIVING])
+    v = 12.0  # m/s
+    meet = np.array([v * t_meet, 0.0])  # both reach it at t_meet
+    pos = np.array([[0.0, 0.0], [0.0, 50.0]])  # the second follower is far from everything
+    heading = np.array([0.0, 0.0])
+    vel = np.array([[v, 0.0], [1.0, 0.0]])
+    crossers = np.stack([meet + [0.0, -v * t_meet], meet + [-0.3, -v * t_meet]])  # (2, 2) coming up from -y
+    opos = np.concatenate([pos, crossers])
+    ovel = np.concatenate([vel, [[0.0, v], [0.0, v]]])
+    orad = np.array([0.3, 0.3, 0.3, 0.3])
+    args = (cfg, pos, heading, np.array([0.9, 0.9]), np.array([0.3, 0.3]), opos, orad, np.array([0, 1]))
+    ref = yield_speed_reference(*args, vel=vel, others_vel=ovel)
+    fast = yield_speed(*args, vel=vel, others_vel=ovel)
+    np.testing.assert_array_equal(fast, ref)
+    assert np.isfinite(ref[0]) and np.isinf(ref[1])  # the first yields to the crosser, the second has a free road
