@@ -24,8 +24,17 @@ def random_traffic(seed: int, k: int = 30, extra: int = 120, size: float = 60.0)
     order = rng.permutation(k + extra)  # followers anywhere among the others
     where = np.argsort(order)[:k]
     self_index = np.where(rng.random(k) < 0.9, where, -1)  # a few followers not listed among the others
-    return cfg, pos, heading, half_length, half_width, others_pos[order], others_radius[order], self_index, vel, (
-        others_vel[order]
+    return (
+        cfg,
+        pos,
+        heading,
+        half_length,
+        half_width,
+        others_pos[order],
+        others_radius[order],
+        self_index,
+        vel,
+        (others_vel[order]),
     )
 
 
@@ -47,8 +56,8 @@ def test_pruned_yield_speed_at_the_edge_of_the_candidate_radius(seed):
     rng = np.random.default_rng(100 + seed)
     cfg, pos, heading, hl, hw, _, _, _, vel, _ = random_traffic(seed, k=8, extra=0)
     ring = []
-    for p, h, la, l_half in zip(pos, heading, cfg.look_ahead, hl):
-        for d in (la + l_half + rng.uniform(-0.5, 0.5, 20)):  # around the end of the look-ahead
+    for p, h, la, l_half in zip(pos, heading, cfg.look_ahead, hl, strict=True):
+        for d in la + l_half + rng.uniform(-0.5, 0.5, 20):  # around the end of the look-ahead
             a = h + rng.uniform(-0.3, 0.3)
             ring.append(p + d * np.array([np.cos(a), np.sin(a)]))
     opos = np.concatenate([pos, np.array(ring)])
