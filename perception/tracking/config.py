@@ -139,33 +139,36 @@ def simpletrack_config() -> TrackerConfig:
 def kitti_config() -> TrackerConfig:
     """Per-class settings for KITTI with PointRCNN detections (scores as probabilities, sigmoid of the logits).
 
-    Chosen by ``simval bench tracking-kitti --tune --tune-from kitti`` (track scores written on the logit scale):
-    a coordinate search over the association rule, score thresholds, max_age, min_hits, reporting of extended and
-    of coasted tracks (with the score decay) and the matcher, scored by sAMOTA on the ten KITTI tracking *training*
-    sequences (not the val split). Train-split sAMOTA from the previous preset: Car 90.56 -> 91.10, Pedestrian
-    66.40 -> 67.84, Cyclist 62.82 -> 66.07.
+    Chosen by ``simval bench tracking-kitti --tune`` (track scores written on the logit scale): a coordinate search
+    over the association rule, score thresholds, max_age, min_hits, reporting of extended and of coasted tracks
+    (with the score decay) and the matcher, scored by sAMOTA on the ten KITTI tracking *training* sequences (not
+    the val split), from two starts (``--tune-from kitti``, the previous preset, and ``--tune-from ab3dmot``); per
+    class the better end on train. Train-split sAMOTA: Car 91.77 (from ab3dmot; 91.10 from kitti), Pedestrian 70.82
+    (from ab3dmot; 67.84 from kitti), Cyclist 66.07 (from kitti; 63.41 from ab3dmot).
     """
     car = ClassConfig(
-        affinity=Affinity.DIOU_3D,
-        match_threshold=-0.1,
-        second_stage_threshold=-0.1,
-        matching=Matching.GREEDY,
-        score_threshold=0.3,  # every PointRCNN car (lowest logit -0.85, probability 0.30) may start a track
-        second_stage_score=0.0,
-        max_age=8,
-        min_hits=2,
-        output_coasted=2,  # reported for two frames without a match, at the prediction with the last score
-        score_decay=1.0,
-    )
-    ped = ClassConfig(
-        affinity=Affinity.DIOU_3D,
+        affinity=Affinity.GIOU_3D,
         match_threshold=-0.2,
         second_stage_threshold=-0.2,
         matching=Matching.HUNGARIAN,
-        score_threshold=0.7,  # the train split's pedestrian detections are mostly false (6648 for 1346 truths)
-        second_stage_score=0.0,
+        score_threshold=0.0,  # every detection may start a track, as AB3DMOT
+        second_stage_score=None,
         max_age=8,
-        min_hits=2,
+        min_hits=1,
+        output_coasted=1,  # reported one frame without a match, at the prediction, score x 0.01
+        score_decay=0.01,
+    )
+    ped = ClassConfig(
+        affinity=Affinity.GIOU_3D,
+        match_threshold=-0.2,
+        second_stage_threshold=-0.2,
+        matching=Matching.HUNGARIAN,
+        score_threshold=0.5,
+        second_stage_score=None,
+        max_age=6,
+        min_hits=3,
+        output_coasted=3,
+        score_decay=1.0,
     )
     cyc = ClassConfig(
         affinity=Affinity.DIOU_3D,
