@@ -176,10 +176,11 @@ def yield_speed(
 
     Same result as ``yield_speed_reference`` (exactly: the same elementwise operations on fewer pairs, and a minimum),
     evaluated only on the pairs that can be ahead. A pair in the corridor now has ``0 < fwd < look_ahead +
-    half_length + r`` and ``lat < corridor``, so its distance is below ``look_ahead + half_length + corridor + r``; a
-    crossing conflict needs a miss distance below ``corridor``, and the miss is at least ``|d| - horizon |v_j - v_i|
-    >= |d| - horizon (|v_i| + |v_j|)``. Pairs farther apart than the larger of the two bounds (with the largest
-    radius and speed of the others) are never ahead and leave the minimum unchanged.
+    half_length + r`` and ``lat < corridor``, so its distance is below ``look_ahead + half_length + corridor + r``
+    (with the largest radius of the others); a crossing conflict needs a miss distance below ``corridor``, and the
+    miss is at least ``|d| - horizon |v_j - v_i| >= |d| - horizon (|v_i| + |v_j|)``. The corridor test runs on the
+    pairs within the larger bound (with the largest speed of the others), the (costlier) crossing test on those
+    within the second; all other pairs are never ahead and leave the minimum unchanged.
     """
     k, a = len(pos), len(others_pos)
     if k == 0 or a == 0:
@@ -190,27 +191,35 @@ def yield_speed(
     look_ahead = np.broadcast_to(np.asarray(cfg.look_ahead, dtype=np.float64), (k,))
     r_max = float(others_radius.max())
     corridor_max = half_width + r_max + margin  # (K,) m
-    reach = look_ahead + half_length + corridor_max + r_max  # (K,) m
-    if vel is not None and others_vel is not None:
-        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
-        others_speed = float(np.sqrt(others_vel[:, 0] ** 2 + others_vel[:, 1] ** 2).max())
-        reach = np.maximum(reach, corridor_max + horizon * (speed + others_speed))
-    reach = reach + _PRUNE_SLACK
     dx = others_pos[None, :, 0] - pos[:, 0, None]  # (K, A)
     dy = others_pos[None, :, 1] - pos[:, 1, None]
     d2 = dx * dx
     d2 += dy * dy
-    i, j = np.nonzero(d2 < (reach * reach)[:, None])  # (P,) candidate pairs, row-major
-    dx, dy = dx[i, j], dy[i, j]
-    heading_c, heading_s = np.cos(heading), np.sin(heading)
-    c, s = heading_c[i], heading_s[i]
+    dx, dy, d2 = dx.ravel(), dy.ravel(), d2.ravel()  # (K A,) row-major (2-d nonzero is several times slower)
+    reach = look_ahead + half_length + corridor_max + r_max  # (K,) m, pairs that can be ahead now
+    crossing = vel is not None and others_vel is not None
+    if crossing:
+        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)  # (K,)
+        others_speed = float(np.sqrt(others_vel[:, 0] ** 2 + others_vel[:, 1] ** 2).max())
+        cross = corridor_max + horizon * (speed + others_speed) + _PRUNE_SLACK  # (K,) m, pairs that can conflict
+        reach = np.maximum(reach, cross)
+    reach = reach + _PRUNE_SLACK
+    flat = np.flatnonzero(d2.reshape(k, a) < (reach * reach)[:, None])  # (P,) candidate pairs
+    i, j = np.divmod(flat, a)
+    dx, dy, c, s = dx[flat], dy[flat], np.cos(heading)[i], np.sin(heading)[i]
     hl, r = half_length[i], others_radius[j]
     fwd = dx * c + dy * s
     lat = np.abs(dy * c - dx * s)
     gap = fwd - hl - r
     corridor = half_width[i] + r + margin[i]  # (P,) m
     ahead = (fwd > 0) & (gap < look_ahead[i]) & (lat < corridor)
-    if vel is not None and others_vel is not None:  # crossing conflicts: closest approach at constant velocity
+    ahead_full = np.zeros(k * a, dtype=bool)  # (K A,)
+    gap_full = np.full(k * a, np.inf)
+    ahead_full[flat], gap_full[flat] = ahead, gap
+    if crossing:  # crossing conflicts: closest approach at constant velocity, for the pairs within ``cross``
+        q = np.flatnonzero(d2[flat] < (cross * cross)[i])  # (Q,) among the candidates
+        i, j, dx, dy, c, s, hl, r = i[q], j[q], dx[q], dy[q], c[q], s[q], hl[q], r[q]
+        fwd, gap, corridor, ahead = fwd[q], gap[q], corridor[q], ahead[q]
         ovx, ovy = others_vel[j, 0], others_vel[j, 1]
         wx = ovx - vel[i, 0]
         wy = ovy - vel[i, 1]
@@ -221,12 +230,9 @@ def yield_speed(
         gap_then = fwd_then - hl - r
         conflict = (miss < corridor) & (tca > 0) & (gap_then > -hl)
         conflict &= fwd > -hl
-        gap = np.where(conflict & ~ahead, np.maximum(gap_then, 0.0), gap)
-        ahead |= conflict
-    ahead_full = np.zeros((k, a), dtype=bool)  # (K, A)
-    ahead_full[i, j] = ahead
-    gap_full = np.full((k, a), np.inf)
-    gap_full[i, j] = gap
+        gap_full[flat[q]] = np.where(conflict & ~ahead, np.maximum(gap_then, 0.0), gap)
+        ahead_full[flat[q]] = ahead | conflict
+    ahead_full, gap_full = ahead_full.reshape(k, a), gap_full.reshape(k, a)
     return _resolve_ahead(cfg, ahead_full, gap_full, self_index)
 
 
