@@ -212,18 +212,15 @@ def social_force(cfg, pos, vel, src_pos, src_vel, cutoff: float = np.inf) -> np.
     counted, since fast movers push from far away."""
     n, m = len(pos), len(src_pos)
     fx, fy = np.zeros(n), np.zeros(n)
+    parts = []  # (i, dx, dy, dvx, dvy) of the walker pairs, then of the source pairs: one _pair_forces call for both
     if n > 1:
         if np.isfinite(cutoff):
             pairs = cKDTree(pos).query_pairs(cutoff, output_type="ndarray")  # (P, 2), i < j
             i = np.concatenate([pairs[:, 0], pairs[:, 1]])
             j = np.concatenate([pairs[:, 1], pairs[:, 0]])
         else:
-            i, j = np.nonzero(~np.eye(n, dtype=bool))
-        px, py = _pair_forces(
-            cfg, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1]
-        )
-        fx += np.bincount(i, weights=px, minlength=n)
-        fy += np.bincount(i, weights=py, minlength=n)
+            i, j = np.divmod(np.flatnonzero(~np.eye(n, dtype=bool)), n)
+        parts.append((i, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1]))
     if m:
         # only pairs that can pass the NEGLIGIBLE test: d / B < -NEGLIGIBLE with B <= gamma (lambda (|v_i| + |v_j|) + 1)
         walker_speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2).max()
@@ -231,10 +228,18 @@ def social_force(cfg, pos, vel, src_pos, src_vel, cutoff: float = np.inf) -> np.
         reach = -NEGLIGIBLE * cfg.gamma * (cfg.lambda_importance * (walker_speed + src_speed) + 1.0)  # (M,) m
         dx = pos[:, 0, None] - src_pos[None, :, 0]  # (N, M)
         dy = pos[:, 1, None] - src_pos[None, :, 1]
-        i, j = np.nonzero(dx * dx + dy * dy < reach * reach)
-        px, py = _pair_forces(cfg, dx[i, j], dy[i, j], src_vel[j, 0] - vel[i, 0], src_vel[j, 1] - vel[i, 1])
-        fx += np.bincount(i, weights=px, minlength=n)
-        fy += np.bincount(i, weights=py, minlength=n)
+        flat = np.flatnonzero(dx * dx + dy * dy < reach * reach)  # row-major pairs (2-d nonzero is slower)
+        i, j = np.divmod(flat, m)
+        parts.append((i, dx.ravel()[flat], dy.ravel()[flat], src_vel[j, 0] - vel[i, 0], src_vel[j, 1] - vel[i, 1]))
+    if parts:
+        args = [np.concatenate(a) for a in zip(*parts, strict=True)] if len(parts) > 1 else parts[0]
+        px, py = _pair_forces(cfg, *args[1:])  # elementwise, so the same values as one call per part
+        start = 0
+        for i, *_ in parts:  # summed part by part, in the same order as separate calls
+            stop = start + len(i)
+            fx += np.bincount(i, weights=px[start:stop], minlength=n)
+            fy += np.bincount(i, weights=py[start:stop], minlength=n)
+            start = stop
     return cfg.social_factor * np.stack([fx, fy], axis=1)
 
 
@@ -269,7 +274,7 @@ def obstacle_force(cfg, pos, obstacles: Obstacles) -> np.ndarray:
     reach = obstacles.bounding_radius + cfg.obstacle_threshold + cfg.radius  # (O,)
     dx = pos[:, 0, None] - obstacles.centres[None, :, 0]
     dy = pos[:, 1, None] - obstacles.centres[None, :, 1]
-    cand_i, cand_o = np.nonzero(dx * dx + dy * dy < reach * reach)
+    cand_i, cand_o = np.divmod(np.flatnonzero(dx * dx + dy * dy < reach * reach), len(reach))  # row-major
     force = np.zeros_like(pos)
     if len(cand_i) == 0:
         return force
