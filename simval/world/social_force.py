@@ -177,9 +177,17 @@ NEGLIGIBLE = -9.2  # exp(-9.2) = 1e-4: pairs whose exp(-d / B) is below this are
 def _pair_forces(cfg, dx, dy, dvx, dvy) -> tuple[np.ndarray, np.ndarray]:
     """Moussaid (2009) force components on i from j for flat arrays of pairs: position difference
     ``p_i - p_j`` and velocity difference ``v_j - v_i``. The angular terms are only evaluated for pairs whose
-    distance factor ``exp(-d / B)`` is not negligible (both exponentials are bounded by it)."""
+    distance factor ``exp(-d / B)`` is not negligible (both exponentials are bounded by it).
+
+    Pairs that cannot pass that test are dropped first, cheaply: ``B = gamma |lambda dv + e| <= gamma (lambda |dv| +
+    1)``, so ``-d / B > NEGLIGIBLE`` needs ``d < -NEGLIGIBLE gamma (lambda |dv| + 1)`` (checked with 1 % slack); the
+    others are computed exactly as without the pre-test."""
     fx, fy = np.zeros(len(dx)), np.zeros(len(dx))
-    dist = np.sqrt(dx * dx + dy * dy)  # (np.hypot is several times slower)
+    d2 = dx * dx + dy * dy
+    bound = (-NEGLIGIBLE * cfg.gamma * 1.01) * (cfg.lambda_importance * np.sqrt(dvx * dvx + dvy * dvy) + 1.0) + 1e-9
+    pre = np.flatnonzero(d2 < bound * bound)  # (Q,) pairs that can pass the NEGLIGIBLE test
+    dx, dy, dvx, dvy, d2 = dx[pre], dy[pre], dvx[pre], dvy[pre], d2[pre]
+    dist = np.sqrt(d2)  # (np.hypot is several times slower)
     inv = 1.0 / np.maximum(dist, 1e-12)
     ex, ey = dx * inv, dy * inv
     ix = cfg.lambda_importance * dvx + ex  # interaction vector
@@ -187,8 +195,9 @@ def _pair_forces(cfg, dx, dy, dvx, dvy) -> tuple[np.ndarray, np.ndarray]:
     ilen = np.sqrt(ix * ix + iy * iy)
     B = np.maximum(cfg.gamma * ilen, 1e-9)
     base = -dist / B
-    keep = np.flatnonzero(base > NEGLIGIBLE)
-    ex, ey, ix, iy, ilen, B, base = ex[keep], ey[keep], ix[keep], iy[keep], ilen[keep], B[keep], base[keep]
+    sel = np.flatnonzero(base > NEGLIGIBLE)
+    keep = pre[sel]
+    ex, ey, ix, iy, ilen, B, base = ex[sel], ey[sel], ix[sel], iy[sel], ilen[sel], B[sel], base[sel]
     iinv = 1.0 / np.maximum(ilen, 1e-12)
     ix *= iinv
     iy *= iinv
