@@ -157,26 +157,46 @@ class SplitCaster:
         self.moving_ids = np.flatnonzero(visible & ~np.isin(np.arange(m.ngeom), self.static_ids))
         t = m.geom_type[self.moving_ids]
         self._moving_unbounded = bool(np.any(m.geom_rbound[self.moving_ids] <= 0) or np.any(np.isin(t, _UNCOPYABLE)))
+        # static planes have an analytic answer (_cast_planes); only rays near another static geom need the static cast
+        sm = self.static_model
+        is_plane = sm.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
+        self._plane_ids = np.flatnonzero(is_plane)  # (P,) static-model ids
+        self._solid_ids = np.flatnonzero(~is_plane)  # (S - P,) static-model ids
+        self._static_unbounded = bool(np.any(sm.geom_rbound[self._solid_ids] <= 0))
+        self._slots: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}  # slot models for _cast_slots, by size
 
     # the candidate grid: azimuth x elevation cells
     AZ_BINS = 720  # 0.5 deg
     EL_BINS = 180  # 1 deg
 
-    def candidates(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float) -> np.ndarray:
+    def candidates(
+        self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, cells=None
+    ) -> np.ndarray:
         """(R,) bool: rays whose (azimuth, elevation) cell meets the angular extent of a moving geom's bounding box.
 
         Conservative: a ray that can hit a moving geom lies within the azimuth and elevation bounds of that geom's
         box, and every cell those bounds touch is marked (the same floor binning maps rays and bounds to cells).
         """
-        n = len(dirs)
         if len(self.moving_ids) == 0:
-            return np.zeros(n, dtype=bool)
+            return np.zeros(len(dirs), dtype=bool)
         if self._moving_unbounded:
-            return np.ones(n, dtype=bool)
-        o = np.asarray(origin, dtype=np.float64)
-        m, d = self.model, scene.data
-        # the rays' cells, azimuth measured from the rays' mean direction so that the sector a slice of a sweep
-        # covers is one contiguous range of columns; only that window of the grid is painted
+            return np.ones(len(dirs), dtype=bool)
+        cells = self._ray_cells(dirs) if cells is None else cells
+        return self._paint(self.model, scene.data, self.moving_ids, origin, cells, cutoff)
+
+    def near_static(self, origin: np.ndarray, dirs: np.ndarray, cutoff: float, cells=None) -> np.ndarray:
+        """(R,) bool: rays whose cell meets the angular extent of a static geom other than a plane (same grid and
+        bounds as ``candidates``). The other rays can hit only the static planes, whose answer is analytic."""
+        if len(self._solid_ids) == 0:
+            return np.zeros(len(dirs), dtype=bool)
+        if self._static_unbounded:
+            return np.ones(len(dirs), dtype=bool)
+        cells = self._ray_cells(dirs) if cells is None else cells
+        return self._paint(self.static_model, self.static_data, self._solid_ids, origin, cells, cutoff)
+
+    def _ray_cells(self, dirs: np.ndarray):
+        """The rays' grid cells: azimuth measured from the rays' mean direction so that the sector a slice of a
+        sweep covers is one contiguous range of columns; only that window of the grid is painted."""
         A, E = self.AZ_BINS, self.EL_BINS
         da, de = 2 * np.pi / A, np.pi / E
         ref = float(np.arctan2(dirs[:, 1].sum(), dirs[:, 0].sum()))
@@ -185,14 +205,43 @@ class SplitCaster:
         ray_az = _wrap(np.arctan2(dirs[:, 1], dirs[:, 0]) - ref)
         ai = np.clip(np.floor((ray_az + np.pi) / da).astype(np.int64), 0, A - 1)
         ei = np.clip(np.floor((ray_el + np.pi / 2) / de).astype(np.int64), 0, E - 1)
+        return ref, float(ray_az.min()), float(ray_az.max()), ai, ei
+
+    def _paint(self, m, d, ids, origin, cells, cutoff: float) -> np.ndarray:
+        """(R,) bool: rays whose cell meets the angular bounds of one of the geoms ``ids`` of (m, d)."""
+        rects = self._rects(m, d, ids, origin, cells, cutoff)
+        return self._paint_rects(rects, cells)
+
+    @staticmethod
+    def _paint_rects(rects, cells) -> np.ndarray:
+        _, _, _, ai, ei = cells
+        if rects is None:
+            return np.ones(len(ai), dtype=bool)
+        _, (c0, r0, w, h), lo_a, hi_a, lo_e, hi_e = rects
+        if len(lo_a) == 0:
+            return np.zeros(len(ai), dtype=bool)
+        diff = np.zeros((h + 1, w + 1), dtype=np.int32)
+        np.add.at(diff, (lo_e, lo_a), 1)
+        np.add.at(diff, (lo_e, hi_a + 1), -1)
+        np.add.at(diff, (hi_e + 1, lo_a), -1)
+        np.add.at(diff, (hi_e + 1, hi_a + 1), 1)
+        grid = np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0  # (h, w) window of the (E, A) grid
+        return grid[ei - r0, ai - c0]
+
+    def _rects(self, m, d, ids, origin, cells, cutoff: float):
+        """The cell rectangles the geoms ``ids`` of (m, d) can be hit in, clipped to the rays' window: (geom id of
+        each rectangle (K,), (c0, r0, w, h) the window, lo_a, hi_a, lo_e, hi_e (K,) inclusive window-relative
+        column/row bounds); None when every ray is a candidate."""
+        ref, az_min, az_max, ai, ei = cells
+        o = np.asarray(origin, dtype=np.float64)
+        A, E = self.AZ_BINS, self.EL_BINS
+        da, de = 2 * np.pi / A, np.pi / E
         c0, c1, r0, r1 = int(ai.min()), int(ai.max()), int(ei.min()), int(ei.max())
         # cheap pre-selection with bounding spheres: within range and, in azimuth, overlapping the rays' sector
-        ids = self.moving_ids
         v = d.geom_xpos[ids] - o
         rb = m.geom_rbound[ids] * (1 + 1e-9) + 1e-9
         d_xy = np.hypot(v[:, 0], v[:, 1])
         keep = np.sqrt(np.einsum("gi,gi->g", v, v)) - rb <= cutoff
-        az_min, az_max = float(ray_az.min()), float(ray_az.max())
         if az_max - az_min < np.pi:
             half = np.where(d_xy > rb, np.arcsin(np.clip(rb / np.maximum(d_xy, 1e-12), 0, 1)), np.pi)
             az_s = _wrap(np.arctan2(v[:, 1], v[:, 0]) - ref)
@@ -201,8 +250,10 @@ class SplitCaster:
                 overlap |= (az_s + shift + half >= az_min - da) & (az_s + shift - half <= az_max + da)
             keep &= overlap | (half >= np.pi)
         ids = ids[keep]
+        window = (c0, r0, c1 - c0 + 1, r1 - r0 + 1)
         if len(ids) == 0:
-            return np.zeros(n, dtype=bool)
+            empty = np.zeros(0, dtype=np.int64)
+            return ids, window, empty, empty, empty, empty
         # each selected geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
         aabb = m.geom_aabb[ids]  # (G, 6) centre, half sizes in the geom frame
         local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]
@@ -212,18 +263,25 @@ class SplitCaster:
         r_xy = np.max(np.hypot(corners[..., 0] - centre[:, None, 0], corners[..., 1] - centre[:, None, 1]), axis=1)
         r_xy = r_xy * (1 + 1e-9) + 1e-9
         rho_min, rho_max = rho_c - r_xy, rho_c + r_xy
-        if np.any(rho_min <= 0):
-            return np.ones(n, dtype=bool)  # the origin's vertical line passes through a moving geom's footprint circle
-        # elevation bounds: max of z / rho over the box is at most z_max / rho_min (z_max > 0) or z_max / rho_max
         z_lo, z_hi = corners[..., 2].min(axis=1), corners[..., 2].max(axis=1)
+        # the origin's vertical line passes through the footprint circle of these: every azimuth, and an elevation
+        # band only where the box lies wholly below (a ground slab) or above the origin
+        around = rho_min <= 0
+        if np.any(around & (z_lo <= 0) & (z_hi >= 0)):
+            return None
+        rho_min = np.where(around, rho_max, rho_min)
+        # elevation bounds: max of z / rho over the box is at most z_max / rho_min (z_max > 0) or z_max / rho_max
         el_hi = np.arctan2(z_hi, np.where(z_hi > 0, rho_min, rho_max))
         el_lo = np.arctan2(z_lo, np.where(z_lo < 0, rho_min, rho_max))
+        el_hi[around & (z_lo > 0)] = np.pi / 2
+        el_lo[around & (z_hi < 0)] = -np.pi / 2
         # azimuth bounds: a convex box whose footprint excludes the origin spans the azimuths of its corners
         az_c = np.arctan2(centre[:, 1], centre[:, 0])
         rel = _wrap(np.arctan2(corners[..., 1], corners[..., 0]) - az_c[:, None])  # (G, 8) within pi/2 of the centre
         az_c = _wrap(az_c - ref)
         a_lo = np.floor((az_c + rel.min(axis=1) - 1e-9 + np.pi) / da).astype(np.int64)  # may leave [0, A): wraps
         a_hi = np.floor((az_c + rel.max(axis=1) + 1e-9 + np.pi) / da).astype(np.int64)
+        a_lo[around], a_hi[around] = 0, A - 1
         e0 = np.clip(np.floor((el_lo - 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
         e1 = np.clip(np.floor((el_hi + 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
         # boxes that wrap around +-pi become two column ranges
@@ -232,32 +290,121 @@ class SplitCaster:
         hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
         lo_e = np.concatenate([e0, e0[low], e0[high]])
         hi_e = np.concatenate([e1, e1[low], e1[high]])
-        # clip to the rays' window and paint with a 2D difference array
+        rect_ids = np.concatenate([ids, ids[low], ids[high]])
+        # clip to the rays' window
         lo_a, hi_a = np.maximum(lo_a, c0) - c0, np.minimum(hi_a, c1) - c0
         lo_e, hi_e = np.maximum(lo_e, r0) - r0, np.minimum(hi_e, r1) - r0
         ok = (lo_a <= hi_a) & (lo_e <= hi_e)
-        lo_a, hi_a, lo_e, hi_e = lo_a[ok], hi_a[ok], lo_e[ok], hi_e[ok]
-        w, h = c1 - c0 + 1, r1 - r0 + 1
-        diff = np.zeros((h + 1, w + 1), dtype=np.int32)
-        np.add.at(diff, (lo_e, lo_a), 1)
-        np.add.at(diff, (lo_e, hi_a + 1), -1)
-        np.add.at(diff, (hi_e + 1, lo_a), -1)
-        np.add.at(diff, (hi_e + 1, hi_a + 1), 1)
-        grid = np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0  # (h, w) window of the (E, A) grid
-        return grid[ei - r0, ai - c0]
+        return rect_ids[ok], window, lo_a[ok], hi_a[ok], lo_e[ok], hi_e[ok]
+
+    def _cast_planes(self, origin: np.ndarray, dirs: np.ndarray, cutoff: float):
+        """The static planes alone, as ``mj_rayPlane`` computes them (the ray meets a plane's front face within its
+        size; a size of 0 is infinite): dist (R,), static-model geom id (R,), normal (R, 3) = the plane's +z axis.
+        The lowest id wins a tie, as in ``mj_multiRay``."""
+        n = len(dirs)
+        dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
+        o = np.asarray(origin, dtype=np.float64)
+        for p in self._plane_ids:
+            mat = self.static_data.geom_xmat[p].reshape(3, 3)
+            lpnt = (o - self.static_data.geom_xpos[p]) @ mat  # (3,) origin in the plane frame
+            lvec = dirs @ mat  # (R, 3)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = -lpnt[2] / lvec[:, 2]
+            ok = (lvec[:, 2] <= -mujoco.mjMINVAL) & (x >= 0)
+            size = self.static_model.geom_size[p]
+            for k in (0, 1):
+                if size[k] > 0:
+                    ok &= np.abs(lpnt[k] + x * lvec[:, k]) <= size[k]
+            ok &= (x <= cutoff) & ((dist < 0) | (x < dist))
+            dist[ok], geom[ok], normal[ok] = x[ok], p, mat[:, 2]
+        return dist, geom, normal
 
     def __call__(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
         if scene.model is not self.model:
             raise ValueError("SplitCaster: built for another model")
         dirs = np.ascontiguousarray(dirs, dtype=np.float64)
         n = len(dirs)
+        if n == 0:
+            return cast_rays(scene, origin, dirs, cutoff, static)
+        cells = self._ray_cells(dirs)
         if static:
-            dist, sgeom, normal = _multiray(self.static_model, self.static_data, origin, dirs, ALL_GROUPS, True, -1,
-                                            cutoff)  # fmt: skip
+            # rays near a static solid: the static model; the others can meet only the static planes (the grid
+            # costs ~0.3 ms a call: below STATIC_GRID_MIN_RAYS every ray takes the static model)
+            near = self.near_static(origin, dirs, cutoff, cells) if n >= self.STATIC_GRID_MIN_RAYS else None
+            if near is None or near.all():
+                dist, sgeom, normal = _multiray(self.static_model, self.static_data, origin, dirs, ALL_GROUPS, True,
+                                                -1, cutoff)  # fmt: skip
+            else:
+                dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.empty((n, 3))
+                far, near = np.flatnonzero(~near), np.flatnonzero(near)
+                dist[far], sgeom[far], normal[far] = self._cast_planes(origin, dirs[far], cutoff)
+                dist[near], sgeom[near], normal[near] = _multiray(
+                    self.static_model, self.static_data, origin, dirs[near], ALL_GROUPS, True, -1, cutoff
+                )
             geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
         else:
             dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
-        idx = np.flatnonzero(self.candidates(scene, origin, dirs, cutoff))
-        if len(idx):
+        if len(self.moving_ids) == 0:
+            return dist, geom, normal
+        rects = None if self._moving_unbounded else self._rects(self.model, scene.data, self.moving_ids, origin,
+                                                                 cells, cutoff)  # fmt: skip
+        idx = np.flatnonzero(self._paint_rects(rects, cells))
+        if len(idx) == 0:
+            return dist, geom, normal
+        if rects is None:  # no usable bounds: the candidates see the full model
             dist[idx], geom[idx], normal[idx] = cast_rays(scene, origin, dirs[idx], cutoff, static)
+            return dist, geom, normal
+        # the candidates, a sector of columns at a time, against a small model holding only the moving geoms
+        # whose rectangles reach that sector; their answer replaces the static one where nearer (the lower id
+        # wins a tie, as in one mj_multiRay call)
+        rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
+        col = cells[3][idx] - c0
+        chunk = col // self.SECTOR_COLS
+        for k in np.unique(chunk):
+            lo, hi = k * self.SECTOR_COLS, (k + 1) * self.SECTOR_COLS - 1
+            sel = np.unique(rect_ids[(lo_a <= hi) & (hi_a >= lo)])  # (G,) full-model ids, in id order
+            rays = idx[chunk == k]
+            if len(sel) == 0:
+                continue
+            dm, gm, nm = self._cast_slots(scene.data, sel, origin, dirs[rays], cutoff)
+            d0, g0 = dist[rays], geom[rays]
+            take = (gm >= 0) & ((g0 < 0) | (dm < d0) | ((dm == d0) & (gm < g0)))
+            r = rays[take]
+            dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
         return dist, geom, normal
+
+    STATIC_GRID_MIN_RAYS = 8192  # batches from which the static cast is restricted to the rays near static solids
+    # columns of the candidate grid per sector of the moving-geom recast (30 deg)
+    SECTOR_COLS = 60
+
+    def _cast_slots(self, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
+        """Cast against the moving geoms ``sel`` (full-model ids) alone: they are copied (type, size, bounds and
+        their current frames) into the first slots of a private world-body model, the other slots disabled by
+        group. ``mj_multiRay`` costs per geom of the model, so a small model is the saving; the ray-geom tests are
+        the same arithmetic on the same numbers as in the full model."""
+        k = len(sel)
+        size = 8
+        while size < k:
+            size *= 2
+        slots = self._slots.get(size)
+        if slots is None:
+            spec = mujoco.MjSpec()
+            for _ in range(size):
+                spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[1.0, 0, 0], rgba=[1.0, 1.0, 1.0, 1.0])
+            sm = spec.compile()
+            # mj_multiRay first tests a ray against each body's bounding sphere (compiled from the geoms it held);
+            # the world body's is made to hold everything, so the per-geom bounds of the copied geoms decide
+            sm.bvh_aabb[sm.body_bvhadr[0]] = [0.0, 0.0, 0.0, 1e9, 0.0, 0.0]
+            slots = self._slots[size] = (sm, mujoco.MjData(sm))
+        sm, sd = slots
+        m = self.model
+        sm.geom_type[:k] = m.geom_type[sel]
+        sm.geom_size[:k] = m.geom_size[sel]
+        sm.geom_rbound[:k] = m.geom_rbound[sel]
+        sm.geom_aabb[:k] = m.geom_aabb[sel]
+        sm.geom_group[:k] = 0
+        sm.geom_group[k:] = 1
+        sd.geom_xpos[:k] = data.geom_xpos[sel]
+        sd.geom_xmat[:k] = data.geom_xmat[sel]
+        dist, g, normal = _multiray(sm, sd, origin, dirs, (1, 0, 0, 0, 0, 0), True, -1, cutoff)
+        return dist, np.where(g >= 0, sel[np.maximum(g, 0)], -1).astype(np.int32), normal

@@ -31,11 +31,13 @@ def _busy_world() -> SceneWorld:
     return SceneWorld(spec, agents, velocities={f"p{i}": (0.5, -0.3 * i, 0) for i in range(6)})
 
 
+@pytest.mark.parametrize("grid_min_rays", [0, 1 << 30])  # the static cast restricted by the grid, or not
 @pytest.mark.parametrize("static", [True, False])
-def test_split_caster_equals_multiray(static):
+def test_split_caster_equals_multiray(static, grid_min_rays):
     w = _busy_world()
     scene = w.scene(geomgroup=(1, 1, 1, 1, 0, 1), bodyexclude=w.model.body("robot").id)
     caster = SplitCaster(scene)
+    caster.STATIC_GRID_MIN_RAYS = grid_min_rays
     assert len(caster.static_ids) == 5  # ground, box, cylinder, the tree's two geoms (not the hidden/transparent)
     rng = np.random.default_rng(0)
     for step in range(4):  # agents move between casts; the static model stays valid
@@ -57,3 +59,46 @@ def test_split_caster_rejects_another_model():
     caster = SplitCaster(w1.scene())
     with pytest.raises(ValueError, match="another model"):
         caster(RaycastScene.from_model(w2.model, w2.data), np.zeros(3), np.array([[1.0, 0, 0]]), 10.0)
+
+
+def _planes_and_slabs_world() -> SceneWorld:
+    """A finite ground plane, a tilted finite plane, a thin slab under the origin, a canopy over it and a pole."""
+    spec = ground_spec(20.0)
+    g = mujoco.mjtGeom
+    spec.worldbody.add_geom(type=g.mjGEOM_PLANE, size=[3.0, 2.0, 0.1], pos=[-8, 2, 2], euler=[10, 70, 5])  # degrees
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[4.0, 3.0, 0.02], pos=[0.5, -0.5, 0.02])  # slab under the origin
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[2.0, 2.0, 0.1], pos=[0.3, 0.2, 4.0])  # canopy over it
+    spec.worldbody.add_geom(type=g.mjGEOM_CYLINDER, size=[0.2, 1.5, 0], pos=[5, 5, 1.5])
+    add_agent(spec, "a", (3.0, -2.0, 0.9))
+    return SceneWorld(spec, {"a": 1}, velocities={"a": (0.4, 0.2, 0)})
+
+
+def test_split_caster_planes_and_slabs_equal_multiray():
+    """Rays away from every static solid take the analytic plane answer (finite, tilted, back faces, beyond the
+    plane's size and beyond the cutoff): the same ids, and distances and normals within 1e-9 (the plane's frame
+    transform is the same arithmetic as ``mj_rayPlane``, summed in another order)."""
+    w = _planes_and_slabs_world()
+    scene = w.scene()
+    caster = SplitCaster(scene)
+    caster.STATIC_GRID_MIN_RAYS = 0  # the grid on these small batches too
+    rng = np.random.default_rng(3)
+    for step, cutoff in enumerate((60.0, 15.0, 6.0)):
+        origin = np.array([0.2 * step, 0.1, 1.2])
+        dirs = rng.standard_normal((6000, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        d_ref, g_ref, n_ref = cast_rays(scene, origin, dirs, cutoff)
+        d, g, n = caster(scene, origin, dirs, cutoff)
+        np.testing.assert_array_equal(g, g_ref)
+        np.testing.assert_allclose(d, d_ref, atol=1e-9)
+        np.testing.assert_allclose(n, n_ref, atol=1e-9)
+        near = caster.near_static(origin, dirs, cutoff)
+        assert 0.05 < near.mean() < 0.95  # the slab and the canopy bound elevation bands, not every ray
+        far = ~near
+        assert not np.isin(g[far], [2, 3, 4]).any()  # no static solid away from them
+        if step == 0:  # within the first cutoff: ground beyond the slab and the tilted plane are hit
+            assert (g[far] == 0).sum() > 50 and (g_ref == 1).sum() > 5
+        w.advance(0.5)
+    # a plane seen from behind is not hit; an empty batch is fine
+    d, g, _ = caster(scene, np.array([0.0, 0.0, -1.0]), np.array([[0.0, 0.0, 1.0]]), 60.0)
+    assert g[0] != 0
+    assert len(caster(scene, np.zeros(3), np.zeros((0, 3)), 10.0)[0]) == 0

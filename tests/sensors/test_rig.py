@@ -66,6 +66,13 @@ def test_rig_never_sees_the_robot_and_split_caster_is_exact(scenario):
         np.testing.assert_array_equal(g, g_ref)
         np.testing.assert_allclose(d, d_ref, atol=1e-9)
         np.testing.assert_allclose(n, n_ref, atol=1e-9)
+        bounds = rig.lidar.slice_bounds(rig.lidar.config.slices)  # the batches of a sweep with motion distortion
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            d_ref, g_ref, n_ref = cast_rays(rig.scene, T[:3, 3], dirs[a:b], 150.0)
+            d, g, n = rig.caster(rig.scene, T[:3, 3], dirs[a:b], 150.0)
+            np.testing.assert_array_equal(g, g_ref)
+            np.testing.assert_allclose(d, d_ref, atol=1e-9)
+            np.testing.assert_allclose(n, n_ref, atol=1e-9)
     # the LiDAR housing encloses the sensor: without the exclusion every ray would stop on the robot
     assert robot_exclusion(world.model, world.robot_body_ids)[1] == world.robot_body_ids[0]
 
