@@ -222,11 +222,12 @@ def social_force(cfg, pos, vel, src_pos, src_vel, cutoff: float = np.inf) -> np.
     n, m = len(pos), len(src_pos)
     fx, fy = np.zeros(n), np.zeros(n)
     parts = []  # (i, dx, dy, dvx, dvy) of the walker pairs, then of the source pairs: one _pair_forces call for both
+    mirrored = False  # walker pairs given once (i < j): the force on j from i is the exact negation
     if n > 1:
         if np.isfinite(cutoff):
             pairs = cKDTree(pos).query_pairs(cutoff, output_type="ndarray")  # (P, 2), i < j
-            i = np.concatenate([pairs[:, 0], pairs[:, 1]])
-            j = np.concatenate([pairs[:, 1], pairs[:, 0]])
+            i, j = pairs[:, 0], pairs[:, 1]
+            mirrored = True
         else:
             i, j = np.divmod(np.flatnonzero(~np.eye(n, dtype=bool)), n)
         parts.append((i, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1]))
@@ -244,10 +245,16 @@ def social_force(cfg, pos, vel, src_pos, src_vel, cutoff: float = np.inf) -> np.
         args = [np.concatenate(a) for a in zip(*parts, strict=True)] if len(parts) > 1 else parts[0]
         px, py = _pair_forces(cfg, *args[1:])  # elementwise, so the same values as one call per part
         start = 0
-        for i, *_ in parts:  # summed part by part, in the same order as separate calls
+        for k, (i, *_) in enumerate(parts):  # summed part by part, in the same order as separate calls
             stop = start + len(i)
-            fx += np.bincount(i, weights=px[start:stop], minlength=n)
-            fy += np.bincount(i, weights=py[start:stop], minlength=n)
+            wx, wy = px[start:stop], py[start:stop]
+            if k == 0 and mirrored:
+                # p_i - p_j and v_j - v_i change sign, so do e and the interaction vector, theta does not: the
+                # force on j from i is -f exactly (IEEE rounding is symmetric). Both directions, in the order
+                # (i, j) then (j, i), as the pair list of both directions was summed.
+                i, wx, wy = np.concatenate([i, pairs[:, 1]]), np.concatenate([wx, -wx]), np.concatenate([wy, -wy])
+            fx += np.bincount(i, weights=wx, minlength=n)
+            fy += np.bincount(i, weights=wy, minlength=n)
             start = stop
     return cfg.social_factor * np.stack([fx, fy], axis=1)
 

@@ -97,3 +97,47 @@ def test_pruned_yield_speed_keeps_crossing_conflicts_from_beyond_the_look_ahead(
     fast = yield_speed(*args, vel=vel, others_vel=ovel)
     np.testing.assert_array_equal(fast, ref)
     assert np.isfinite(ref[0]) and np.isinf(ref[1])  # the first yields to the crosser, the second has a free road
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_social_force_mirrored_walker_pairs_equal_both_directions(seed):
+    """Walker pairs are evaluated once and mirrored (the force on j from i is exactly -f): bit for bit the
+    evaluation of both directions, summed in the same order."""
+    from scipy.spatial import cKDTree
+
+    from simval.world.social_force import SocialForceConfig, _pair_forces, social_force
+
+    cfg = SocialForceConfig()
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-10, 10, (80, 2))
+    vel = rng.normal(0, 1.0, (80, 2))
+    pos[1] = pos[0]  # coincident walkers and equal velocities: the degenerate cases
+    vel[3] = vel[2]
+    src_pos, src_vel = rng.uniform(-12, 12, (10, 2)), rng.normal(0, 3.0, (10, 2))
+    fast = social_force(cfg, pos, vel, src_pos, src_vel, cfg.interaction_range)
+    pairs = cKDTree(pos).query_pairs(cfg.interaction_range, output_type="ndarray")
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    n = len(pos)
+    px, py = _pair_forces(
+        cfg, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1]
+    )
+    fx, fy = np.bincount(i, weights=px, minlength=n), np.bincount(i, weights=py, minlength=n)
+    si, sj = np.divmod(np.arange(n * len(src_pos)), len(src_pos))  # every source pair (negligible ones give 0)
+    sx, sy = _pair_forces(
+        cfg,
+        pos[si, 0] - src_pos[sj, 0],
+        pos[si, 1] - src_pos[sj, 1],
+        src_vel[sj, 0] - vel[si, 0],
+        src_vel[sj, 1] - vel[si, 1],
+    )
+    fx = fx + np.bincount(si, weights=sx, minlength=n)
+    fy = fy + np.bincount(si, weights=sy, minlength=n)
+    ref = cfg.social_factor * np.stack([fx, fy], axis=1)
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
+    walkers_only = social_force(cfg, pos, vel, np.zeros((0, 2)), np.zeros((0, 2)), cfg.interaction_range)
+    both = cfg.social_factor * np.stack(
+        [np.bincount(i, weights=px, minlength=n), np.bincount(i, weights=py, minlength=n)], 1
+    )
+    np.testing.assert_array_equal(walkers_only, both)  # exact without sources
+    assert np.abs(fast).max() > 1.0
