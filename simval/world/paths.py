@@ -200,8 +200,8 @@ def yield_speed(
     crossing = vel is not None and others_vel is not None
     if crossing:
         speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)  # (K,)
-        others_speed = float(np.sqrt(others_vel[:, 0] ** 2 + others_vel[:, 1] ** 2).max())
-        cross = corridor_max + horizon * (speed + others_speed) + _PRUNE_SLACK  # (K,) m, pairs that can conflict
+        others_speed = np.sqrt(others_vel[:, 0] ** 2 + others_vel[:, 1] ** 2)  # (A,)
+        cross = corridor_max + horizon * (speed + others_speed.max()) + _PRUNE_SLACK  # (K,) m, pairs that can conflict
         reach = np.maximum(reach, cross)
     reach = reach + _PRUNE_SLACK
     flat = np.flatnonzero(d2.reshape(k, a) < (reach * reach)[:, None])  # (P,) candidate pairs
@@ -217,7 +217,8 @@ def yield_speed(
     gap_full = np.full(k * a, np.inf)
     ahead_full[flat], gap_full[flat] = ahead, gap
     if crossing:  # crossing conflicts: closest approach at constant velocity, for the pairs within ``cross``
-        q = np.flatnonzero(d2[flat] < (cross * cross)[i])  # (Q,) among the candidates
+        cross = corridor_max[i] + horizon * (speed[i] + others_speed[j]) + _PRUNE_SLACK  # (P,) m, with each speed
+        q = np.flatnonzero(d2[flat] < cross * cross)  # (Q,) among the candidates
         i, j, dx, dy, c, s, hl, r = i[q], j[q], dx[q], dy[q], c[q], s[q], hl[q], r[q]
         fwd, gap, corridor, ahead = fwd[q], gap[q], corridor[q], ahead[q]
         ovx, ovy = others_vel[j, 0], others_vel[j, 1]
