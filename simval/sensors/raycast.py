@@ -330,19 +330,28 @@ class SplitCaster:
             return cast_rays(scene, origin, dirs, cutoff, static)
         cells = self._ray_cells(dirs)
         if static:
-            # rays near a static solid: the static model; the others can meet only the static planes (the grid
-            # costs ~0.3 ms a call: below STATIC_GRID_MIN_RAYS every ray takes the static model)
-            near = self.near_static(origin, dirs, cutoff, cells) if n >= self.STATIC_GRID_MIN_RAYS else None
-            if near is None or near.all():
+            # rays near a static solid: a sector at a time, against slot copies of the static solids whose bounds
+            # reach the sector and of the planes; the other rays can meet only the static planes
+            rects = None  # (below STATIC_GRID_MIN_RAYS rays the grid costs more than it saves)
+            if n >= self.STATIC_GRID_MIN_RAYS and len(self._solid_ids) and not self._static_unbounded:
+                rects = self._rects(self.static_model, self.static_data, self._solid_ids, origin, cells, cutoff)
+            if rects is None:
                 dist, sgeom, normal = _multiray(self.static_model, self.static_data, origin, dirs, ALL_GROUPS, True,
                                                 -1, cutoff)  # fmt: skip
             else:
+                near = self._paint_rects(rects, cells)
                 dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.empty((n, 3))
                 far, near = np.flatnonzero(~near), np.flatnonzero(near)
                 dist[far], sgeom[far], normal[far] = self._cast_planes(origin, dirs[far], cutoff)
-                dist[near], sgeom[near], normal[near] = _multiray(
-                    self.static_model, self.static_data, origin, dirs[near], ALL_GROUPS, True, -1, cutoff
-                )
+                rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
+                chunk = (cells[3][near] - c0) // self.SECTOR_COLS
+                for k in np.unique(chunk):
+                    lo, hi = k * self.SECTOR_COLS, (k + 1) * self.SECTOR_COLS - 1
+                    sel = np.unique(np.concatenate([rect_ids[(lo_a <= hi) & (hi_a >= lo)], self._plane_ids]))
+                    rays = near[chunk == k]
+                    dist[rays], sgeom[rays], normal[rays] = self._cast_slots(
+                        self.static_model, self.static_data, sel, origin, dirs[rays], cutoff
+                    )
             geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
         else:
             dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
@@ -368,18 +377,18 @@ class SplitCaster:
             rays = idx[chunk == k]
             if len(sel) == 0:
                 continue
-            dm, gm, nm = self._cast_slots(scene.data, sel, origin, dirs[rays], cutoff)
+            dm, gm, nm = self._cast_slots(self.model, scene.data, sel, origin, dirs[rays], cutoff)
             d0, g0 = dist[rays], geom[rays]
             take = (gm >= 0) & ((g0 < 0) | (dm < d0) | ((dm == d0) & (gm < g0)))
             r = rays[take]
             dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
         return dist, geom, normal
 
-    STATIC_GRID_MIN_RAYS = 8192  # batches from which the static cast is restricted to the rays near static solids
-    # columns of the candidate grid per sector of the moving-geom recast (30 deg)
+    STATIC_GRID_MIN_RAYS = 8192  # batches from which the static cast goes by the grid and sectors (a snapshot)
+    # columns of the candidate grid per sector of the slot-model casts (30 deg)
     SECTOR_COLS = 60
 
-    def _cast_slots(self, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
+    def _cast_slots(self, m: mujoco.MjModel, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
         """Cast against the moving geoms ``sel`` (full-model ids) alone: they are copied (type, size, bounds and
         their current frames) into the first slots of a private world-body model, the other slots disabled by
         group. ``mj_multiRay`` costs per geom of the model, so a small model is the saving; the ray-geom tests are
@@ -399,7 +408,6 @@ class SplitCaster:
             sm.bvh_aabb[sm.body_bvhadr[0]] = [0.0, 0.0, 0.0, 1e9, 0.0, 0.0]
             slots = self._slots[size] = (sm, mujoco.MjData(sm))
         sm, sd = slots
-        m = self.model
         sm.geom_type[:k] = m.geom_type[sel]
         sm.geom_size[:k] = m.geom_size[sel]
         sm.geom_rbound[:k] = m.geom_rbound[sel]

@@ -82,8 +82,10 @@ def test_split_caster_planes_and_slabs_equal_multiray():
     caster = SplitCaster(scene)
     caster.STATIC_GRID_MIN_RAYS = 0  # the grid on these small batches too
     rng = np.random.default_rng(3)
-    for step, cutoff in enumerate((60.0, 15.0, 6.0)):
-        origin = np.array([0.2 * step, 0.1, 1.2])
+    # the last origin lies farther from the ground plane's centre than the cutoff (a plane is not culled by it) and
+    # from every solid
+    for step, (x0, cutoff) in enumerate(((0.0, 60.0), (0.2, 15.0), (0.4, 6.0), (15.0, 8.0))):
+        origin = np.array([x0, 0.1, 1.2])
         dirs = rng.standard_normal((6000, 3))
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
         d_ref, g_ref, n_ref = cast_rays(scene, origin, dirs, cutoff)
@@ -92,7 +94,7 @@ def test_split_caster_planes_and_slabs_equal_multiray():
         np.testing.assert_allclose(d, d_ref, atol=1e-9)
         np.testing.assert_allclose(n, n_ref, atol=1e-9)
         near = caster.near_static(origin, dirs, cutoff)
-        assert 0.05 < near.mean() < 0.95  # the slab and the canopy bound elevation bands, not every ray
+        assert x0 > 10 or 0.05 < near.mean() < 0.95  # the slab and the canopy bound elevation bands, not every ray
         far = ~near
         assert not np.isin(g[far], [2, 3, 4]).any()  # no static solid away from them
         if step == 0:  # within the first cutoff: ground beyond the slab and the tilted plane are hit
