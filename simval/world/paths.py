@@ -175,12 +175,13 @@ def yield_speed(
     with the lower index keeps going and the other waits.
 
     Same result as ``yield_speed_reference`` (exactly: the same elementwise operations on fewer pairs, and a minimum),
-    evaluated only on the pairs that can be ahead. A pair in the corridor now has ``0 < fwd < look_ahead +
-    half_length + r`` and ``lat < corridor``, so its distance is below ``look_ahead + half_length + corridor + r``
-    (with the largest radius of the others); a crossing conflict needs a miss distance below ``corridor``, and the
-    miss is at least ``|d| - horizon |v_j - v_i| >= |d| - horizon (|v_i| + |v_j|)``. The corridor test runs on the
-    pairs within the larger bound (with the largest speed of the others), the (costlier) crossing test on those
-    within the second; all other pairs are never ahead and leave the minimum unchanged.
+    evaluated only on the pairs that can be ahead. ``fwd`` and ``lat`` are computed for every pair, as in the
+    reference; a pair in the corridor now has ``0 < fwd < look_ahead + half_length + r`` and ``lat < corridor <=
+    corridor_max`` (with the largest radius of the others). A crossing conflict needs ``fwd > -half_length`` and a
+    miss distance below ``corridor``, and the miss is at least ``|d| - horizon |v_j - v_i| >= |d| - horizon (|v_i| +
+    |v_j|)``: the candidates are within that distance with the largest speed of the others, and the crossing test
+    runs on those within it with each pair's own speeds. All other pairs are never ahead and leave the minimum
+    unchanged.
     """
     k, a = len(pos), len(others_pos)
     if k == 0 or a == 0:
@@ -193,23 +194,25 @@ def yield_speed(
     corridor_max = half_width + r_max + margin  # (K,) m
     dx = others_pos[None, :, 0] - pos[:, 0, None]  # (K, A)
     dy = others_pos[None, :, 1] - pos[:, 1, None]
-    d2 = dx * dx
-    d2 += dy * dy
-    dx, dy, d2 = dx.ravel(), dy.ravel(), d2.ravel()  # (K A,) row-major (2-d nonzero is several times slower)
-    reach = look_ahead + half_length + corridor_max + r_max  # (K,) m, pairs that can be ahead now
+    cos_h, sin_h = np.cos(heading)[:, None], np.sin(heading)[:, None]  # (K, 1)
+    fwd = dx * cos_h + dy * sin_h  # (K, A), the same values as the reference's
+    lat = np.abs(dy * cos_h - dx * sin_h)
+    # in the corridor now: corridor <= corridor_max (r <= r_max) and gap < look_ahead needs fwd < look_ahead + hl + r
+    near = (fwd > 0) & (lat < corridor_max[:, None])
+    near &= fwd < (look_ahead + half_length + r_max + _PRUNE_SLACK)[:, None]
     crossing = vel is not None and others_vel is not None
-    if crossing:
+    if crossing:  # a conflict needs fwd > -hl and a distance within the crossing reach
         speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)  # (K,)
         others_speed = np.sqrt(others_vel[:, 0] ** 2 + others_vel[:, 1] ** 2)  # (A,)
         cross = corridor_max + horizon * (speed + others_speed.max()) + _PRUNE_SLACK  # (K,) m, pairs that can conflict
-        reach = np.maximum(reach, cross)
-    reach = reach + _PRUNE_SLACK
-    flat = np.flatnonzero(d2.reshape(k, a) < (reach * reach)[:, None])  # (P,) candidate pairs
+        d2 = dx * dx
+        d2 += dy * dy
+        near |= (fwd > -half_length[:, None]) & (d2 < (cross * cross)[:, None])
+    flat = np.flatnonzero(near)  # (P,) candidate pairs, row-major (2-d nonzero is several times slower)
     i, j = np.divmod(flat, a)
-    dx, dy, c, s = dx[flat], dy[flat], np.cos(heading)[i], np.sin(heading)[i]
+    dx, dy, c, s = dx.ravel()[flat], dy.ravel()[flat], cos_h[i, 0], sin_h[i, 0]
     hl, r = half_length[i], others_radius[j]
-    fwd = dx * c + dy * s
-    lat = np.abs(dy * c - dx * s)
+    fwd, lat = fwd.ravel()[flat], lat.ravel()[flat]
     gap = fwd - hl - r
     corridor = half_width[i] + r + margin[i]  # (P,) m
     ahead = (fwd > 0) & (gap < look_ahead[i]) & (lat < corridor)
@@ -218,7 +221,7 @@ def yield_speed(
     ahead_full[flat], gap_full[flat] = ahead, gap
     if crossing:  # crossing conflicts: closest approach at constant velocity, for the pairs within ``cross``
         cross = corridor_max[i] + horizon * (speed[i] + others_speed[j]) + _PRUNE_SLACK  # (P,) m, with each speed
-        q = np.flatnonzero(d2[flat] < cross * cross)  # (Q,) among the candidates
+        q = np.flatnonzero((d2.ravel()[flat] < cross * cross) & (fwd > -hl))  # (Q,) among the candidates
         i, j, dx, dy, c, s, hl, r = i[q], j[q], dx[q], dy[q], c[q], s[q], hl[q], r[q]
         fwd, gap, corridor, ahead = fwd[q], gap[q], corridor[q], ahead[q]
         ovx, ovy = others_vel[j, 0], others_vel[j, 1]
