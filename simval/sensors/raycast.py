@@ -4,11 +4,12 @@ caster for scenes with many small moving geoms.
 ``mj_multiRay`` visits every geom of the model for every ray (even those disabled by group), so its cost grows with
 rays x geoms (one RS-16 sweep, 28,800 rays, in the campus scene with 30 articulated agents, 463 geoms: ~29 ms of
 CPU). ``SplitCaster`` gives the same answer faster: every ray is cast against a small model holding only the static
-geoms (in large batches only the rays near a static solid; the others can meet only the static planes, whose answer
-is computed directly); only the rays that pass near a moving geom (within the azimuth/elevation bounds of its bounding
-box, painted on a 0.5 x 1 deg grid) are cast again, a 30 deg sector at a time, against a slot model holding copies of
-just the moving geoms whose bounds reach that sector, and the nearer answer is kept. A ray that passes near no moving
-geom cannot hit one, so the static answer is the full answer.
+geoms (in large batches only the rays near a static solid, by sector against copies of the solids near it; the
+others can meet only the static planes, whose answer is computed directly); only the rays that pass near a moving
+geom (within the azimuth/elevation bounds of its bounding box, painted on a 0.5 x 1 deg grid) are cast again, a 30
+deg sector at a time, against a slot model holding copies of just the moving geoms whose bounds reach that sector,
+and the nearer answer is kept. A ray that passes near no moving geom cannot hit one, so the static answer is the
+full answer.
 """
 
 from __future__ import annotations
