@@ -151,6 +151,7 @@ def _chaikin(pts: np.ndarray, loop: bool) -> np.ndarray:
     return np.concatenate([pts[:1], out[:-2], pts[-1:]])  # keep the end points of an open path
 
 
+_PRUNE_MIN_PAIRS = 2048  # fewer (K x A) pairs than this are evaluated densely (same result)
 _PRUNE_SLACK = 1.0  # m added to the candidate radius of ``yield_speed`` (rounding safety; any value >= 0 is exact)
 
 
@@ -175,14 +176,34 @@ def yield_speed(
     with the lower index keeps going and the other waits.
 
     Same result as ``yield_speed_reference`` (exactly: the same elementwise operations on fewer pairs, and a minimum),
-    evaluated only on the pairs that can be ahead. ``fwd`` and ``lat`` are computed for every pair, as in the
-    reference; a pair in the corridor now has ``0 < fwd < look_ahead + half_length + r`` and ``lat < corridor <=
-    corridor_max`` (with the largest radius of the others). A crossing conflict needs ``fwd > -half_length`` and a
-    miss distance below ``corridor``, and the miss is at least ``|d| - horizon |v_j - v_i| >= |d| - horizon (|v_i| +
-    |v_j|)``: the candidates are within that distance with the largest speed of the others, and the crossing test
-    runs on those within it with each pair's own speeds. All other pairs are never ahead and leave the minimum
-    unchanged.
+    evaluated (``yield_speed_pruned``, from ``_PRUNE_MIN_PAIRS`` pairs on) only on the pairs that can be ahead.
+    ``fwd`` and ``lat`` are computed for every pair, as in the reference; a pair in the corridor now has ``0 < fwd <
+    look_ahead + half_length + r`` and ``lat < corridor <= corridor_max`` (with the largest radius of the others). A
+    crossing conflict needs ``fwd > -half_length`` and a miss distance below ``corridor``, and the miss is at least
+    ``|d| - horizon |v_j - v_i| >= |d| - horizon (|v_i| + |v_j|)``: the candidates are within that distance with the
+    largest speed of the others, and the crossing test runs on those within it with each pair's own speeds. All
+    other pairs are never ahead and leave the minimum unchanged.
     """
+    args = (cfg, pos, heading, half_length, half_width, others_pos, others_radius, self_index, vel, others_vel, horizon)
+    if len(pos) * len(others_pos) < _PRUNE_MIN_PAIRS:  # small scenes: the dense evaluation is cheaper
+        return yield_speed_reference(*args)
+    return yield_speed_pruned(*args)
+
+
+def yield_speed_pruned(
+    cfg,
+    pos,
+    heading,
+    half_length,
+    half_width,
+    others_pos,
+    others_radius,
+    self_index,
+    vel=None,
+    others_vel=None,
+    horizon=3.0,
+) -> np.ndarray:
+    """``yield_speed`` on the candidate pairs only (arguments as there; see its docstring for the bounds). (K,)."""
     k, a = len(pos), len(others_pos)
     if k == 0 or a == 0:
         return yield_speed_reference(

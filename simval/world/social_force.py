@@ -174,6 +174,9 @@ def desired_force(cfg, pos, vel, goal, v0) -> np.ndarray:
 NEGLIGIBLE = -9.2  # exp(-9.2) = 1e-4: pairs whose exp(-d / B) is below this are skipped (force < 5e-4 m/s^2)
 
 
+PRE_TEST_MIN_PAIRS = 512  # fewer pairs than this skip the distance pre-test of _pair_forces (same result)
+
+
 def _pair_forces(cfg, dx, dy, dvx, dvy) -> tuple[np.ndarray, np.ndarray]:
     """Moussaid (2009) force components on i from j for flat arrays of pairs: position difference
     ``p_i - p_j`` and velocity difference ``v_j - v_i``. The angular terms are only evaluated for pairs whose
@@ -184,9 +187,12 @@ def _pair_forces(cfg, dx, dy, dvx, dvy) -> tuple[np.ndarray, np.ndarray]:
     others are computed exactly as without the pre-test."""
     fx, fy = np.zeros(len(dx)), np.zeros(len(dx))
     d2 = dx * dx + dy * dy
-    bound = (-NEGLIGIBLE * cfg.gamma * 1.01) * (cfg.lambda_importance * np.sqrt(dvx * dvx + dvy * dvy) + 1.0) + 1e-9
-    pre = np.flatnonzero(d2 < bound * bound)  # (Q,) pairs that can pass the NEGLIGIBLE test
-    dx, dy, dvx, dvy, d2 = dx[pre], dy[pre], dvx[pre], dvy[pre], d2[pre]
+    if len(dx) >= PRE_TEST_MIN_PAIRS:
+        bound = (-NEGLIGIBLE * cfg.gamma * 1.01) * (cfg.lambda_importance * np.sqrt(dvx * dvx + dvy * dvy) + 1.0) + 1e-9
+        pre = np.flatnonzero(d2 < bound * bound)  # (Q,) pairs that can pass the NEGLIGIBLE test
+        dx, dy, dvx, dvy, d2 = dx[pre], dy[pre], dvx[pre], dvy[pre], d2[pre]
+    else:  # few pairs: the pre-test costs more than it saves
+        pre = np.arange(len(dx))
     dist = np.sqrt(d2)  # (np.hypot is several times slower)
     inv = 1.0 / np.maximum(dist, 1e-12)
     ex, ey = dx * inv, dy * inv

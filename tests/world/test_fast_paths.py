@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simval.world.paths import CAR_DRIVING, CYCLIST_DRIVING, stack_configs, yield_speed, yield_speed_reference
+from simval.world.paths import (
+    CAR_DRIVING,
+    CYCLIST_DRIVING,
+    stack_configs,
+    yield_speed,
+    yield_speed_pruned,
+    yield_speed_reference,
+)
 
 
 def random_traffic(seed: int, k: int = 30, extra: int = 120, size: float = 60.0):
@@ -44,9 +51,10 @@ def test_pruned_yield_speed_equals_the_dense_reference(seed, with_velocities):
     cfg, pos, heading, hl, hw, opos, orad, self_index, vel, ovel = random_traffic(seed)
     if not with_velocities:
         vel = ovel = None
-    fast = yield_speed(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
+    fast = yield_speed_pruned(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
     ref = yield_speed_reference(cfg, pos, heading, hl, hw, opos, orad, self_index.copy(), vel=vel, others_vel=ovel)
     np.testing.assert_array_equal(fast, ref)
+    np.testing.assert_array_equal(yield_speed(cfg, pos, heading, hl, hw, opos, orad, self_index, vel, ovel), ref)
     assert np.isfinite(ref).sum() >= 5 and np.isinf(ref).sum() >= 1  # some yield, some have a free road
 
 
@@ -64,7 +72,7 @@ def test_pruned_yield_speed_at_the_edge_of_the_candidate_radius(seed):
     ovel = np.concatenate([vel, rng.normal(0.0, 4.0, (len(ring), 2))])
     orad = np.concatenate([hw, np.full(len(ring), 0.4)])
     self_index = np.arange(len(pos))
-    fast = yield_speed(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
+    fast = yield_speed_pruned(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
     ref = yield_speed_reference(cfg, pos, heading, hl, hw, opos, orad, self_index, vel=vel, others_vel=ovel)
     np.testing.assert_array_equal(fast, ref)
     assert np.isfinite(ref).any()
@@ -72,7 +80,7 @@ def test_pruned_yield_speed_at_the_edge_of_the_candidate_radius(seed):
 
 def test_yield_speed_with_nothing_to_yield_to():
     cfg = stack_configs([CAR_DRIVING])
-    out = yield_speed(
+    out = yield_speed_pruned(
         cfg, np.zeros((1, 2)), np.zeros(1), np.ones(1), np.ones(1), np.zeros((0, 2)), np.zeros(0), np.array([-1])
     )
     assert out.shape == (1,) and np.isinf(out[0])
@@ -94,7 +102,8 @@ def test_pruned_yield_speed_keeps_crossing_conflicts_from_beyond_the_look_ahead(
     orad = np.array([0.3, 0.3, 0.3, 0.3])
     args = (cfg, pos, heading, np.array([0.9, 0.9]), np.array([0.3, 0.3]), opos, orad, np.array([0, 1]))
     ref = yield_speed_reference(*args, vel=vel, others_vel=ovel)
-    fast = yield_speed(*args, vel=vel, others_vel=ovel)
+    fast = yield_speed_pruned(*args, vel=vel, others_vel=ovel)
+    assert np.array_equal(yield_speed(*args, vel=vel, others_vel=ovel), ref)  # (dense for so few pairs)
     np.testing.assert_array_equal(fast, ref)
     assert np.isfinite(ref[0]) and np.isinf(ref[1])  # the first yields to the crosser, the second has a free road
 
@@ -141,3 +150,22 @@ def test_social_force_mirrored_walker_pairs_equal_both_directions(seed):
     )
     np.testing.assert_array_equal(walkers_only, both)  # exact without sources
     assert np.abs(fast).max() > 1.0
+
+
+def test_pair_forces_pre_test_keeps_every_value():
+    """The distance pre-test of _pair_forces (many pairs) against the same pairs evaluated in small chunks (no
+    pre-test): exactly equal."""
+    from simval.world.social_force import PRE_TEST_MIN_PAIRS, SocialForceConfig, _pair_forces
+
+    cfg = SocialForceConfig()
+    rng = np.random.default_rng(7)
+    p = 4 * PRE_TEST_MIN_PAIRS
+    dx, dy = rng.uniform(-12, 12, p), rng.uniform(-12, 12, p)
+    dvx, dvy = rng.normal(0, 2.0, p), rng.normal(0, 2.0, p)
+    dx[:5] = dy[:5] = 0.0  # coincident pairs
+    fx, fy = _pair_forces(cfg, dx, dy, dvx, dvy)
+    chunk = PRE_TEST_MIN_PAIRS // 2
+    parts = [_pair_forces(cfg, *(v[s : s + chunk] for v in (dx, dy, dvx, dvy))) for s in range(0, p, chunk)]
+    np.testing.assert_array_equal(fx, np.concatenate([q[0] for q in parts]))
+    np.testing.assert_array_equal(fy, np.concatenate([q[1] for q in parts]))
+    assert 0.1 * p < np.count_nonzero(fx) < 0.9 * p  # the pre-test drops some pairs and keeps others
