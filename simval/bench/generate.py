@@ -15,8 +15,10 @@ HELP = "dataset generation: frames/s with 1 and 2 workers, bytes per frame, imag
 def add_arguments(p) -> None:
     p.add_argument("--suite", default="default", help="suite to generate (default: default)")
     p.add_argument("--sequences", type=int, default=2, help="sequences per run (default 2: one per worker)")
-    p.add_argument("--frames", type=int, default=10, help="frames per sequence (default 10)")
-    p.add_argument("--repeats", type=int, default=3, help="timed runs per worker count (median reported)")
+    # 100 frames per sequence as in the training set (docs/datasets.md): with 10, process start-up and world
+    # building dominate and the figure says little about a generation run
+    p.add_argument("--frames", type=int, default=100, help="frames per sequence (default 100)")
+    p.add_argument("--repeats", type=int, default=2, help="timed runs per worker count (median reported)")
     p.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to measure")
 
 
