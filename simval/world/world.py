@@ -572,6 +572,7 @@ class World:
         self._quiet = False
         self._candidates = np.zeros(0, dtype=np.int64)  # agents that may reach the robot before the next update
         self._contact_from = 0.0  # s, no contact is possible before this time (until the next update)
+        self._prepare_candidates()
 
     def _nothing_within_reach(self, horizon: float) -> bool:
         """True when no agent and no solid static geom can come within reach of the robot in ``horizon`` seconds
@@ -591,6 +592,7 @@ class World:
         wait = (dist[cand] - self._agent_reach[cand] - self._robot_extent) / np.maximum(speed[cand] + v_robot, 1e-9)
         wait_static = (clearance - self._robot_reach) / max(v_robot, 1e-9)
         self._contact_from = self.time + max(0.0, min(wait.min(initial=np.inf), wait_static))
+        self._prepare_candidates()
         if len(cand):
             return False
         return clearance - v_robot * horizon >= self._robot_reach
@@ -628,9 +630,30 @@ class World:
         else:
             self._contacts = set()
 
+    def _prepare_candidates(self) -> None:
+        """Per-candidate constants of the substep contact test, gathered once per behaviour update (the fancy-index
+        copies would otherwise be made at every substep)."""
+        cand = self._candidates
+        self._cand_off = self._box_offset[cand]  # (K, 3) m, box centre in the agent frame
+        self._cand_half = 0.5 * self._box_size[cand, :2] + 0.01  # (K, 2) m, half extents with the 1 cm margin
+        self._cand_yaw_rate = self._yaw_rate[cand]  # (K,) rad/s, constant until the next update
+        on_path = self._path[cand]
+        self._cand_on_path = on_path if on_path.any() else None
+        self._cand_followers = cand[on_path]
+        self._cand_mocap = self._mocap[cand]
+        limbs = self._limb_qpos[cand, 0] >= 0
+        c = cand[limbs]
+        self._cand_limbs = limbs if self._walk[c].any() else None  # limb angles are written only when a walker has them
+        self._cand_limb_agents = c
+        self._cand_limb_qpos = self._limb_qpos[c].ravel()
+        self._cand_limb_walk = self._walk[c]
+        self._cand_limb_height = GAIT_STRIDE * self._box_size[c, 2] / 1.75  # (L,) m per gait cycle
+        self._enabled_outside = True  # agents enabled before this update may have left the candidates
+
     def _poses_ahead(self, idx: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(K, 2) positions, (K,) yaws and gait phases of agents ``idx`` dt seconds after their stored state (the
-        same motion ``_integrate_agents`` applies), without changing the state."""
+        same motion ``_integrate_agents`` applies), without changing the state (readable reference of
+        ``_candidate_poses`` + ``_candidate_phases``)."""
         st = self.state
         pos = st.pos[idx] + st.vel[idx] * dt  # walkers; standing and parked agents have zero velocity
         yaw = st.yaw[idx] + self._yaw_rate[idx] * dt
@@ -643,17 +666,41 @@ class World:
         phase = self._gait_phase[idx] + 2 * np.pi * speed / (GAIT_STRIDE * self._box_size[idx, 2] / 1.75) * dt
         return pos, yaw, phase
 
+    def _candidate_poses(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``_poses_ahead(self._candidates, dt)[:2]`` from the per-update constants."""
+        st, cand = self.state, self._candidates
+        pos = st.pos[cand] + st.vel[cand] * dt
+        yaw = st.yaw[cand] + self._cand_yaw_rate * dt
+        on_path = self._cand_on_path
+        if on_path is not None:
+            f = self._cand_followers
+            s = self._paths.wrap(st.path_index[f], st.s[f] + self._path_speed[f] * dt)
+            pos[on_path], yaw[on_path] = self._paths.pose(st.path_index[f], s)
+        return pos, yaw
+
+    def _candidate_phases(self, dt: float) -> np.ndarray:
+        """(L,) gait phases of the candidates with limbs, dt after the stored state (as in ``_poses_ahead``)."""
+        st, c = self.state, self._cand_limb_agents
+        speed = np.hypot(st.vel[c, 0], st.vel[c, 1])
+        return self._gait_phase[c] + 2 * np.pi * speed / self._cand_limb_height * dt
+
     def _boxes_touch_robot(self, idx: np.ndarray, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
         """(K,) bool: the agents' ground-truth boxes (which enclose their geoms) at the given poses overlap the
         robot's footprint box (which encloses its geoms), by the separating-axis test in the xy plane with a 1 cm
         margin. No overlap, no contact possible."""
+        half = 0.5 * self._box_size[idx, :2] + 0.01
+        return self._boxes_touch(pos, yaw, self._box_offset[idx], half)
+
+    def _boxes_touch(self, pos: np.ndarray, yaw: np.ndarray, off: np.ndarray, half: np.ndarray) -> np.ndarray:
+        """The separating-axis test of ``_boxes_touch_robot`` for boxes with centre offsets ``off`` (K, >=2) and
+        half extents ``half`` (K, 2), margin included."""
         cos, sin = np.cos(yaw), np.sin(yaw)
-        off = self._box_offset[idx]
-        ax = pos[:, 0] + cos * off[:, 0] - sin * off[:, 1]  # (K,) box centres
-        ay = pos[:, 1] + sin * off[:, 0] + cos * off[:, 1]
-        ahx, ahy = 0.5 * self._box_size[idx, 0] + 0.01, 0.5 * self._box_size[idx, 1] + 0.01
+        ox, oy = off[:, 0], off[:, 1]
+        ahx, ahy = half[:, 0], half[:, 1]
         rc, rs = math.cos(self.robot.yaw), math.sin(self.robot.yaw)
         cx, cy, rhx, rhy = self._robot_box
+        ax = pos[:, 0] + cos * ox - sin * oy  # (K,) box centres
+        ay = pos[:, 1] + sin * ox + cos * oy
         dx = ax - (self.robot.x + rc * cx - rs * cy)
         dy = ay - (self.robot.y + rs * cx + rc * cy)
         # axes of the robot box
@@ -670,31 +717,38 @@ class World:
         """Contacts ``dt`` after the stored agent state (the robot already moved): only the candidate agents are
         placed and tested; the others cannot touch the robot before the next behaviour update."""
         cand = self._candidates
-        robot_xy = np.array([self.robot.x, self.robot.y])
-        near = np.zeros(len(self._enabled), dtype=bool)
         if len(cand):
-            pos, yaw, phase = self._poses_ahead(cand, dt)
-            near[cand] = self._boxes_touch_robot(cand, pos, yaw)
-        for a in np.flatnonzero(near != self._enabled):
-            self._enable_agent(int(a), bool(near[a]))
+            pos, yaw = self._candidate_poses(dt)
+            near = self._boxes_touch(pos, yaw, self._cand_off, self._cand_half)  # (K,)
+        else:
+            near = np.zeros(0, dtype=bool)
+        if self._enabled_outside:  # first test since the update: switch off whoever is no longer a candidate
+            full = np.zeros(len(self._enabled), dtype=bool)
+            full[cand] = near
+            changed = np.flatnonzero(full != self._enabled)
+            self._enabled_outside = False
+        else:
+            changed = cand[near != self._enabled[cand]]
+        for a in changed:
+            self._enable_agent(int(a), not self._enabled[a])
         if not near.any():
-            if self._static_near(robot_xy):
+            if self._static_near(np.array([self.robot.x, self.robot.y])):
                 self._update_contacts(static_only=True)
             else:
                 self._contacts = set()
             return
-        d, st = self.data, self.state
-        if len(cand):
-            mocap = self._mocap[cand]
-            d.mocap_pos[mocap, :2] = pos
-            d.mocap_quat[mocap, 0] = np.cos(0.5 * yaw)
-            d.mocap_quat[mocap, 3] = np.sin(0.5 * yaw)
-            limbs = self._limb_qpos[cand, 0] >= 0
-            if limbs.any() and self._walk[cand[limbs]].any():
-                c = cand[limbs]
-                speed = np.hypot(st.vel[c, 0], st.vel[c, 1]) * self._walk[c]
-                amp = np.minimum(GAIT_AMPLITUDE, 0.3 * speed)
-                d.qpos[self._limb_qpos[c].ravel()] = ((amp * np.sin(phase[limbs]))[:, None] * LIMB_PHASE_SIGN).ravel()
+        d = self.data
+        mocap = self._cand_mocap
+        d.mocap_pos[mocap, :2] = pos
+        half_yaw = 0.5 * yaw
+        d.mocap_quat[mocap, 0] = np.cos(half_yaw)
+        d.mocap_quat[mocap, 3] = np.sin(half_yaw)
+        if self._cand_limbs is not None:
+            c = self._cand_limb_agents
+            speed = np.hypot(self.state.vel[c, 0], self.state.vel[c, 1]) * self._cand_limb_walk
+            amp = np.minimum(GAIT_AMPLITUDE, 0.3 * speed)
+            phase = self._candidate_phases(dt)
+            d.qpos[self._cand_limb_qpos] = ((amp * np.sin(phase))[:, None] * LIMB_PHASE_SIGN).ravel()
         d.qpos[self._robot_qpos] = (self.robot.x, self.robot.y, self.robot.yaw)
         mujoco.mj_kinematics(self.model, d)
         self._kinematics_stale = True  # the other agents' bodies are not at this instant: refresh at the end
