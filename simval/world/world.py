@@ -648,6 +648,7 @@ class World:
         self._cand_limb_qpos = self._limb_qpos[c].ravel()
         self._cand_limb_walk = self._walk[c]
         self._cand_limb_height = GAIT_STRIDE * self._box_size[c, 2] / 1.75  # (L,) m per gait cycle
+        self._cand_box_list = list(zip(*self._cand_off[:, :2].T.tolist(), *self._cand_half.T.tolist(), strict=True))
         self._enabled_outside = True  # agents enabled before this update may have left the candidates
 
     def _poses_ahead(self, idx: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -713,13 +714,36 @@ class World:
         sep |= np.abs(-dx * sin + dy * cos) > ahy + rhx * s1 + rhy * c1
         return ~sep
 
+    def _candidates_touch(self, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """``_boxes_touch`` for the candidates, in scalar arithmetic: there are only a few of them (at most about ten
+        in a 200-agent crowd), where numpy's per-call overhead dominates."""
+        rc, rs = math.cos(self.robot.yaw), math.sin(self.robot.yaw)
+        cx, cy, rhx, rhy = self._robot_box.tolist()
+        rx = self.robot.x + rc * cx - rs * cy  # robot box centre
+        ry = self.robot.y + rs * cx + rc * cy
+        touch = []
+        for (px, py), a, (ox, oy, ahx, ahy) in zip(pos.tolist(), yaw.tolist(), self._cand_box_list, strict=True):
+            cos, sin = math.cos(a), math.sin(a)
+            dx = px + cos * ox - sin * oy - rx
+            dy = py + sin * ox + cos * oy - ry
+            c1 = abs(cos * rc + sin * rs)
+            s1 = abs(sin * rc - cos * rs)
+            separated = (
+                abs(dx * rc + dy * rs) > rhx + ahx * c1 + ahy * s1
+                or abs(-dx * rs + dy * rc) > rhy + ahx * s1 + ahy * c1
+                or abs(dx * cos + dy * sin) > ahx + rhx * c1 + rhy * s1
+                or abs(-dx * sin + dy * cos) > ahy + rhx * s1 + rhy * c1
+            )
+            touch.append(not separated)
+        return np.array(touch, dtype=bool)
+
     def _collide_candidates(self, dt: float) -> None:
         """Contacts ``dt`` after the stored agent state (the robot already moved): only the candidate agents are
         placed and tested; the others cannot touch the robot before the next behaviour update."""
         cand = self._candidates
         if len(cand):
             pos, yaw = self._candidate_poses(dt)
-            near = self._boxes_touch(pos, yaw, self._cand_off, self._cand_half)  # (K,)
+            near = self._candidates_touch(pos, yaw)  # (K,)
         else:
             near = np.zeros(0, dtype=bool)
         if self._enabled_outside:  # first test since the update: switch off whoever is no longer a candidate
