@@ -210,7 +210,11 @@ class LidarSweep:
 def _unit(az: np.ndarray, el: np.ndarray) -> np.ndarray:
     """Azimuth from +x counter-clockwise, elevation up, radians -> (..., 3) unit vectors."""
     ce = np.cos(el)
-    return np.stack([ce * np.cos(az), ce * np.sin(az), np.sin(el)], axis=-1)
+    out = np.empty((*np.shape(az), 3))
+    np.multiply(ce, np.cos(az), out=out[..., 0])
+    np.multiply(ce, np.sin(az), out=out[..., 1])
+    np.sin(el, out=out[..., 2])
+    return out
 
 
 class Lidar:
@@ -267,8 +271,10 @@ class Lidar:
         cfg, noise = self.config, self.config.noise
         n = self.num_rays
         # Draws first, for every ray, independent of what is hit.
-        jitter = rng.standard_normal((n, 2)) * np.deg2rad(noise.angle_sigma_deg)
-        range_eps = rng.standard_normal(n) * noise.range_sigma
+        jitter = rng.standard_normal((n, 2))
+        jitter *= np.deg2rad(noise.angle_sigma_deg)
+        range_eps = rng.standard_normal(n)
+        range_eps *= noise.range_sigma
         drop_u = rng.random(n)
         inten_eps = rng.standard_normal(n) * noise.intensity_sigma if noise.intensity_sigma > 0 else None
 
@@ -290,32 +296,43 @@ class Lidar:
             T = np.asarray(pose(), dtype=np.float64)
             poses.append(T)
             a, b = bounds[k], bounds[k + 1]
-            d_world[a:b] = true_dirs[a:b] @ T[:3, :3].T
+            np.matmul(true_dirs[a:b], T[:3, :3].T, out=d_world[a:b])
             dist[a:b], geom[a:b], normal[a:b] = cast(scene, T[:3, 3], d_world[a:b], cfg.max_range)
             slice_of[a:b] = k
             if slices > 1 and k < n_cast - 1:
                 advance(cfg.period / slices)
         ref = poses[-1]
 
-        # the measurement model, on the rays that hit something in range
+        # the measurement model, on the rays that hit something in range (in place, the same operations in the same
+        # order as the plain expressions, so that the bytes stay pinned by tests/sensors/test_sweep_bytes.py)
         hit = np.flatnonzero((geom >= 0) & (dist >= cfg.min_range))  # (H,)
         d_hit, g_hit = dist[hit], geom[hit]
         r_meas = d_hit + range_eps[hit]
-        cos_inc = np.abs(np.einsum("ni,ni->n", d_world[hit], normal[hit]))  # beam vs surface normal, world frame
-        refl = scene.geom_reflectivity[g_hit]
-        signal = refl * cos_inc * (noise.reference_range / np.maximum(d_hit, 1e-3)) ** 2
-        p_drop = noise.drop_rate + (1.0 - noise.drop_rate) * (
-            np.exp(-signal / noise.weak_signal) if noise.weak_signal > 0 else 0.0
-        )
+        cos_inc = np.einsum("ni,ni->n", np.take(d_world, hit, axis=0), np.take(normal, hit, axis=0))
+        np.abs(cos_inc, out=cos_inc)  # beam vs surface normal, world frame
+        refl_cos = scene.geom_reflectivity[g_hit] * cos_inc  # (H,) reflectivity times cos(incidence)
+        falloff = np.maximum(d_hit, 1e-3)
+        np.divide(noise.reference_range, falloff, out=falloff)
+        falloff *= falloff
+        signal = refl_cos * falloff
+        if noise.weak_signal > 0:
+            signal /= noise.weak_signal
+            np.negative(signal, out=signal)
+            p_drop = np.exp(signal, out=signal)  # (H,) probability of losing each return
+            p_drop *= 1.0 - noise.drop_rate
+            p_drop += noise.drop_rate
+        else:
+            p_drop = noise.drop_rate
         keep = (drop_u[hit] >= p_drop) & (r_meas > 0)
         idx = hit[keep]  # (N,) kept rays, in firing order
 
-        local = self.dirs[idx] * r_meas[keep, None]  # (N, 3) reported: nominal direction times measured range
+        local = np.take(self.dirs, idx, axis=0)
+        local *= r_meas[keep, None]  # (N, 3) reported: nominal direction times measured range
         if cfg.deskew and len(poses) > 1:
             P = np.stack(poses)[slice_of[idx]]  # (N, 4, 4) LiDAR pose at each point's firing slice
             world = np.einsum("nij,nj->ni", P[:, :3, :3], local) + P[:, :3, 3]
             local = (world - ref[:3, 3]) @ ref[:3, :3]
-        intensity = refl[keep] * cos_inc[keep] * np.exp(-noise.attenuation * d_hit[keep])
+        intensity = refl_cos[keep] * np.exp(-noise.attenuation * d_hit[keep])
         if noise.intensity_sigma > 0:
             intensity = intensity + inten_eps[idx]
         points = np.empty((len(idx), 5), dtype=np.float32)

@@ -27,6 +27,17 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def _groups(items: np.ndarray, keys: np.ndarray):
+    """(key, items with that key) for each distinct non-negative int key in increasing order, items in their order:
+    what ``for k in np.unique(keys): items[keys == k]`` gives, with one stable sort instead of a mask per key."""
+    order = np.argsort(keys, kind="stable")
+    counts = np.bincount(keys)
+    starts = np.cumsum(counts) - counts
+    grouped = items[order]
+    for k in np.flatnonzero(counts):
+        yield int(k), grouped[starts[k] : starts[k] + counts[k]]
+
+
 _SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
 _UNCOPYABLE = (mujoco.mjtGeom.mjGEOM_MESH, mujoco.mjtGeom.mjGEOM_HFIELD, mujoco.mjtGeom.mjGEOM_SDF)
 
@@ -345,11 +356,9 @@ class SplitCaster:
                 far, near = np.flatnonzero(~near), np.flatnonzero(near)
                 dist[far], sgeom[far], normal[far] = self._cast_planes(origin, dirs[far], cutoff)
                 rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
-                chunk = (cells[3][near] - c0) // self.SECTOR_COLS
-                for k in np.unique(chunk):
+                for k, rays in _groups(near, (cells[3][near] - c0) // self.SECTOR_COLS):
                     lo, hi = k * self.SECTOR_COLS, (k + 1) * self.SECTOR_COLS - 1
                     sel = np.unique(np.concatenate([rect_ids[(lo_a <= hi) & (hi_a >= lo)], self._plane_ids]))
-                    rays = near[chunk == k]
                     dist[rays], sgeom[rays], normal[rays] = self._cast_slots(
                         self.static_model, self.static_data, sel, origin, dirs[rays], cutoff
                     )
@@ -370,12 +379,9 @@ class SplitCaster:
         # whose rectangles reach that sector; their answer replaces the static one where nearer (the lower id
         # wins a tie, as in one mj_multiRay call)
         rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
-        col = cells[3][idx] - c0
-        chunk = col // self.SECTOR_COLS
-        for k in np.unique(chunk):
+        for k, rays in _groups(idx, (cells[3][idx] - c0) // self.SECTOR_COLS):
             lo, hi = k * self.SECTOR_COLS, (k + 1) * self.SECTOR_COLS - 1
             sel = np.unique(rect_ids[(lo_a <= hi) & (hi_a >= lo)])  # (G,) full-model ids, in id order
-            rays = idx[chunk == k]
             if len(sel) == 0:
                 continue
             dm, gm, nm = self._cast_slots(self.model, scene.data, sel, origin, dirs[rays], cutoff)
