@@ -2,6 +2,7 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
 from simval.paths import shared_data_dir
 
@@ -17,3 +18,12 @@ def shared_data() -> Path:
             pytest.fail(f"shared data folder {root} is missing in CI")
         pytest.skip(f"shared data folder {root} not found (clone it beside the repo as ../shared/data)")
     return root
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Tests run single-threaded (the machine is shared); performance lives in the benchmarks (`simval bench`)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
