@@ -26,7 +26,6 @@ worker that generated it or on the other sequences. Example (``scenes/suites/smo
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -36,7 +35,7 @@ from simval.paths import SCENES_DIR
 from simval.sensors.camera import LIGHTING_PRESETS, CalibrationError, CameraConfig, ImageNoise
 from simval.sensors.lidar import LidarConfig, LidarNoise
 from simval.sensors.rig import SensorRigConfig
-from simval.world.scenario import TomlTable, parse_scenario
+from simval.world.scenario import TomlTable, parse_scenario, read_toml
 
 SUITES_DIR = SCENES_DIR / "suites"
 
@@ -262,13 +261,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
         p = SUITES_DIR / f"{p.name}.toml"
         if not p.is_file():
             raise ValueError(f"unknown suite {str(name_or_path)!r}; available: {', '.join(suite_names())}")
-    if not p.is_file():
-        raise FileNotFoundError(f"suite file {p} not found")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML: {exc}") from None
-    return parse_suite(data, source=str(p), name=p.stem)
+    return parse_suite(read_toml(p, "suite"), source=str(p), name=p.stem)
 
 
 # ---------------------------------------------------------------------------------------------------------------------

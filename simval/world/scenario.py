@@ -426,10 +426,14 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     if not p.suffix and not p.exists():
         p = SCENES_DIR / "scenarios" / f"{p.name}.toml"
-    if not p.is_file():
-        raise FileNotFoundError(f"scenario file {p} not found")
+    return parse_scenario(read_toml(p, "scenario"), source=str(p), name=p.stem)
+
+
+def read_toml(path: Path, what: str) -> dict:
+    """The TOML document of a ``what`` file (scenario, suite); a missing file or bad TOML names the file."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} file {path} not found")
     try:
-        data = tomllib.loads(p.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML: {exc}") from None
-    return parse_scenario(data, source=str(p), name=p.stem)
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
