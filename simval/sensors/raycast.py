@@ -38,6 +38,36 @@ def _groups(items: np.ndarray, keys: np.ndarray):
         yield int(k), grouped[starts[k] : starts[k] + counts[k]]
 
 
+def _local(mat: np.ndarray, v, k: int) -> np.ndarray:
+    """(R,) component k of ``mat' v`` for the rays v = (vx, vy, vz) (three (R,) arrays), summed as ``ray_map`` does
+    (mat[0, k] vx + mat[1, k] vy + mat[2, k] vz, left to right). Zero coefficients are skipped (they add signed zeros
+    only) and unit ones do not multiply, so an axis-aligned frame costs no arithmetic and the result is the same
+    double."""
+    out = None
+    for i in range(3):
+        c = float(mat[i, k])
+        if c == 0.0:
+            continue
+        term = v[i] if c == 1.0 else v[i] * c
+        out = term if out is None else out + term
+    return np.zeros(len(v[0])) if out is None else out
+
+
+def _local_point(mat: np.ndarray, dif) -> list[float]:
+    """(3,) ``mat' dif`` in Python doubles, in ``ray_map``'s order."""
+    return [float(mat[0, k]) * dif[0] + float(mat[1, k]) * dif[1] + float(mat[2, k]) * dif[2] for k in range(3)]
+
+
+@dataclass
+class _StaticPlan:
+    """The static cast's grid and sectors for LiDAR origins within one cell (cached by ``SplitCaster``)."""
+
+    near: np.ndarray  # (E * A,) bool: cells meeting the angular bounds of a static solid that is not a flat slab
+    labels: np.ndarray  # (E * A,) unsigned: bit j set where the bounds of flat slab ``flat[j]`` meet the cell
+    flat: np.ndarray  # (F,) static-model ids of the slabs answered directly (their top below every origin of the cell)
+    sectors: list[np.ndarray]  # per sector of SECTOR_COLS absolute columns: static-model ids of the slot cast
+
+
 _SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
 _UNCOPYABLE = (mujoco.mjtGeom.mjGEOM_MESH, mujoco.mjtGeom.mjGEOM_HFIELD, mujoco.mjtGeom.mjGEOM_SDF)
 
@@ -149,6 +179,16 @@ class SplitCaster:
     tested only on the rays whose direction cell meets their bounding sphere's angular box. Build once per world (the
     static geoms must not move afterwards)."""
 
+    # the candidate grid: azimuth x elevation cells
+    AZ_BINS = 720  # 0.5 deg
+    EL_BINS = 180  # 1 deg
+    SECTOR_COLS = 60  # columns of the grid per sector of the static slot-model casts (30 deg)
+    MOVING_SECTOR_COLS = 60  # columns of the grid per sector of the moving geoms' slot-model casts
+    STATIC_GRID_MIN_RAYS = 0  # batches from which the static cast goes by the grid and sectors (1 << 30: never)
+    STATIC_REACH = 0.3  # m, a static grid and sectors serve every origin within this of the one they were built for
+    FLAT_MARGIN = 1e-4  # m, rays meeting a flat slab's top within this of its edges are cast, not answered directly
+    FLAT_HALF_HEIGHT = 0.05  # m, boxes at most twice this high are flat slabs (taller ones: side faces get hit)
+
     def __init__(self, scene: RaycastScene):
         m, d = scene.model, scene.data
         self.model = m
@@ -171,17 +211,21 @@ class SplitCaster:
         self.moving_ids = np.flatnonzero(visible & ~np.isin(np.arange(m.ngeom), self.static_ids))
         t = m.geom_type[self.moving_ids]
         self._moving_unbounded = bool(np.any(m.geom_rbound[self.moving_ids] <= 0) or np.any(np.isin(t, _UNCOPYABLE)))
-        # static planes have an analytic answer (_cast_planes); only rays near another static geom need the static cast
-        sm = self.static_model
+        # static planes have an analytic answer (_cast_flat); only rays near another static geom need the static cast
+        sm, sd = self.static_model, self.static_data
         is_plane = sm.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
         self._plane_ids = np.flatnonzero(is_plane)  # (P,) static-model ids
         self._solid_ids = np.flatnonzero(~is_plane)  # (S - P,) static-model ids
         self._static_unbounded = bool(np.any(sm.geom_rbound[self._solid_ids] <= 0))
+        # boxes with a vertical z axis (ground patches, road slabs): where their top lies below the LiDAR, a ray
+        # that meets the top face inside its rectangle has that face's answer, computed directly as for the planes
+        mat = sd.geom_xmat
+        upright = (mat[:, 2] == 0) & (mat[:, 5] == 0) & (mat[:, 8] == 1)
+        thin = sm.geom_size[:, 2] <= self.FLAT_HALF_HEIGHT
+        self._slab_ids = np.flatnonzero(upright & thin & (sm.geom_type == mujoco.mjtGeom.mjGEOM_BOX))  # (B,) static
+        self._plan_key: tuple[np.ndarray, float] | None = None  # (origin, cutoff) the cached plan was built for
+        self._plan_cache: _StaticPlan | None = None
         self._slots: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}  # slot models for _cast_slots, by size
-
-    # the candidate grid: azimuth x elevation cells
-    AZ_BINS = 720  # 0.5 deg
-    EL_BINS = 180  # 1 deg
 
     def candidates(
         self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, cells=None
@@ -196,64 +240,76 @@ class SplitCaster:
         if self._moving_unbounded:
             return np.ones(len(dirs), dtype=bool)
         cells = self._ray_cells(dirs) if cells is None else cells
-        return self._paint(self.model, scene.data, self.moving_ids, origin, cells, cutoff)
+        return self._paint_rects(self._rects(self.model, scene.data, self.moving_ids, origin, cells, cutoff), cells)
 
-    def near_static(self, origin: np.ndarray, dirs: np.ndarray, cutoff: float, cells=None) -> np.ndarray:
-        """(R,) bool: rays whose cell meets the angular extent of a static geom other than a plane (same grid and
-        bounds as ``candidates``). The other rays can hit only the static planes, whose answer is analytic."""
-        if len(self._solid_ids) == 0:
-            return np.zeros(len(dirs), dtype=bool)
-        if self._static_unbounded:
+    def near_static(self, origin: np.ndarray, dirs: np.ndarray, cutoff: float) -> np.ndarray:
+        """(R,) bool: rays whose cell meets the angular extent of a static geom other than a plane or a flat slab
+        (seen from anywhere in the origin's cell). The other rays can hit only the static planes and slab tops, whose
+        answer is computed directly (or, near a slab's edges, cast)."""
+        plan = self._plan(origin, cutoff)
+        if plan is None:
             return np.ones(len(dirs), dtype=bool)
-        cells = self._ray_cells(dirs) if cells is None else cells
-        return self._paint(self.static_model, self.static_data, self._solid_ids, origin, cells, cutoff)
+        cells = self._ray_cells(dirs)
+        return plan.near[cells[4] * self.AZ_BINS + cells[5]]
 
     def _ray_cells(self, dirs: np.ndarray):
-        """The rays' grid cells: azimuth measured from the rays' mean direction so that the sector a slice of a
-        sweep covers is one contiguous range of columns; only that window of the grid is painted."""
+        """The rays' grid cells, (ref, az_min, az_max, ai, ei, ai_abs): ``ai_abs`` the absolute azimuth column (from
+        -pi), ``ai`` the column with azimuth measured from ``ref`` (a whole column near the rays' mean direction), so
+        that the sector a slice of a sweep covers is one contiguous range of columns [az_min, az_max] (only that
+        window of the grid is painted for the moving geoms)."""
         A, E = self.AZ_BINS, self.EL_BINS
         da, de = 2 * np.pi / A, np.pi / E
-        ref = float(np.arctan2(dirs[:, 1].sum(), dirs[:, 0].sum()))
         norm = np.sqrt(np.einsum("ri,ri->r", dirs, dirs))
         ray_el = np.arcsin(np.clip(dirs[:, 2] / norm, -1, 1))
-        ray_az = _wrap(np.arctan2(dirs[:, 1], dirs[:, 0]) - ref)
-        ai = np.clip(np.floor((ray_az + np.pi) / da).astype(np.int64), 0, A - 1)
-        ei = np.clip(np.floor((ray_el + np.pi / 2) / de).astype(np.int64), 0, E - 1)
-        return ref, float(ray_az.min()), float(ray_az.max()), ai, ei
+        ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
+        ray_az += np.pi
+        ray_az /= da
+        ai_abs = np.clip(ray_az.astype(np.int64), 0, A - 1)  # floor: non-negative
+        ray_el += np.pi / 2
+        ray_el /= de
+        ei = np.clip(ray_el.astype(np.int64), 0, E - 1)
+        shift = int(round(float(np.arctan2(dirs[:, 1].sum(), dirs[:, 0].sum())) / da))
+        ai = ai_abs - shift
+        ai %= A
+        return shift * da, float(ai.min()) * da - np.pi, float(ai.max() + 1) * da - np.pi, ai, ei, ai_abs
 
-    def _paint(self, m, d, ids, origin, cells, cutoff: float) -> np.ndarray:
-        """(R,) bool: rays whose cell meets the angular bounds of one of the geoms ``ids`` of (m, d)."""
-        rects = self._rects(m, d, ids, origin, cells, cutoff)
-        return self._paint_rects(rects, cells)
-
-    @staticmethod
-    def _paint_rects(rects, cells) -> np.ndarray:
-        _, _, _, ai, ei = cells
-        if rects is None:
-            return np.ones(len(ai), dtype=bool)
-        _, (c0, r0, w, h), lo_a, hi_a, lo_e, hi_e = rects
-        if len(lo_a) == 0:
-            return np.zeros(len(ai), dtype=bool)
+    def _grid(self, rects, h: int, w: int) -> np.ndarray:
+        """(h, w) bool: the cells of the rectangles (window-relative bounds)."""
+        _, _, lo_a, hi_a, lo_e, hi_e = rects
         diff = np.zeros((h + 1, w + 1), dtype=np.int32)
         np.add.at(diff, (lo_e, lo_a), 1)
         np.add.at(diff, (lo_e, hi_a + 1), -1)
         np.add.at(diff, (hi_e + 1, lo_a), -1)
         np.add.at(diff, (hi_e + 1, hi_a + 1), 1)
-        grid = np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0  # (h, w) window of the (E, A) grid
-        return grid[ei - r0, ai - c0]
+        return np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0
 
-    def _rects(self, m, d, ids, origin, cells, cutoff: float):
+    def _paint_rects(self, rects, cells) -> np.ndarray:
+        ai, ei = cells[3], cells[4]
+        if rects is None:
+            return np.ones(len(ai), dtype=bool)
+        _, (c0, r0, w, h), lo_a, _, _, _ = rects
+        if len(lo_a) == 0:
+            return np.zeros(len(ai), dtype=bool)
+        cell = ei - r0
+        cell *= w
+        cell += ai
+        cell -= c0
+        return np.take(self._grid(rects, h, w).reshape(-1), cell)
+
+    def _rects(self, m, d, ids, origin, cells, cutoff: float, grow: float = 0.0):
         """The cell rectangles the geoms ``ids`` of (m, d) can be hit in, clipped to the rays' window: (geom id of
         each rectangle (K,), (c0, r0, w, h) the window, lo_a, hi_a, lo_e, hi_e (K,) inclusive window-relative
-        column/row bounds); None when every ray is a candidate."""
-        ref, az_min, az_max, ai, ei = cells
+        column/row bounds); None when every ray is a candidate. ``grow`` (m) enlarges every box and bounding sphere,
+        so that the rectangles hold every ray that can hit the geoms from any origin within ``grow`` of ``origin``
+        (a ray from o + e meets the box where a ray from o meets the box moved by -e, inside the grown box)."""
+        ref, az_min, az_max, ai, ei = cells[:5]
         o = np.asarray(origin, dtype=np.float64)
         A, E = self.AZ_BINS, self.EL_BINS
         da, de = 2 * np.pi / A, np.pi / E
         c0, c1, r0, r1 = int(ai.min()), int(ai.max()), int(ei.min()), int(ei.max())
         # cheap pre-selection with bounding spheres: within range and, in azimuth, overlapping the rays' sector
         v = d.geom_xpos[ids] - o
-        rb = m.geom_rbound[ids] * (1 + 1e-9) + 1e-9
+        rb = (m.geom_rbound[ids] + grow) * (1 + 1e-9) + 1e-9
         d_xy = np.hypot(v[:, 0], v[:, 1])
         keep = np.sqrt(np.einsum("gi,gi->g", v, v)) - rb <= cutoff
         if az_max - az_min < np.pi:
@@ -270,7 +326,7 @@ class SplitCaster:
             return ids, window, empty, empty, empty, empty
         # each selected geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
         aabb = m.geom_aabb[ids]  # (G, 6) centre, half sizes in the geom frame
-        local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]
+        local = aabb[:, None, :3] + (aabb[:, None, 3:] + grow) * _SIGNS[None]
         corners = np.einsum("gij,gkj->gki", d.geom_xmat[ids].reshape(-1, 3, 3), local) + (d.geom_xpos[ids] - o)[:, None]
         centre = corners.mean(axis=1)  # (G, 3)
         rho_c = np.hypot(centre[:, 0], centre[:, 1])
@@ -311,27 +367,111 @@ class SplitCaster:
         ok = (lo_a <= hi_a) & (lo_e <= hi_e)
         return rect_ids[ok], window, lo_a[ok], hi_a[ok], lo_e[ok], hi_e[ok]
 
-    def _cast_planes(self, origin: np.ndarray, dirs: np.ndarray, cutoff: float):
-        """The static planes alone, as ``mj_rayPlane`` computes them (the ray meets a plane's front face within its
-        size; a size of 0 is infinite): dist (R,), static-model geom id (R,), normal (R, 3) = the plane's +z axis.
-        The lowest id wins a tie, as in ``mj_multiRay``."""
+    def _plan(self, origin: np.ndarray, cutoff: float) -> _StaticPlan | None:
+        """The static grid and sectors for this origin: the last plan built, while the origin stays within
+        ``STATIC_REACH`` of the origin it was built for (and the cutoff is the same), else a new one; None when the
+        static geoms have no usable bounds or the origin lies within the bounds of a static solid (every ray is
+        cast)."""
+        if len(self._solid_ids) == 0 or self._static_unbounded:
+            return None
+        o = np.asarray(origin, dtype=np.float64)
+        if self._plan_key is not None:
+            o0, c0 = self._plan_key
+            if c0 == cutoff and float(np.sum((o - o0) ** 2)) <= self.STATIC_REACH**2 * (1 - 1e-9):
+                return self._plan_cache
+        self._plan_key, self._plan_cache = (o.copy(), float(cutoff)), self._build_plan(o, cutoff)
+        return self._plan_cache
+
+    def _build_plan(self, centre: np.ndarray, cutoff: float) -> _StaticPlan | None:
+        A, E, S = self.AZ_BINS, self.EL_BINS, self.SECTOR_COLS
+        sm, sd = self.static_model, self.static_data
+        grow = self.STATIC_REACH
+        top = sd.geom_xpos[self._slab_ids, 2] + sm.geom_size[self._slab_ids, 2]
+        flat = self._slab_ids[top < centre[2] - grow - 1e-6][:64]  # slab tops below every origin of the cell
+        tall = np.setdiff1d(self._solid_ids, flat)
+        whole = (0.0, -np.pi, np.pi, np.array([0, A - 1]), np.array([0, E - 1]))  # the whole grid as the window
+        rects_tall = self._rects(sm, sd, tall, centre, whole, cutoff, grow)
+        if rects_tall is None:
+            return None
+        near = self._grid(rects_tall, E, A).reshape(-1)
+        rects_flat = self._rects(sm, sd, flat, centre, whole, cutoff, grow)
+        labels = np.zeros((E, A), dtype=np.min_scalar_type(max(1 << max(len(flat) - 1, 0), 1)))
+        for j, f in enumerate(flat):
+            mine = rects_flat[0] == f
+            if mine.any():  # painted on the window of its own rectangles
+                lo_a, hi_a, lo_e, hi_e = (r[mine] for r in rects_flat[2:])
+                c0, r0 = int(lo_a.min()), int(lo_e.min())
+                w, h = int(hi_a.max()) - c0 + 1, int(hi_e.max()) - r0 + 1
+                one = (None, None, lo_a - c0, hi_a - c0, lo_e - r0, hi_e - r0)
+                labels[r0 : r0 + h, c0 : c0 + w][self._grid(one, h, w)] |= labels.dtype.type(1 << j)
+        labels = labels.reshape(-1)
+        rect_ids = np.concatenate([rects_tall[0], rects_flat[0]])
+        lo_a = np.concatenate([rects_tall[2], rects_flat[2]])
+        hi_a = np.concatenate([rects_tall[3], rects_flat[3]])
+        sectors = []
+        for k in range((A + S - 1) // S):
+            reach = (lo_a <= (k + 1) * S - 1) & (hi_a >= k * S)
+            sectors.append(np.unique(np.concatenate([rect_ids[reach], self._plane_ids])))
+        return _StaticPlan(near=near, labels=labels, flat=flat, sectors=sectors)
+
+    def _cast_flat(self, plan: _StaticPlan, origin: np.ndarray, dirs: np.ndarray, labels: np.ndarray, cutoff: float):
+        """The static planes and the plan's flat slabs, for rays near no other static solid: dist (R,), static-model
+        geom id (R,), normal (R, 3), and (R,) bool the rays to cast instead (they pass within ``FLAT_MARGIN`` of a
+        slab's edges, where a side face may be hit). A plane is hit as ``mj_rayPlane`` computes it (front face,
+        within its size; a size of 0 is infinite), a slab on its top face (``mj_rayBox``'s arithmetic for that face,
+        which is the nearest face of the box for a ray entering it from above); the lowest id wins a tie, as in
+        ``mj_multiRay``."""
         n = len(dirs)
         dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
-        o = np.asarray(origin, dtype=np.float64)
-        for p in self._plane_ids:
-            mat = self.static_data.geom_xmat[p].reshape(3, 3)
-            lpnt = (o - self.static_data.geom_xpos[p]) @ mat  # (3,) origin in the plane frame
-            lvec = dirs @ mat  # (R, 3)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                x = -lpnt[2] / lvec[:, 2]
-            ok = (lvec[:, 2] <= -mujoco.mjMINVAL) & (x >= 0)
-            size = self.static_model.geom_size[p]
-            for k in (0, 1):
-                if size[k] > 0:
-                    ok &= np.abs(lpnt[k] + x * lvec[:, k]) <= size[k]
-            ok &= (x <= cutoff) & ((dist < 0) | (x < dist))
-            dist[ok], geom[ok], normal[ok] = x[ok], p, mat[:, 2]
-        return dist, geom, normal
+        cast = np.zeros(n, dtype=bool)
+        sm, sd = self.static_model, self.static_data
+        o = [float(x) for x in origin]
+        e = self.FLAT_MARGIN
+        comps = np.ascontiguousarray(dirs.T)  # (3, R)
+        present = int(np.bitwise_or.reduce(labels)) if n else 0  # the slabs whose bounds some ray meets
+        slabs = [(int(f), j) for j, f in enumerate(plan.flat) if present >> j & 1]
+        ids = sorted([(int(p), -1) for p in self._plane_ids] + slabs)
+        for g, bit in ids:
+            mat = sd.geom_xmat[g].reshape(3, 3)
+            pos, size = sd.geom_xpos[g], sm.geom_size[g]
+            dif = [o[0] - float(pos[0]), o[1] - float(pos[1]), o[2] - float(pos[2])]
+            lpnt = _local_point(mat, dif)
+            if bit < 0:  # plane: x = -lpnt_z / lvec_z on the front face
+                rays, v = None, comps
+                lz = _local(mat, v, 2)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    x = -lpnt[2] / lz
+                ok = (lz <= -mujoco.mjMINVAL) & (x >= 0)
+                for k in (0, 1):
+                    if size[k] > 0:
+                        ok &= np.abs(lpnt[k] + x * _local(mat, v, k)) <= size[k]
+            else:  # flat slab (culled by mj_multiRay beyond the cutoff from its bounding sphere)
+                rays = np.flatnonzero(labels & labels.dtype.type(1 << bit))
+                if len(rays) == 0:
+                    continue
+                if np.sqrt(dif[0] * dif[0] + dif[1] * dif[1] + dif[2] * dif[2]) > cutoff + sm.geom_rbound[g] - 1e-9:
+                    cast[rays] = True  # (seldom: a slab at the end of the range)
+                    continue
+                v = comps[:, rays]
+                lz = _local(mat, v, 2)
+                down = lz < -mujoco.mjMINVAL  # the origin is above the top: other rays cannot reach the box
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    x = (size[2] - lpnt[2]) / lz  # the top face, as mj_rayBox solves it
+                    span = (-2.0 * size[2]) / lz  # (R,) length of the ray through the slab's height
+                a0 = np.abs(lpnt[0] + x * _local(mat, v, 0))
+                a1 = np.abs(lpnt[1] + x * _local(mat, v, 1))
+                ok = down & (a0 <= size[0] - e) & (a1 <= size[1] - e)
+                # within the slab's height the ray moves less than span sideways: near the footprint it may meet a
+                # side face, and is cast
+                span += e
+                reach = (a0 <= size[0] + span) & (a1 <= size[1] + span) & down & ~ok & (x <= cutoff)
+                cast[rays[reach]] = True
+            ok &= x <= cutoff
+            d_cur = dist if rays is None else dist[rays]
+            ok &= (d_cur < 0) | (x < d_cur)
+            sel = np.flatnonzero(ok) if rays is None else rays[ok]
+            dist[sel], geom[sel], normal[sel] = x[ok], g, mat[:, 2]
+        return dist, geom, normal, cast
 
     def __call__(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
         if scene.model is not self.model:
@@ -342,25 +482,26 @@ class SplitCaster:
             return cast_rays(scene, origin, dirs, cutoff, static)
         cells = self._ray_cells(dirs)
         if static:
-            # rays near a static solid: a sector at a time, against slot copies of the static solids whose bounds
-            # reach the sector and of the planes; the other rays can meet only the static planes
-            rects = None  # (below STATIC_GRID_MIN_RAYS rays the grid costs more than it saves)
-            if n >= self.STATIC_GRID_MIN_RAYS and len(self._solid_ids) and not self._static_unbounded:
-                rects = self._rects(self.static_model, self.static_data, self._solid_ids, origin, cells, cutoff)
-            if rects is None:
+            # rays near a static solid: a sector at a time, against slot copies of the static geoms whose bounds
+            # reach the sector; the other rays can meet only the static planes and flat slab tops
+            plan = self._plan(origin, cutoff) if n >= self.STATIC_GRID_MIN_RAYS else None
+            if plan is None:
                 dist, sgeom, normal = _multiray(self.static_model, self.static_data, origin, dirs, ALL_GROUPS, True,
                                                 -1, cutoff)  # fmt: skip
             else:
-                near = self._paint_rects(rects, cells)
+                ai, ei = cells[5], cells[4]
+                flat_cell = ei * self.AZ_BINS
+                flat_cell += ai
+                near = np.take(plan.near, flat_cell)
                 dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.empty((n, 3))
-                far, near = np.flatnonzero(~near), np.flatnonzero(near)
-                dist[far], sgeom[far], normal[far] = self._cast_planes(origin, dirs[far], cutoff)
-                rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
-                for k, rays in _groups(near, (cells[3][near] - c0) // self.SECTOR_COLS):
-                    lo, hi = k * self.SECTOR_COLS, (k + 1) * self.SECTOR_COLS - 1
-                    sel = np.unique(np.concatenate([rect_ids[(lo_a <= hi) & (hi_a >= lo)], self._plane_ids]))
+                far = np.flatnonzero(~near)
+                dist[far], sgeom[far], normal[far], recast = self._cast_flat(
+                    plan, origin, dirs[far], np.take(plan.labels, flat_cell[far]), cutoff
+                )
+                cast = np.concatenate([np.flatnonzero(near), far[recast]])
+                for k, rays in _groups(cast, ai[cast] // self.SECTOR_COLS):
                     dist[rays], sgeom[rays], normal[rays] = self._cast_slots(
-                        self.static_model, self.static_data, sel, origin, dirs[rays], cutoff
+                        self.static_model, self.static_data, plan.sectors[k], origin, dirs[rays], cutoff
                     )
             geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
         else:
@@ -379,8 +520,9 @@ class SplitCaster:
         # whose rectangles reach that sector; their answer replaces the static one where nearer (the lower id
         # wins a tie, as in one mj_multiRay call)
         rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
-        for k, rays in _groups(idx, (cells[3][idx] - c0) // self.SECTOR_COLS):
-            lo, hi = k * self.SECTOR_COLS, (k + 1) * self.SECTOR_COLS - 1
+        cols = self.MOVING_SECTOR_COLS
+        for k, rays in _groups(idx, (cells[3][idx] - c0) // cols):
+            lo, hi = k * cols, (k + 1) * cols - 1
             sel = np.unique(rect_ids[(lo_a <= hi) & (hi_a >= lo)])  # (G,) full-model ids, in id order
             if len(sel) == 0:
                 continue
@@ -390,10 +532,6 @@ class SplitCaster:
             r = rays[take]
             dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
         return dist, geom, normal
-
-    STATIC_GRID_MIN_RAYS = 8192  # batches from which the static cast goes by the grid and sectors (a snapshot)
-    # columns of the candidate grid per sector of the slot-model casts (30 deg)
-    SECTOR_COLS = 60
 
     def _cast_slots(self, m: mujoco.MjModel, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
         """Cast against the moving geoms ``sel`` (full-model ids) alone: they are copied (type, size, bounds and

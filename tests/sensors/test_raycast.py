@@ -74,9 +74,10 @@ def _planes_and_slabs_world() -> SceneWorld:
 
 
 def test_split_caster_planes_and_slabs_equal_multiray():
-    """Rays away from every static solid take the analytic plane answer (finite, tilted, back faces, beyond the
-    plane's size and beyond the cutoff): the same ids, and distances and normals within 1e-9 (the plane's frame
-    transform is the same arithmetic as ``mj_rayPlane``, summed in another order)."""
+    """Rays away from every static solid take the analytic plane or slab-top answer (finite, tilted, back faces,
+    beyond the plane's size and beyond the cutoff): the same ids, distances and normals, bit for bit where the
+    geom's frame is upright (the transform is then exact); within 1e-9 on the tilted plane (an ulp or two: MuJoCo
+    sums its frame transform in another order)."""
     w = _planes_and_slabs_world()
     scene = w.scene()
     caster = SplitCaster(scene)
@@ -91,16 +92,58 @@ def test_split_caster_planes_and_slabs_equal_multiray():
         d_ref, g_ref, n_ref = cast_rays(scene, origin, dirs, cutoff)
         d, g, n = caster(scene, origin, dirs, cutoff)
         np.testing.assert_array_equal(g, g_ref)
+        upright = g_ref != 1
+        np.testing.assert_array_equal(d[upright], d_ref[upright])
+        np.testing.assert_array_equal(n[upright], n_ref[upright])
         np.testing.assert_allclose(d, d_ref, atol=1e-9)
         np.testing.assert_allclose(n, n_ref, atol=1e-9)
         near = caster.near_static(origin, dirs, cutoff)
-        assert x0 > 10 or 0.05 < near.mean() < 0.95  # the slab and the canopy bound elevation bands, not every ray
+        assert x0 > 10 or 0.05 < near.mean() < 0.95  # the canopy bounds an elevation band, not every ray
         far = ~near
-        assert not np.isin(g[far], [2, 3, 4]).any()  # no static solid away from them
-        if step == 0:  # within the first cutoff: ground beyond the slab and the tilted plane are hit
-            assert (g[far] == 0).sum() > 50 and (g_ref == 1).sum() > 5
+        assert not np.isin(g[far], [3, 4]).any()  # no static solid other than the flat slab away from them
+        if step == 0:  # within the first cutoff: the slab's top, ground beyond it and the tilted plane are hit
+            assert (g[far] == 2).sum() > 500 and (g[far] == 0).sum() > 50 and (g_ref == 1).sum() > 5
         w.advance(0.5)
     # a plane seen from behind is not hit; an empty batch is fine
     d, g, _ = caster(scene, np.array([0.0, 0.0, -1.0]), np.array([[0.0, 0.0, 1.0]]), 60.0)
     assert g[0] != 0
     assert len(caster(scene, np.zeros(3), np.zeros((0, 3)), 10.0)[0]) == 0
+
+
+def _slabs_world() -> SceneWorld:
+    """Ground patches: axis-aligned, turned about z, 1 mm thin, overlapping and stacked, a kerb-like slab on
+    the edge of another, and a building."""
+    spec = ground_spec(40.0)
+    g = mujoco.mjtGeom
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[3.0, 2.0, 0.01], pos=[4, 0, 0.01])
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[5.0, 1.0, 0.02], pos=[-3, 4, 0.02], euler=[0, 0, 35])
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[6.0, 0.1, 0.001], pos=[4, 0, 0.021])  # a marking on the first
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[20.0, 2.0, 0.01], pos=[0, -6, 0.01])
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[20.0, 0.1, 0.05], pos=[0, -4.1, 0.05])  # kerb on its edge
+    spec.worldbody.add_geom(type=g.mjGEOM_BOX, size=[4.0, 3.0, 5.0], pos=[-12, -2, 5])
+    return SceneWorld(spec, {})
+
+
+def test_flat_slab_tops_equal_multiray_bit_for_bit():
+    """The slab tops answered directly, and the rays near their edges cast, give the bytes of one mj_multiRay call,
+    from origins that move far enough for the static grid to be rebuilt, on LiDAR-like rays."""
+    w = _slabs_world()
+    scene = w.scene()
+    caster = SplitCaster(scene)
+    assert len(caster._slab_ids) == 5  # not the building
+    rng = np.random.default_rng(5)
+    az, el = np.meshgrid(np.linspace(-np.pi, np.pi, 900, endpoint=False), np.deg2rad(np.arange(-15.0, 16.0, 2.0)))
+    az = az.reshape(-1) + rng.normal(0, 1e-3, az.size)
+    el = el.reshape(-1) + rng.normal(0, 1e-3, el.size)
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    hit_slab = 0
+    for step in range(6):
+        origin = np.array([0.5 * step - 1.0, 0.2 * step, 1.15])
+        d_ref, g_ref, n_ref = cast_rays(scene, origin, dirs, 30.0)
+        d, g, n = caster(scene, origin, dirs, 30.0)
+        np.testing.assert_array_equal(g, g_ref)
+        np.testing.assert_array_equal(d, d_ref)
+        np.testing.assert_array_equal(n, n_ref)
+        far = ~caster.near_static(origin, dirs, 30.0)
+        hit_slab += np.isin(g[far], [1, 2, 3, 4, 5]).sum()
+    assert hit_slab > 5000  # most slab hits came from the direct answer
