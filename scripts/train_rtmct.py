@@ -17,6 +17,7 @@ import json
 import logging
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,10 @@ def parse_args(argv=None):
     p.add_argument("--val-max", type=int, default=4000, help="validation samples used (a fixed random subset)")
     p.add_argument("--truncate-prob", type=float, default=0.0, help="fraction of histories cut short (augmentation)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--d-model", type=int, default=0, help="decoder width (0: the config's)")
+    p.add_argument("--num-heads", type=int, default=0, help="attention heads (0: the config's)")
+    p.add_argument("--ffn-dim", type=int, default=0, help="feed-forward width (0: the config's)")
+    p.add_argument("--smooth-l1-beta", type=float, default=0.0, help="metres, SmoothL1 transition (0: the config's)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, required=True, help="run folder: log, last.pt, best.pt")
     p.add_argument("--export", type=Path, help="write the best weights here (+ .json beside)")
@@ -78,6 +83,13 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
     cfg = CONFIG_BY_NAME[args.config]
+    cfg = replace(
+        cfg,
+        d_model=args.d_model or cfg.d_model,
+        num_heads=args.num_heads or cfg.num_heads,
+        ffn_dim=args.ffn_dim or cfg.ffn_dim,
+        smooth_l1_beta=args.smooth_l1_beta or cfg.smooth_l1_beta,
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     logging.basicConfig(
         level=logging.INFO,
@@ -125,7 +137,8 @@ def main(argv=None) -> int:
                 sched.step()
                 losses.append(parts["loss"])
                 progress.update(task, advance=1, info=f"epoch {epoch + 1} loss {np.mean(losses[-50:]):.4f}")
-            metrics = evaluate(model, val, ks=(1, 5, 20))["all"]
+            per_class = evaluate(model, val, ks=(1, 5, 20))
+            metrics = per_class["all"]
             score = metrics["K5"]["minADE"] + metrics["K5"]["minFDE"]
             history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val": metrics})
             log.info(
@@ -141,6 +154,16 @@ def main(argv=None) -> int:
                 metrics["cv"]["minADE"],
                 metrics["cv"]["minFDE"],
             )
+            for name, m in per_class.items():
+                if name != "all":
+                    ratio = m["K5"]["minADE"] / m["cv"]["minADE"] - 1.0
+                    log.info(
+                        "  %s: minADE_5 %.4f vs CV %.4f (%+.0f %%)",
+                        name,
+                        m["K5"]["minADE"],
+                        m["cv"]["minADE"],
+                        100 * ratio,
+                    )
             if score < best:
                 best = score
                 torch.save(

@@ -56,6 +56,14 @@ class RTMCTConfig:
     # Winner-take-all by the *prediction* closest to the truth instead of the closest reference (paper Eq. 1). With
     # references built for CODa's 2.4 s, most 1.2 s pedestrian futures share one winning reference: modes barely spread.
     winner_by_prediction: bool = False
+    # References anchored to the agent (a deviation from the paper's fixed per-class scale, measured gain in
+    # docs/prediction.md): every reference is scaled by the agent's own last displacement (metres per frame, at least
+    # speed_floor of its class) and turned to its current heading, so reference (1, 0)-(1, 0) is exactly constant
+    # velocity and the learned offsets are in units of the agent's own speed. History and neighbours are turned with it;
+    # the history is divided by the same scale and the scale itself (over the class speed scale) is one more input.
+    # Replaces scale_inputs.
+    anchor: bool = False
+    speed_floor: tuple[float, ...] = ()  # metres per frame, per class of `classes`: the smallest anchor scale
 
     def __post_init__(self):
         n = len(self.classes)
@@ -66,6 +74,14 @@ class RTMCTConfig:
                 f"RTMCTConfig {self.name!r}: radii ({len(self.radii)}) and speed_scale ({len(self.speed_scale)}) "
                 f"need one value per class ({n})"
             )
+        if self.anchor and len(self.speed_floor) != n:
+            raise ValueError(
+                f"RTMCTConfig {self.name!r}: anchor needs one speed_floor per class ({n}), got {self.speed_floor!r}"
+            )
+        if self.anchor and min(self.speed_floor) <= 0:
+            raise ValueError(f"RTMCTConfig {self.name!r}: speed_floor must be > 0, got {self.speed_floor!r}")
+        if self.anchor and self.scale_inputs:
+            raise ValueError(f"RTMCTConfig {self.name!r}: anchor replaces scale_inputs; set only one of them")
         if self.obs_len < self.min_obs or self.pred_len < 2 or self.pred_len % 2:
             raise ValueError(
                 f"RTMCTConfig {self.name!r}: need obs_len >= min_obs and an even pred_len >= 2, "
@@ -116,6 +132,8 @@ class RTMCTConfig:
             "smooth_l1_beta": self.smooth_l1_beta,
             "scale_inputs": self.scale_inputs,
             "winner_by_prediction": self.winner_by_prediction,
+            "anchor": self.anchor,
+            "speed_floor": list(self.speed_floor),
         }
 
     @classmethod
@@ -124,6 +142,7 @@ class RTMCTConfig:
         d["classes"] = tuple(ObjectClass(c) for c in d["classes"])
         d["radii"] = tuple(d["radii"])
         d["speed_scale"] = tuple(d["speed_scale"])
+        d["speed_floor"] = tuple(d.get("speed_floor", ()))
         return cls(**d)
 
 
@@ -189,7 +208,8 @@ SIM = RTMCTConfig(
     ffn_dim=128,
     reciprocal_max=10.0,
     smooth_l1_beta=0.1,
-    scale_inputs=True,
+    anchor=True,
+    speed_floor=(0.03, 0.1, 0.1),
 )
 
 CONFIGS: tuple[RTMCTConfig, ...] = (CODA, WHEELCHAIR, ETH_UCY, SIM)

@@ -64,7 +64,7 @@ class RTMCT(nn.Module):
         self.cfg = cfg
         C, n, d = cfg.num_classes, cfg.num_modes, cfg.d_model
         self.references = nn.Parameter(torch.from_numpy(reference_trajectories(cfg)))  # (C, n, T_pred, 2)
-        self.self_encoder = ClassLinear(C, 2 * (cfg.obs_len + cfg.pred_len), d)
+        self.self_encoder = ClassLinear(C, self.obs_features + 2 * cfg.pred_len, d)
         self.neighbor_encoder = ClassLinear(C + 1, 2 * cfg.obs_len, d)  # + the robot
         self.null_neighbor = nn.Parameter(torch.zeros(1, 1, d))
         layer = nn.TransformerDecoderLayer(
@@ -75,6 +75,13 @@ class RTMCT(nn.Module):
         self.score_head = ClassLinear(C, d, 1)
         self.num_modes = n
         self.register_buffer("class_scale", torch.tensor(cfg.speed_scale, dtype=torch.float32), persistent=False)
+        floor = cfg.speed_floor if cfg.anchor else (1.0,) * C
+        self.register_buffer("speed_floor", torch.tensor(floor, dtype=torch.float32), persistent=False)
+
+    @property
+    def obs_features(self) -> int:
+        """Width of the history block of the self encoder's input: the positions (+ the anchor speed)."""
+        return 2 * self.cfg.obs_len + (1 if self.cfg.anchor else 0)
 
     def forward(
         self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
@@ -93,18 +100,53 @@ class RTMCT(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The readable forward pass with ``nn.TransformerDecoder``; arguments and results as :meth:`forward`."""
         B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
-        refs = self.references[cls]  # (B, n, T_pred, 2)
-        queries = self.encode_self(obs, cls)  # (B, n, d)
+        frame = self.agent_frame(obs, cls) if self.cfg.anchor else None
+        if frame is not None:
+            nbr = turn_neighbors(nbr, frame[1], self.cfg.sentinel)
+        queries = self.encode_self(obs, cls, frame)  # (B, n, d)
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         pad = torch.cat([nbr_mask.new_zeros(B, 1), ~nbr_mask], dim=1)  # (B, 1 + K) True = ignore
         out = self.decoder(queries, memory, memory_key_padding_mask=pad)  # (B, n, d)
-        trajs = self.traj_head(out, cls).reshape(B, n, T, 2)
-        if self.cfg.scale_inputs:
-            trajs = trajs * self.class_scale[cls][:, None, None, None]
-        if self.cfg.residual:
-            trajs = trajs + refs
+        trajs = self.head_to_trajectories(self.traj_head(out, cls).reshape(B, n, T, 2), cls, frame)
         scores = self.score_head(out, cls).squeeze(-1).softmax(dim=-1)  # (B, n)
         return trajs, scores
+
+    def agent_frame(self, obs: torch.Tensor, cls: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The anchor of every agent (``cfg.anchor``): obs (B, T_obs, 2) normalised -> scale (B,) metres per frame,
+        rot (B, 2, 2) turning the references' heading (-x) onto the agent's last displacement (``x = R u``).
+
+        scale is the last displacement's length, at least the class's ``speed_floor``; an agent slower than half its
+        floor keeps the paper's frame (the direction of a near-zero displacement is noise).
+        """
+        v = obs[:, -1] - obs[:, -2]  # (B, 2) last displacement
+        speed = v.norm(dim=-1)  # (B,)
+        floor = self.speed_floor[cls]  # (B,)
+        turn = speed >= 0.5 * floor
+        safe = torch.where(turn, speed, torch.ones_like(speed))
+        c = torch.where(turn, -v[:, 0] / safe, torch.ones_like(speed))
+        s = torch.where(turn, -v[:, 1] / safe, torch.zeros_like(speed))
+        rot = torch.stack([torch.stack([c, -s], dim=-1), torch.stack([s, c], dim=-1)], dim=-2)  # (B, 2, 2)
+        return torch.maximum(speed, floor), rot
+
+    def agent_references(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """Every agent's references in its normalised frame: (B, n, T_pred, 2) (anchored with ``cfg.anchor``)."""
+        refs = self.references[cls]  # (B, n, T_pred, 2)
+        if not self.cfg.anchor:
+            return refs
+        scale, rot = self.agent_frame(obs, cls)
+        return (refs @ rot.transpose(1, 2)[:, None]) * scale[:, None, None, None]
+
+    def head_to_trajectories(self, head: torch.Tensor, cls: torch.Tensor, frame=None) -> torch.Tensor:
+        """Trajectory head output (B, n, T_pred, 2) -> trajectories in the normalised frame: offsets from the
+        references (``residual``), in units of the class scale (``scale_inputs``) or of the agent's anchor (``frame``,
+        from :meth:`agent_frame`), turned back from the anchor's heading."""
+        if frame is not None:
+            scale, rot = frame
+            u = head + self.references[cls] if self.cfg.residual else head  # (B, n, T, 2) anchored units
+            return (u @ rot.transpose(1, 2)[:, None]) * scale[:, None, None, None]
+        if self.cfg.scale_inputs:
+            head = head * self.class_scale[cls][:, None, None, None]
+        return head + self.references[cls] if self.cfg.residual else head
 
     def forward_fast(
         self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
@@ -118,7 +160,10 @@ class RTMCT(nn.Module):
         by the caller without changing the result (``build_agent_batch(compact=True)``).
         """
         B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
-        obs_part, ref_part = self._encode_self_parts(obs, cls)  # (B, 1, d), (C, n, d)
+        frame = self.agent_frame(obs, cls) if self.cfg.anchor else None
+        if frame is not None:
+            nbr = turn_neighbors(nbr, frame[1], self.cfg.sentinel)
+        obs_part, ref_part = self._encode_self_parts(obs, cls, frame)  # (B, 1, d), (C, n, d)
         x = obs_part + ref_part[cls]  # (B, n, d) the mode tokens, as encode_self
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         attend = torch.cat([nbr_mask.new_ones(B, 1), nbr_mask], dim=1)  # (B, 1 + K) True = attend
@@ -132,11 +177,7 @@ class RTMCT(nn.Module):
         w = torch.cat([self.traj_head.weight, self.score_head.weight], dim=-1)  # (C, d, 2 T_pred + 1)
         bias = torch.cat([self.traj_head.bias, self.score_head.bias], dim=-1)  # (C, 2 T_pred + 1)
         heads = torch.baddbmm(bias[cls][:, None, :], x, w[cls])  # (B, n, 2 T_pred + 1)
-        trajs = heads[..., : 2 * T].reshape(B, n, T, 2)
-        if self.cfg.scale_inputs:
-            trajs = trajs * self.class_scale[cls][:, None, None, None]
-        if self.cfg.residual:
-            trajs = trajs + self.references[cls]
+        trajs = self.head_to_trajectories(heads[..., : 2 * T].reshape(B, n, T, 2), cls, frame)
         return trajs, heads[..., -1].softmax(dim=-1)
 
     def encode_neighbors(self, nbr: torch.Tensor, nbr_cls: torch.Tensor) -> torch.Tensor:
@@ -148,43 +189,65 @@ class RTMCT(nn.Module):
         memory = self.neighbor_encoder(rec.reshape(B, K, 1, 2 * self.cfg.obs_len), nbr_cls)  # (B, K, 1, d)
         return torch.cat([self.null_neighbor.expand(B, 1, -1), memory.reshape(B, K, self.cfg.d_model)], dim=1)
 
-    def _encode_self_parts(self, obs: torch.Tensor, cls: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The two blocks of the self encoder: obs (B, T_obs, 2) -> obs part (B, 1, d), reference part (C, n, d)."""
-        B, split = obs.shape[0], 2 * self.cfg.obs_len
-        w, b = self.self_encoder.weight, self.self_encoder.bias  # (C, in, d), (C, d)
-        refs = self.references
+    def _obs_block(self, obs: torch.Tensor, cls: torch.Tensor, frame=None) -> torch.Tensor:
+        """The history part of the self encoder's input: obs (B, T_obs, 2) -> (B, obs_features).
+
+        Anchored (``cfg.anchor``; ``frame`` from :meth:`agent_frame`, computed when None): the history turned into the
+        anchor's heading and divided by its scale, then the scale over the class speed scale; with ``scale_inputs``:
+        divided by the class scale; otherwise as is."""
+        B = obs.shape[0]
+        if self.cfg.anchor:
+            scale, rot = self.agent_frame(obs, cls) if frame is None else frame
+            unit = (obs @ rot).reshape(B, -1) / scale[:, None]  # u = R^T x, per row
+            return torch.cat([unit, (scale / self.class_scale[cls])[:, None]], dim=1)
         if self.cfg.scale_inputs:
             obs = obs / self.class_scale[cls][:, None, None]
+        return obs.reshape(B, -1)
+
+    def _ref_block(self) -> torch.Tensor:
+        """The reference part of the self encoder's input, per class: (C, n, 2 T_pred)."""
+        refs = self.references
+        if self.cfg.scale_inputs:
             refs = refs / self.class_scale[:, None, None, None]
-        ref_part = refs.flatten(2) @ w[:, split:] + b[:, None]  # (C, n, d)
-        obs_part = torch.bmm(obs.reshape(B, 1, split), w[cls, :split])  # (B, 1, d)
+        return refs.flatten(2)
+
+    def _encode_self_parts(self, obs: torch.Tensor, cls: torch.Tensor, frame=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The two blocks of the self encoder: obs (B, T_obs, 2) -> obs part (B, 1, d), reference part (C, n, d)."""
+        B, split = obs.shape[0], self.obs_features
+        w, b = self.self_encoder.weight, self.self_encoder.bias  # (C, in, d), (C, d)
+        ref_part = self._ref_block() @ w[:, split:] + b[:, None]  # (C, n, d)
+        obs_part = torch.bmm(self._obs_block(obs, cls, frame).reshape(B, 1, split), w[cls, :split])  # (B, 1, d)
         return obs_part, ref_part
 
-    def encode_self(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+    def encode_self(self, obs: torch.Tensor, cls: torch.Tensor, frame=None) -> torch.Tensor:
         """The class-specific linear layer on [obs || reference] for every mode: (B, T_obs, 2) -> (B, n, d).
 
         Computed as ``obs @ W_obs + (reference @ W_ref + b)``: the linear layer on a concatenation split into its two
         blocks, so the reference part is computed once per class, not once per agent and mode (equal to
-        :meth:`encode_self_reference`).
+        :meth:`encode_self_reference`). ``frame``: the anchor from :meth:`agent_frame` (``cfg.anchor``).
         """
-        obs_part, ref_part = self._encode_self_parts(obs, cls)  # (B, 1, d), (C, n, d)
+        obs_part, ref_part = self._encode_self_parts(obs, cls, frame)  # (B, 1, d), (C, n, d)
         return obs_part + ref_part[cls]
 
-    def encode_self_reference(self, obs: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+    def encode_self_reference(self, obs: torch.Tensor, cls: torch.Tensor, frame=None) -> torch.Tensor:
         """Readable version of :meth:`encode_self`: concatenate, then apply the class's linear layer."""
         B, n = obs.shape[0], self.num_modes
-        refs = self.references[cls]  # (B, n, T_pred, 2)
-        if self.cfg.scale_inputs:
-            obs = obs / self.class_scale[cls][:, None, None]
-            refs = refs / self.class_scale[cls][:, None, None, None]
-        x = torch.cat([obs.reshape(B, 1, -1).expand(B, n, -1), refs.reshape(B, n, -1)], dim=-1)  # (B, n, 2(To+Tp))
+        hist = self._obs_block(obs, cls, frame)  # (B, obs_features)
+        x = torch.cat([hist[:, None].expand(B, n, -1), self._ref_block()[cls]], dim=-1)  # (B, n, in)
         return self.self_encoder(x, cls)
+
+
+def turn_neighbors(nbr: torch.Tensor, rot: torch.Tensor, sentinel: float) -> torch.Tensor:
+    """Neighbour positions (B, K, T_obs, 2) into the agents' anchor headings (``u = R^T x``); sentinels stay."""
+    missing = nbr.abs() >= sentinel / 2
+    return torch.where(missing, nbr, nbr @ rot[:, None])
 
 
 # From this many key slots (the null token + neighbours) on, nn.MultiheadAttention's cross-attention is faster than
 # the folded one (its fused masked softmax is vectorised over 16 float lanes): for 100 agents and 17 slots 2.8 ms vs
 # 4.3 ms per layer, for 50 agents and 7 slots 2.4 ms vs 1.1 ms (1 thread, development machine).
 LIBRARY_CROSS_FROM = 16
+MASKED_SCORE = -1e9  # attention score bias of a masked neighbour slot in the folded cross-attention
 
 
 def _self_attention(mha: nn.MultiheadAttention, x: torch.Tensor) -> torch.Tensor:
@@ -215,6 +278,12 @@ def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.
     space once per agent (L << n rows), and the attention is two batched matmuls over all heads at once, without the
     per-token query and output projections (same result up to float rounding). From ``LIBRARY_CROSS_FROM`` key slots
     on, the library's attention is the faster one and is used instead.
+
+    The scores are laid out (B, H, L, n), so the softmax over the L keys reduces over a middle axis, vectorised along
+    the n tokens (a reduction over a last axis of ~10 slots is not). A masked key gets a -1e9 bias instead of -inf and
+    the shifted scores are clamped at -80 before the exponential: torch's vectorised exp falls back to a slow path for
+    arguments that underflow (-inf included), ~10x slower. exp(-80) ~ 2e-35 of the largest weight (1) is what a
+    masked key still receives: equal to the masked softmax in float32.
     """
     if memory.shape[1] >= LIBRARY_CROSS_FROM:
         return mha(x, memory, memory, key_padding_mask=~attend, need_weights=False)[0]
@@ -224,33 +293,46 @@ def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.
     scale = hd**-0.5
     w_q, b_q = mha.in_proj_weight[:d].reshape(H, hd, d), mha.in_proj_bias[:d].reshape(H, hd)
     k, v = F.linear(memory, mha.in_proj_weight[d:], mha.in_proj_bias[d:]).reshape(B, L, 2, H, hd).unbind(2)
-    keys = torch.einsum("hei,blhe->bihl", w_q, k).reshape(B, d, H * L) * scale  # (B, d, H L) keys in token space
-    bias = torch.einsum("he,blhe->bhl", b_q, k) * scale  # (B, H, L) the query bias' part of the scores
-    bias = bias.masked_fill(~attend[:, None, :], float("-inf")).reshape(B, 1, H * L)
+    keys = torch.einsum("hei,blhe->bhli", w_q * scale, k).reshape(B, H * L, d)  # (B, H L, d) keys in token space
+    bias = torch.einsum("he,blhe->bhl", b_q * scale, k)  # (B, H, L) the query bias' part of the scores
+    bias = bias.masked_fill(~attend[:, None, :], MASKED_SCORE).reshape(B, H * L, 1)
     values = torch.einsum("ohe,blhe->bhlo", mha.out_proj.weight.reshape(d, H, hd), v).reshape(B, H * L, d)
-    scores = torch.baddbmm(bias, x, keys).reshape(B, n, H, L)  # (B, n, H, L)
-    # softmax over L written out: torch's CPU softmax over a last dim this short is ~7x slower than these four ops
-    p = (scores - scores.amax(dim=-1, keepdim=True)).exp_()  # the null token is never masked: the max is finite
-    p = p.div_(p.sum(dim=-1, keepdim=True))  # (B, n, H, L) attention of each head
-    return torch.baddbmm(mha.out_proj.bias, p.reshape(B, n, H * L), values)  # (B, n, d)
+    scores = torch.baddbmm(bias, keys, x.transpose(1, 2)).reshape(B, H, L, n)  # (B, H, L, n)
+    # the null token is never masked: the max is a real score
+    p = (scores - scores.amax(dim=2, keepdim=True)).clamp_min_(-80.0).exp_()
+    p = p.div_(p.sum(dim=2, keepdim=True))  # (B, H, L, n) attention of each head
+    return torch.baddbmm(mha.out_proj.bias, p.reshape(B, H * L, n).transpose(1, 2), values)  # (B, n, d)
 
 
 def winner_modes(references: torch.Tensor, cls: torch.Tensor, fut: torch.Tensor) -> torch.Tensor:
     """Index of the reference (of each sample's class) with the lowest ADE to the ground truth. fut (B, T_pred, 2)."""
-    refs = references.detach()[cls]  # (B, n, T, 2)
-    ade = (refs - fut[:, None]).norm(dim=-1).mean(dim=-1)  # (B, n)
-    return ade.argmin(dim=-1)
+    return _closest(references.detach()[cls], fut)
+
+
+def _closest(trajs: torch.Tensor, fut: torch.Tensor) -> torch.Tensor:
+    """trajs (B, n, T, 2), fut (B, T, 2) -> (B,) index of the trajectory with the lowest ADE."""
+    return (trajs - fut[:, None]).norm(dim=-1).mean(dim=-1).argmin(dim=-1)
 
 
 def rtmct_loss(
-    model: RTMCT, trajs: torch.Tensor, scores: torch.Tensor, cls: torch.Tensor, fut: torch.Tensor
+    model: RTMCT,
+    trajs: torch.Tensor,
+    scores: torch.Tensor,
+    cls: torch.Tensor,
+    fut: torch.Tensor,
+    obs: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Winner-take-all loss: SmoothL1(pred_winner, GT) + BCE(score_winner, 1), averaged per class, summed over classes.
 
     The winner is chosen by the *reference* ADE (paper Eq. 1), or by the prediction's with ``winner_by_prediction``.
+    Anchored references (``cfg.anchor``) depend on the history: pass ``obs`` (B, T_obs, 2).
     """
     if model.cfg.winner_by_prediction:
-        win = (trajs.detach() - fut[:, None]).norm(dim=-1).mean(dim=-1).argmin(dim=-1)  # (B,)
+        win = _closest(trajs.detach(), fut)  # (B,)
+    elif model.cfg.anchor:
+        if obs is None:
+            raise ValueError(f"rtmct_loss: config {model.cfg.name!r} anchors its references: obs is required")
+        win = _closest(model.agent_references(obs, cls).detach(), fut)
     else:
         win = winner_modes(model.references, cls, fut)  # (B,)
     idx = torch.arange(len(cls), device=cls.device)

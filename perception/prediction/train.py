@@ -40,7 +40,7 @@ def train_step(
         obs, nbr, fut = truncate_histories(obs, nbr, fut, length, model.cfg.sentinel)
     model.train()
     trajs, scores = model(obs, cls, nbr, nbr_cls, nbr_mask)
-    loss, parts = rtmct_loss(model, trajs, scores, cls, fut)
+    loss, parts = rtmct_loss(model, trajs, scores, cls, fut, obs)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
