@@ -187,6 +187,7 @@ class SplitCaster:
     STATIC_GRID_MIN_RAYS = 0  # batches from which the static cast goes by the grid and sectors (1 << 30: never)
     STATIC_REACH = 0.3  # m, a static grid and sectors serve every origin within this of the one they were built for
     FLAT_MARGIN = 1e-4  # m, rays meeting a flat slab's top within this of its edges are cast, not answered directly
+    PIECE = 2.0  # m, flat slabs are bounded on the grid by pieces of at most this length and width
     FLAT_HALF_HEIGHT = 0.05  # m, boxes at most twice this high are flat slabs (taller ones: side faces get hit)
 
     def __init__(self, scene: RaycastScene):
@@ -223,6 +224,7 @@ class SplitCaster:
         upright = (mat[:, 2] == 0) & (mat[:, 5] == 0) & (mat[:, 8] == 1)
         thin = sm.geom_size[:, 2] <= self.FLAT_HALF_HEIGHT
         self._slab_ids = np.flatnonzero(upright & thin & (sm.geom_type == mujoco.mjtGeom.mjGEOM_BOX))  # (B,) static
+        self._slab_pieces = self._pieces(self._slab_ids)
         self._plan_key: tuple[np.ndarray, float] | None = None  # (origin, cutoff) the cached plan was built for
         self._plan_cache: _StaticPlan | None = None
         self._slots: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}  # slot models for _cast_slots, by size
@@ -296,12 +298,15 @@ class SplitCaster:
         cell -= c0
         return np.take(self._grid(rects, h, w).reshape(-1), cell)
 
-    def _rects(self, m, d, ids, origin, cells, cutoff: float, grow: float = 0.0):
+    def _rects(self, m, d, ids, origin, cells, cutoff: float, grow: float = 0.0, boxes=None):
         """The cell rectangles the geoms ``ids`` of (m, d) can be hit in, clipped to the rays' window: (geom id of
         each rectangle (K,), (c0, r0, w, h) the window, lo_a, hi_a, lo_e, hi_e (K,) inclusive window-relative
         column/row bounds); None when every ray is a candidate. ``grow`` (m) enlarges every box and bounding sphere,
         so that the rectangles hold every ray that can hit the geoms from any origin within ``grow`` of ``origin``
-        (a ray from o + e meets the box where a ray from o meets the box moved by -e, inside the grown box)."""
+        (a ray from o + e meets the box where a ray from o meets the box moved by -e, inside the grown box).
+        ``boxes``: (aabb (G, 6), rbound (G,)) in place of the geoms' own (pieces of them, one row per entry of ids,
+        the sphere about the geom's origin)."""
+        aabb_all, rbound_all = (m.geom_aabb[ids], m.geom_rbound[ids]) if boxes is None else boxes
         ref, az_min, az_max, ai, ei = cells[:5]
         o = np.asarray(origin, dtype=np.float64)
         A, E = self.AZ_BINS, self.EL_BINS
@@ -309,7 +314,7 @@ class SplitCaster:
         c0, c1, r0, r1 = int(ai.min()), int(ai.max()), int(ei.min()), int(ei.max())
         # cheap pre-selection with bounding spheres: within range and, in azimuth, overlapping the rays' sector
         v = d.geom_xpos[ids] - o
-        rb = (m.geom_rbound[ids] + grow) * (1 + 1e-9) + 1e-9
+        rb = (rbound_all + grow) * (1 + 1e-9) + 1e-9
         d_xy = np.hypot(v[:, 0], v[:, 1])
         keep = np.sqrt(np.einsum("gi,gi->g", v, v)) - rb <= cutoff
         if az_max - az_min < np.pi:
@@ -319,13 +324,13 @@ class SplitCaster:
             for shift in (-2 * np.pi, 0.0, 2 * np.pi):
                 overlap |= (az_s + shift + half >= az_min - da) & (az_s + shift - half <= az_max + da)
             keep &= overlap | (half >= np.pi)
-        ids = ids[keep]
+        ids, aabb = ids[keep], aabb_all[keep]
         window = (c0, r0, c1 - c0 + 1, r1 - r0 + 1)
         if len(ids) == 0:
             empty = np.zeros(0, dtype=np.int64)
             return ids, window, empty, empty, empty, empty
         # each selected geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
-        aabb = m.geom_aabb[ids]  # (G, 6) centre, half sizes in the geom frame
+        # aabb: (G, 6) centre, half sizes in the geom frame
         local = aabb[:, None, :3] + (aabb[:, None, 3:] + grow) * _SIGNS[None]
         corners = np.einsum("gij,gkj->gki", d.geom_xmat[ids].reshape(-1, 3, 3), local) + (d.geom_xpos[ids] - o)[:, None]
         centre = corners.mean(axis=1)  # (G, 3)
@@ -382,6 +387,29 @@ class SplitCaster:
         self._plan_key, self._plan_cache = (o.copy(), float(cutoff)), self._build_plan(o, cutoff)
         return self._plan_cache
 
+    def _pieces(self, ids: np.ndarray):
+        """(ids, boxes) for ``_rects``: each box of the static model cut into pieces of at most ``PIECE`` m along its
+        axes (a long road seen from near one end spans a wide angular box; its pieces bound it much tighter); other
+        geoms keep their own box."""
+        sm = self.static_model
+        out_ids, out_aabb = [], []
+        for g in ids:
+            c, h = sm.geom_aabb[g, :3], sm.geom_aabb[g, 3:]
+            n = [1, 1, 1]
+            if sm.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                n = [max(1, int(np.ceil(2 * h[k] / self.PIECE))) for k in range(3)]
+            half = h / n
+            for i in range(n[0]):
+                for j in range(n[1]):
+                    for k in range(n[2]):
+                        off = c - h + (2 * np.array([i, j, k]) + 1) * half
+                        out_aabb.append(np.concatenate([off, half]))
+                        out_ids.append(g)
+        aabb = np.array(out_aabb).reshape(-1, 6)
+        # the pieces' bounding spheres about the geom's origin, a little larger than exact
+        rbound = (np.linalg.norm(aabb[:, :3], axis=1) + np.linalg.norm(aabb[:, 3:], axis=1)) * (1 + 1e-9)
+        return np.array(out_ids, dtype=np.int64), (aabb, rbound)
+
     def _build_plan(self, centre: np.ndarray, cutoff: float) -> _StaticPlan | None:
         A, E, S = self.AZ_BINS, self.EL_BINS, self.SECTOR_COLS
         sm, sd = self.static_model, self.static_data
@@ -394,7 +422,9 @@ class SplitCaster:
         if rects_tall is None:
             return None
         near = self._grid(rects_tall, E, A).reshape(-1)
-        rects_flat = self._rects(sm, sd, flat, centre, whole, cutoff, grow)
+        piece_ids, (aabb, rbound) = self._slab_pieces
+        mine = np.isin(piece_ids, flat)
+        rects_flat = self._rects(sm, sd, piece_ids[mine], centre, whole, cutoff, grow, (aabb[mine], rbound[mine]))
         labels = np.zeros((E, A), dtype=np.min_scalar_type(max(1 << max(len(flat) - 1, 0), 1)))
         for j, f in enumerate(flat):
             mine = rects_flat[0] == f
@@ -428,16 +458,24 @@ class SplitCaster:
         o = [float(x) for x in origin]
         e = self.FLAT_MARGIN
         comps = np.ascontiguousarray(dirs.T)  # (3, R)
-        present = int(np.bitwise_or.reduce(labels)) if n else 0  # the slabs whose bounds some ray meets
+        # an upright geom (z axis up) is met on its top or front face only by rays going down: those are worked on
+        down = np.flatnonzero(comps[2] < 0)  # (D,)
+        v_down = comps[:, down]  # (3, D)
+        lab_down = labels[down]
+        present = int(np.bitwise_or.reduce(lab_down)) if len(down) else 0  # the slabs whose bounds some ray meets
         slabs = [(int(f), j) for j, f in enumerate(plan.flat) if present >> j & 1]
         ids = sorted([(int(p), -1) for p in self._plane_ids] + slabs)
+        horizontal = 0.0  # the largest horizontal length of a downward ray's direction (1 or less for unit rays)
+        if slabs:
+            horizontal = float(np.sqrt(np.max(v_down[0] * v_down[0] + v_down[1] * v_down[1]))) * (1 + 1e-9)
         for g, bit in ids:
             mat = sd.geom_xmat[g].reshape(3, 3)
             pos, size = sd.geom_xpos[g], sm.geom_size[g]
             dif = [o[0] - float(pos[0]), o[1] - float(pos[1]), o[2] - float(pos[2])]
             lpnt = _local_point(mat, dif)
+            upright = mat[0, 2] == 0 and mat[1, 2] == 0 and mat[2, 2] == 1
             if bit < 0:  # plane: x = -lpnt_z / lvec_z on the front face
-                rays, v = None, comps
+                rays, v = (down, v_down) if upright else (np.arange(n), comps)
                 lz = _local(mat, v, 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     x = -lpnt[2] / lz
@@ -446,30 +484,30 @@ class SplitCaster:
                     if size[k] > 0:
                         ok &= np.abs(lpnt[k] + x * _local(mat, v, k)) <= size[k]
             else:  # flat slab (culled by mj_multiRay beyond the cutoff from its bounding sphere)
-                rays = np.flatnonzero(labels & labels.dtype.type(1 << bit))
-                if len(rays) == 0:
-                    continue
+                mine = np.flatnonzero(lab_down & lab_down.dtype.type(1 << bit))
+                rays = down[mine]
                 if np.sqrt(dif[0] * dif[0] + dif[1] * dif[1] + dif[2] * dif[2]) > cutoff + sm.geom_rbound[g] - 1e-9:
                     cast[rays] = True  # (seldom: a slab at the end of the range)
                     continue
-                v = comps[:, rays]
+                v = v_down[:, mine]
                 lz = _local(mat, v, 2)
-                down = lz < -mujoco.mjMINVAL  # the origin is above the top: other rays cannot reach the box
                 with np.errstate(divide="ignore", invalid="ignore"):
                     x = (size[2] - lpnt[2]) / lz  # the top face, as mj_rayBox solves it
                     span = (-2.0 * size[2]) / lz  # (R,) length of the ray through the slab's height
                 a0 = np.abs(lpnt[0] + x * _local(mat, v, 0))
                 a1 = np.abs(lpnt[1] + x * _local(mat, v, 1))
-                ok = down & (a0 <= size[0] - e) & (a1 <= size[1] - e)
-                # within the slab's height the ray moves less than span sideways: near the footprint it may meet a
-                # side face, and is cast
+                ok = (lz < -mujoco.mjMINVAL) & (a0 <= size[0] - e) & (a1 <= size[1] - e)
+                # within the slab's height the ray moves at most span * horizontal sideways: near the footprint it
+                # may meet a side face, and is cast (the origin is above the top: rays not going down miss the box)
+                span *= horizontal
                 span += e
-                reach = (a0 <= size[0] + span) & (a1 <= size[1] + span) & down & ~ok & (x <= cutoff)
+                reach = (a0 <= size[0] + span) & (a1 <= size[1] + span) & (lz < -mujoco.mjMINVAL) & ~ok
+                reach &= x <= cutoff
                 cast[rays[reach]] = True
             ok &= x <= cutoff
-            d_cur = dist if rays is None else dist[rays]
+            d_cur = dist[rays]
             ok &= (d_cur < 0) | (x < d_cur)
-            sel = np.flatnonzero(ok) if rays is None else rays[ok]
+            sel = rays[ok]
             dist[sel], geom[sel], normal[sel] = x[ok], g, mat[:, 2]
         return dist, geom, normal, cast
 
