@@ -107,7 +107,9 @@ class RTMCT(nn.Module):
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         pad = torch.cat([nbr_mask.new_zeros(B, 1), ~nbr_mask], dim=1)  # (B, 1 + K) True = ignore
         out = self.decoder(queries, memory, memory_key_padding_mask=pad)  # (B, n, d)
-        trajs = self.head_to_trajectories(self.traj_head(out, cls).reshape(B, n, T, 2), cls, frame)
+        trajs = self.head_to_trajectories(
+            self.traj_head(out, cls).reshape(B, n, T, 2), self.references[cls], cls, frame
+        )
         scores = self.score_head(out, cls).squeeze(-1).softmax(dim=-1)  # (B, n)
         return trajs, scores
 
@@ -136,35 +138,50 @@ class RTMCT(nn.Module):
         scale, rot = self.agent_frame(obs, cls)
         return (refs @ rot.transpose(1, 2)[:, None]) * scale[:, None, None, None]
 
-    def head_to_trajectories(self, head: torch.Tensor, cls: torch.Tensor, frame=None) -> torch.Tensor:
-        """Trajectory head output (B, n, T_pred, 2) -> trajectories in the normalised frame: offsets from the
-        references (``residual``), in units of the class scale (``scale_inputs``) or of the agent's anchor (``frame``,
-        from :meth:`agent_frame`), turned back from the anchor's heading."""
+    def head_to_trajectories(
+        self, head: torch.Tensor, refs: torch.Tensor, cls: torch.Tensor, frame=None
+    ) -> torch.Tensor:
+        """Trajectory head output (B, m, T_pred, 2) of m modes, refs (B, m, T_pred, 2) the class references of those
+        modes -> trajectories in the normalised frame: offsets from the references (``residual``), in units of the
+        class scale (``scale_inputs``) or of the agent's anchor (``frame`` from :meth:`agent_frame`), turned back from
+        the anchor's heading."""
         if frame is not None:
             scale, rot = frame
-            u = head + self.references[cls] if self.cfg.residual else head  # (B, n, T, 2) anchored units
-            return (u @ rot.transpose(1, 2)[:, None]) * scale[:, None, None, None]
+            u = head + refs if self.cfg.residual else head  # (B, m, T, 2) anchored units
+            B, m, T, _ = u.shape
+            turned = torch.bmm(u.reshape(B, m * T, 2), rot.transpose(1, 2)).reshape(B, m, T, 2)  # x = R u per row
+            return turned.mul_(scale[:, None, None, None])
         if self.cfg.scale_inputs:
             head = head * self.class_scale[cls][:, None, None, None]
-        return head + self.references[cls] if self.cfg.residual else head
+        return head + refs if self.cfg.residual else head
 
     def forward_fast(
-        self, obs: torch.Tensor, cls: torch.Tensor, nbr: torch.Tensor, nbr_cls: torch.Tensor, nbr_mask: torch.Tensor
+        self,
+        obs: torch.Tensor,
+        cls: torch.Tensor,
+        nbr: torch.Tensor,
+        nbr_cls: torch.Tensor,
+        nbr_mask: torch.Tensor,
+        top_k: int | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Inference forward pass, equal to :meth:`forward_reference` in eval mode (no dropout); same arguments.
+
+        ``top_k``: only the k highest-scoring modes, highest first: trajs (B, k, T_pred, 2) and their scores (B, k)
+        (softmax over all modes, not renormalised), as ``scores.topk(k)`` of the full output; the trajectory head then
+        runs on those k modes only.
 
         What makes it fast on the CPU: the decoder layers are written out, the self-attention with
         ``scaled_dot_product_attention`` (:func:`_self_attention`), the cross-attention to the few neighbours with the
         query and output projections folded into the keys and values (:func:`_cross_attention`); the neighbour encoder
-        is one matmul for all classes and the two heads one batched matmul. Trailing empty neighbour slots can be cut
-        by the caller without changing the result (``build_agent_batch(compact=True)``).
+        is one matmul for all classes. Trailing empty neighbour slots can be cut by the caller without changing the
+        result (``build_agent_batch(compact=True)``).
         """
         B, n, T = obs.shape[0], self.num_modes, self.cfg.pred_len
         frame = self.agent_frame(obs, cls) if self.cfg.anchor else None
         if frame is not None:
             nbr = turn_neighbors(nbr, frame[1], self.cfg.sentinel)
         obs_part, ref_part = self._encode_self_parts(obs, cls, frame)  # (B, 1, d), (C, n, d)
-        x = obs_part + ref_part[cls]  # (B, n, d) the mode tokens, as encode_self
+        x = ref_part[cls].add_(obs_part)  # (B, n, d) the mode tokens, as encode_self
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         attend = torch.cat([nbr_mask.new_ones(B, 1), nbr_mask], dim=1)  # (B, 1 + K) True = attend
         for layer in self.decoder.layers:
@@ -174,11 +191,16 @@ class RTMCT(nn.Module):
             x = layer.norm3(layer.linear2(layer.linear1(x).relu_()).add_(x))
         if self.decoder.norm is not None:
             x = self.decoder.norm(x)
-        w = torch.cat([self.traj_head.weight, self.score_head.weight], dim=-1)  # (C, d, 2 T_pred + 1)
-        bias = torch.cat([self.traj_head.bias, self.score_head.bias], dim=-1)  # (C, 2 T_pred + 1)
-        heads = torch.baddbmm(bias[cls][:, None, :], x, w[cls])  # (B, n, 2 T_pred + 1)
-        trajs = self.head_to_trajectories(heads[..., : 2 * T].reshape(B, n, T, 2), cls, frame)
-        return trajs, heads[..., -1].softmax(dim=-1)
+        w_s, b_s = self.score_head.weight[cls], self.score_head.bias[cls]  # (B, d, 1), (B, 1)
+        scores = torch.baddbmm(b_s[:, None, :], x, w_s).reshape(B, n).softmax(dim=-1)  # (B, n)
+        refs = self.references[cls]  # (B, n, T_pred, 2)
+        if top_k is not None:
+            scores, order = scores.topk(top_k, dim=1)  # (B, k) highest first
+            x = torch.gather(x, 1, order[:, :, None].expand(-1, -1, x.shape[-1]))  # (B, k, d)
+            refs = refs[torch.arange(B, device=cls.device)[:, None], order]  # (B, k, T_pred, 2)
+        m = x.shape[1]
+        head = torch.baddbmm(self.traj_head.bias[cls][:, None, :], x, self.traj_head.weight[cls])  # (B, m, 2 T_pred)
+        return self.head_to_trajectories(head.reshape(B, m, T, 2), refs, cls, frame), scores
 
     def encode_neighbors(self, nbr: torch.Tensor, nbr_cls: torch.Tensor) -> torch.Tensor:
         """Neighbour memory: nbr (B, K, T_obs, 2), nbr_cls (B, K) -> (B, 1 + K, d), the "no neighbour" token first."""
@@ -239,8 +261,9 @@ class RTMCT(nn.Module):
 
 def turn_neighbors(nbr: torch.Tensor, rot: torch.Tensor, sentinel: float) -> torch.Tensor:
     """Neighbour positions (B, K, T_obs, 2) into the agents' anchor headings (``u = R^T x``); sentinels stay."""
+    B, K, T, _ = nbr.shape
     missing = nbr.abs() >= sentinel / 2
-    return torch.where(missing, nbr, nbr @ rot[:, None])
+    return torch.where(missing, nbr, torch.bmm(nbr.reshape(B, K * T, 2), rot).reshape(B, K, T, 2))
 
 
 # From this many key slots (the null token + neighbours) on, nn.MultiheadAttention's cross-attention is faster than

@@ -115,12 +115,15 @@ class Predictor:
                 raise ValueError("robot_history: infinite value")
             robot_cls = np.array([cfg.robot_slot])
         b = build_agent_batch(cfg, hist, slots, robot, robot_cls, compact=self.fast)
-        forward = self.model.forward_fast if self.fast else self.model.forward_reference
         with torch.inference_mode():
             t = lambda a: torch.as_tensor(a, device=self.device)  # noqa: E731
-            trajs, scores = forward(t(b.obs), t(b.cls), t(b.nbr), t(b.nbr_cls), t(b.nbr_mask))
-            scores, order = scores.topk(k, dim=1)  # (M, k), highest first
-            trajs = torch.gather(trajs, 1, order[:, :, None, None].expand(-1, -1, cfg.pred_len, 2))
+            inputs = (t(b.obs), t(b.cls), t(b.nbr), t(b.nbr_cls), t(b.nbr_mask))
+            if self.fast:  # the trajectory head on the k returned modes only
+                trajs, scores = self.model.forward_fast(*inputs, top_k=k)
+            else:
+                trajs, scores = self.model.forward_reference(*inputs)
+                scores, order = scores.topk(k, dim=1)  # (M, k), highest first
+                trajs = torch.gather(trajs, 1, order[:, :, None, None].expand(-1, -1, cfg.pred_len, 2))
         scores = scores.double().cpu().numpy()
         scores = scores / scores.sum(axis=1, keepdims=True)
         world = to_world(trajs.double().cpu().numpy(), b.origin, b.angle)

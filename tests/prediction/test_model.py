@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from perception.prediction.config import CODA, ETH_UCY, SIM
+from perception.prediction.config import CODA, ETH_UCY, MOTION_MODES, SIM
 from perception.prediction.data import TrajectorySamples, class_balanced_indices
 from perception.prediction.model import RTMCT, ClassLinear, rtmct_loss, winner_modes
 from perception.prediction.preprocess import build_agent_batch, to_local
@@ -222,3 +222,60 @@ def test_winner_by_reference_or_by_prediction():
     model.cfg = dataclasses.replace(cfg, winner_by_prediction=True)
     _, by_pred = rtmct_loss(model, trajs, scores, cls, fut)
     assert by_pred["reg"] == 0.0  # supervised on the modes that already predict the truth
+
+
+def test_fast_forward_top_k_equals_the_top_modes_of_the_reference():
+    """forward_fast(top_k=k) runs the trajectory head on the k best modes only: the same as topk of the full output."""
+    for cfg in (SIM, ETH_UCY):
+        model = _perturbed(cfg).double()
+        inputs = _double(_random_inputs(cfg, 13, 4, seed=1))
+        with torch.inference_mode():
+            t_ref, s_ref = model.forward_reference(*inputs)
+            t_top, s_top = model.forward_fast(*inputs, top_k=5)
+        s_best, order = s_ref.topk(5, dim=1)
+        torch.testing.assert_close(s_top, s_best, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(t_top, t_ref[torch.arange(13)[:, None], order], atol=1e-5, rtol=1e-5)
+
+
+def test_anchored_straight_reference_is_constant_velocity():
+    """With cfg.anchor, reference (1, 0)-(1, 0) of every agent is its constant-velocity extrapolation (before training
+    moves the references), also for a turning history; agents slower than the floor get references at the floor."""
+    assert SIM.anchor
+    model = RTMCT(SIM)
+    g = torch.Generator().manual_seed(0)
+    obs = torch.cumsum(torch.randn(6, SIM.obs_len, 2, generator=g) * 0.1, dim=1)
+    obs = obs - obs[:, -1:]  # the current position at the origin, as normalised
+    obs[0, -2] = torch.tensor([0.001, 0.0])  # nearly standing: speed below half the pedestrian floor
+    cls = torch.tensor([0, 0, 1, 2, 0, 1])
+    refs = model.agent_references(obs, cls)  # (6, 49, T, 2)
+    straight = 1 * len(MOTION_MODES) + 1  # first stage mode 1 (speed 1, no turn), second stage mode 1
+    v = obs[:, -1] - obs[:, -2]  # (6, 2)
+    speed = v.norm(dim=-1)
+    floor = torch.tensor(SIM.speed_floor)[cls]
+    steps = torch.arange(1, SIM.pred_len + 1)[None, :, None]
+    fast = speed >= floor  # constant velocity exactly
+    assert fast.sum() >= 3
+    torch.testing.assert_close(refs[fast, straight], (v[:, None] * steps)[fast], atol=1e-6, rtol=1e-5)
+    slow = (speed < floor) & (speed >= 0.5 * floor)  # its heading, at the floor speed
+    direction = v / speed[:, None]
+    expected = direction[:, None] * floor[:, None, None] * steps
+    torch.testing.assert_close(refs[slow, straight], expected[slow], atol=1e-6, rtol=1e-5)
+    # the standing agent keeps the paper's heading (-x) at the pedestrian floor speed
+    expected = torch.stack([-SIM.speed_floor[0] * steps[0, :, 0], torch.zeros(SIM.pred_len)], -1)
+    torch.testing.assert_close(refs[0, straight], expected, atol=1e-6, rtol=1e-5)
+
+
+def test_anchor_config_is_checked():
+    import pytest
+
+    with pytest.raises(ValueError, match="speed_floor"):
+        dataclasses.replace(SIM, speed_floor=(0.03,))
+    with pytest.raises(ValueError, match="speed_floor"):
+        dataclasses.replace(SIM, speed_floor=(0.03, 0.0, 0.1))
+    with pytest.raises(ValueError, match="scale_inputs"):
+        dataclasses.replace(SIM, scale_inputs=True)
+    model = RTMCT(SIM)
+    obs, cls, nbr, nbr_cls, mask = _random_inputs(SIM, 3, 2)
+    trajs, scores = model(obs, cls, nbr, nbr_cls, mask)
+    with pytest.raises(ValueError, match="obs is required"):
+        rtmct_loss(model, trajs, scores, cls, trajs[:, 0].detach())
