@@ -6,6 +6,7 @@
 from perception.tracking.config import (
     Affinity,
     ClassConfig,
+    EgoMotion,
     KalmanConfig,
     Matching,
     TrackerConfig,
@@ -20,6 +21,7 @@ from perception.tracking.tracker import Tracker
 __all__ = [
     "Affinity",
     "ClassConfig",
+    "EgoMotion",
     "KalmanConfig",
     "Matching",
     "ReferenceTracker",

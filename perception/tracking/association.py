@@ -168,6 +168,29 @@ def gain_matrix_full(
     return gain
 
 
+def affinity_matrix(metric: Affinity, det_boxes: torch.Tensor, trk_boxes: torch.Tensor) -> torch.Tensor:
+    """Raw affinity of every detection-track pair, (N, 7) x (M, 7) -> (N, M) (one class)."""
+    return _FULL_MATRIX[metric](det_boxes, trk_boxes)
+
+
+def match_then_threshold(aff: np.ndarray, thresholds: np.ndarray, matching: Matching) -> tuple[np.ndarray, np.ndarray]:
+    """AB3DMOT's rule (``ClassConfig.threshold_after_matching``): the assignment runs on the raw affinities (N, M) of
+    every pair, then matches whose affinity is not above the detection's threshold (N,) are dropped.
+
+    Greedy matching gives the same matches as on the thresholded gains (pairs below the threshold come last in its
+    order); Hungarian does not: a pair that can never be accepted still steers which others are chosen.
+    """
+    if aff.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if matching is Matching.HUNGARIAN:
+        r, c = linear_sum_assignment(aff, maximize=True)
+    else:
+        r, c = greedy(aff - aff.min() + 1.0)  # every pair positive; the greedy order is unchanged by the shift
+    keep = aff[r, c] > thresholds[r]
+    order = np.argsort(r[keep])
+    return r[keep][order].astype(np.int64), c[keep][order].astype(np.int64)
+
+
 def hungarian(gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Maximum-total-gain assignment over pairs of positive gain. (N, M) -> matched (det_idx, trk_idx), by det_idx."""
     rows = np.flatnonzero((gain > 0).any(axis=1))

@@ -38,6 +38,14 @@ class Matching(Enum):
     GREEDY = "greedy"  # best pair first, SimpleTrack's greedy matcher
 
 
+class EgoMotion(Enum):
+    """Frame the track states live in."""
+
+    WORLD = "world"  # detections moved to the world frame with the ego pose; states, headings, velocities there
+    POSITIONS = "positions"  # AB3DMOT: states in the current sensor frame; at each frame only the tracks' positions
+    # are moved by the ego motion since the previous frame (headings and velocities are not rotated)
+
+
 @dataclass(frozen=True)
 class KalmanConfig:
     """Constant-velocity Kalman filter on [x, y, z, l, w, h, yaw, vx, vy, vz] (velocities in m/s)."""
@@ -47,6 +55,9 @@ class KalmanConfig:
     process_var: float = 1.0  # process noise of the measured components per prediction step
     process_vel_var: float = 1.0  # process noise of the velocities per prediction step ((m/s)^2)
     measurement_var: float = 1.0  # measurement noise of every measured component
+    bottom_anchor: bool = False  # filter the centre of the box's bottom face (z - h / 2) instead of its centre, as
+    # AB3DMOT does with KITTI camera boxes (their location is the bottom centre): the filtered centre height then
+    # depends on the filtered h, and position and size gains differ, so the two choices give different boxes
 
 
 @dataclass(frozen=True)
@@ -56,6 +67,9 @@ class ClassConfig:
     affinity: Affinity = Affinity.DIOU_3D
     match_threshold: float = -0.2  # stage 1: a pair matches only if affinity > this
     matching: Matching = Matching.HUNGARIAN
+    threshold_after_matching: bool = False  # AB3DMOT / SimpleTrack's rule: match on the raw affinities of every
+    # same-class pair and drop matches at or below the threshold afterwards (False: only pairs above the threshold
+    # take part; see ``association``). The same for greedy matching; it changes Hungarian matches
     score_threshold: float = 0.5  # stage 1 detections (that can also start tracks) have score >= this
     second_stage_score: float | None = 0.1  # stage 2 detections have second_stage_score <= score < score_threshold;
     # None switches the second stage off
@@ -101,6 +115,7 @@ class TrackerConfig:
 
     classes: tuple[ClassConfig, ...] = (ClassConfig(), ClassConfig(), ClassConfig())
     name: str = "custom"
+    ego_motion: EgoMotion = EgoMotion.WORLD
 
     def __post_init__(self) -> None:
         if len(self.classes) != NUM_CLASSES:
@@ -195,7 +210,16 @@ def ab3dmot_kitti_config() -> TrackerConfig:
     its max_age N is ``max_age = N - 1`` here, with ``output_coasted = max_age``. These settings were chosen by
     AB3DMOT's authors, not by our train-split search; they are a baseline, not ``kitti_config``.
     """
-    common = {"score_threshold": 0.0, "second_stage_score": None, "score_decay": 1.0}
+    # AB3DMOT's filter: P0 10 (velocities 10 x 1000 per frame^2: 1e6 (m/s)^2 at 10 Hz), Q 1 (velocities 0.01 per
+    # frame^2: 1 (m/s)^2), R 1, on the bottom-face centre of KITTI's camera boxes
+    kalman = KalmanConfig(init_vel_var=1e6, bottom_anchor=True)
+    common = {
+        "score_threshold": 0.0,
+        "second_stage_score": None,
+        "score_decay": 1.0,
+        "threshold_after_matching": True,
+        "kalman": kalman,
+    }
     car = ClassConfig(
         affinity=Affinity.GIOU_3D,
         match_threshold=-0.2,
@@ -224,4 +248,5 @@ def ab3dmot_kitti_config() -> TrackerConfig:
         **common,
     )
     by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
-    return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="ab3dmot-kitti")
+    classes = tuple(by_class[c] for c in ObjectClass)
+    return TrackerConfig(classes=classes, name="ab3dmot-kitti", ego_motion=EgoMotion.POSITIONS)

@@ -12,9 +12,10 @@ from perception.core.types import Detections
 
 
 def check_update_inputs(
-    detections: Detections, ego_pose, timestamp: float, last_timestamp: float | None
+    detections: Detections, ego_pose, timestamp: float, last_timestamp: float | None, to_world: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Validate one frame; return (boxes in the world frame (N, 7), scores (N,), labels (N,) int64, ego_pose (4, 4)).
+    """Validate one frame; return (boxes in the world frame (N, 7) (``to_world=False``: as given, in the sensor
+    frame), scores (N,), labels (N,) int64, ego_pose (4, 4)).
 
     Raises ValueError naming the field and the value for wrong shapes, non-finite numbers, unknown labels, a bad pose
     or a timestamp that does not increase.
@@ -45,4 +46,14 @@ def check_update_inputs(
         raise ValueError(f"timestamp: not finite: {timestamp}")
     if last_timestamp is not None and timestamp <= last_timestamp:
         raise ValueError(f"timestamp: {timestamp} s does not follow the previous frame's {last_timestamp} s")
-    return transform_boxes(boxes, pose), scores, labels, pose
+    return (transform_boxes(boxes, pose) if to_world else boxes), scores, labels, pose
+
+
+def check_relative_motion(motion) -> np.ndarray:
+    """A (4, 4) finite homogeneous transform (this-frame-from-previous sensor motion), else a ValueError."""
+    m = np.asarray(motion, dtype=np.float64)
+    if m.shape != (4, 4):
+        raise ValueError(f"relative_motion: expected a (4, 4) this-frame-from-previous transform, got shape {m.shape}")
+    if not np.all(np.isfinite(m)) or not np.allclose(m[3], [0, 0, 0, 1]):
+        raise ValueError(f"relative_motion: not a finite homogeneous transform: {m.tolist()}")
+    return m

@@ -50,6 +50,19 @@ def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     return torch.where(wrapped <= -math.pi, wrapped + 2 * math.pi, wrapped)
 
 
+def to_filter(boxes: torch.Tensor, bottom: torch.Tensor) -> torch.Tensor:
+    """Boxes (K, 7) -> measured components (K, 7): z lowered by h / 2 where ``bottom`` (K,) is set
+    (``KalmanConfig.bottom_anchor``: the filter tracks the centre of the bottom face)."""
+    z = boxes[:, 2] - torch.where(bottom, boxes[:, 5] * 0.5, 0.0)
+    return torch.cat([boxes[:, :2], z[:, None], boxes[:, 3:7]], dim=1)
+
+
+def from_filter(x7: torch.Tensor, bottom: torch.Tensor) -> torch.Tensor:
+    """Inverse of ``to_filter``: measured components (K, 7) -> boxes (K, 7) with z at the box centre."""
+    z = x7[:, 2] + torch.where(bottom, x7[:, 5] * 0.5, 0.0)
+    return torch.cat([x7[:, :2], z[:, None], x7[:, 3:7]], dim=1)
+
+
 def kf_init(boxes: torch.Tensor, cov0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """boxes (N, 7), initial covariances cov0 (N, 13) -> state (N, 10) with zero velocity, covariance (N, 13)."""
     return torch.cat([boxes, boxes.new_zeros((boxes.shape[0], 3))], dim=1), cov0

@@ -14,12 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from perception.core.boxes import bev_corners, wrap_angle
+from perception.core.boxes import bev_corners, transform_boxes, wrap_angle
 from perception.core.classes import NUM_CLASSES
 from perception.core.iou import reference_bev_intersection, reference_iou
 from perception.core.types import Detections, Tracks
-from perception.tracking.config import Affinity, ClassConfig, Matching, TrackerConfig, paper_diou_config
-from perception.tracking.inputs import check_update_inputs
+from perception.tracking.config import Affinity, ClassConfig, EgoMotion, Matching, TrackerConfig, paper_diou_config
+from perception.tracking.inputs import check_relative_motion, check_update_inputs
 from perception.tracking.nms import reference_nms_keep
 
 
@@ -28,11 +28,26 @@ class ReferenceKalman:
 
     def __init__(self, box: np.ndarray, cfg: ClassConfig):
         k = cfg.kalman
-        self.x = np.concatenate([np.asarray(box, dtype=np.float64), np.zeros(3)])
+        self.bottom = k.bottom_anchor  # the state's z is that of the bottom face (AB3DMOT's KITTI boxes)
+        self.x = np.concatenate([self.measurement(box), np.zeros(3)])
         self.P = np.diag([k.init_var] * 7 + [k.init_vel_var] * 3)
         self.Q = np.diag([k.process_var] * 7 + [k.process_vel_var] * 3)
         self.R = np.eye(7) * k.measurement_var
         self.H = np.eye(7, 10)
+
+    def measurement(self, box: np.ndarray) -> np.ndarray:
+        """A box [x, y, z, l, w, h, yaw] as the filter's measured components."""
+        z = np.asarray(box, dtype=np.float64).copy()
+        if self.bottom:
+            z[2] -= z[5] / 2
+        return z
+
+    def box(self) -> np.ndarray:
+        """The state's box [x, y, z, l, w, h, yaw], z at the box centre."""
+        b = self.x[:7].copy()
+        if self.bottom:
+            b[2] += b[5] / 2
+        return b
 
     def predict(self, dt: float) -> None:
         F = np.eye(10)
@@ -42,6 +57,7 @@ class ReferenceKalman:
         self.P = F @ self.P @ F.T + self.Q
 
     def update(self, z: np.ndarray) -> None:
+        """Correct with measured components ``z`` (7,) (``measurement`` of a box)."""
         # orientation correction: if the detection points the other way, turn the track by pi first
         if abs(wrap_angle(z[6] - self.x[6])) > math.pi / 2:
             self.x[6] = wrap_angle(self.x[6] + math.pi)
@@ -60,6 +76,7 @@ class ReferenceTrack:
     label: int
     kf: ReferenceKalman
     score: float
+    source: int  # serial number of the last stage-1 detection
     hits: int = 1
     misses: int = 0
     extended: bool = False
@@ -153,6 +170,9 @@ class ReferenceTracker:
         self.next_id = 0
         self.frame_count = 0
         self.last_timestamp: float | None = None
+        self.last_pose: np.ndarray | None = None
+        self.detections_seen = 0
+        self.last_sources = np.zeros(0, dtype=np.int64)
 
     def _associate(self, boxes, labels, det_idx, tracks, stage: int) -> list[tuple[int, int]]:
         """Matches (detection index, track position in ``tracks``) class by class."""
@@ -162,26 +182,43 @@ class ReferenceTracker:
             thr = cfg.match_threshold if stage == 1 else cfg.second_stage_threshold
             dets = [i for i in det_idx if labels[i] == c]
             trks = [k for k, trk in enumerate(tracks) if trk.label == c]
-            gain = np.zeros((len(dets), len(trks)))
+            aff = np.zeros((len(dets), len(trks)))
             for a, i in enumerate(dets):
                 for b, k in enumerate(trks):
-                    gain[a, b] = max(reference_affinity(boxes[i], tracks[k].kf.x[:7], cfg.affinity) - thr, 0.0)
-            out += [(dets[a], trks[b]) for a, b in reference_match(gain, cfg.matching)]
+                    aff[a, b] = reference_affinity(boxes[i], tracks[k].kf.box(), cfg.affinity)
+            if cfg.threshold_after_matching:  # AB3DMOT: assignment on the raw affinities, then the threshold
+                pairs = reference_match(aff - aff.min() + 1.0 if aff.size else aff, cfg.matching)
+                out += [(dets[a], trks[b]) for a, b in pairs if aff[a, b] > thr]
+            else:
+                gain = np.maximum(aff - thr, 0.0)
+                out += [(dets[a], trks[b]) for a, b in reference_match(gain, cfg.matching)]
         return out
 
-    def update(self, detections: Detections, ego_pose, timestamp: float) -> Tracks:
-        boxes, scores, labels, _ = check_update_inputs(detections, ego_pose, timestamp, self.last_timestamp)
+    def update(self, detections: Detections, ego_pose, timestamp: float, relative_motion=None) -> Tracks:
+        in_world = self.config.ego_motion is EgoMotion.WORLD
+        boxes, scores, labels, pose = check_update_inputs(
+            detections, ego_pose, timestamp, self.last_timestamp, to_world=in_world
+        )
+        if relative_motion is not None:
+            relative_motion = check_relative_motion(relative_motion)
         dt = 0.0 if self.last_timestamp is None else timestamp - self.last_timestamp
         self.last_timestamp = float(timestamp)
+        last_pose, self.last_pose = self.last_pose, pose
         self.frame_count += 1
         cfgs = self.config.classes
+        serial = list(range(self.detections_seen, self.detections_seen + len(boxes)))
+        self.detections_seen += len(boxes)
         nms = [c.nms_threshold for c in cfgs]
         if any(t is not None for t in nms) and len(boxes) > 1:
             keep = reference_nms_keep(boxes, scores, labels, nms)
             boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
+            serial = [int(k) for k in np.asarray(serial)[keep]]
 
         for trk in self.tracks:
             trk.kf.predict(dt)
+            if not in_world and last_pose is not None:  # AB3DMOT: only the position moves into this frame
+                rel = np.linalg.inv(pose) @ last_pose if relative_motion is None else np.asarray(relative_motion)
+                trk.kf.x[:3] = rel[:3, :3] @ trk.kf.x[:3] + rel[:3, 3]
             trk.score *= cfgs[trk.label].score_decay
             trk.extended = False
 
@@ -201,15 +238,16 @@ class ReferenceTracker:
 
         for i, k in matches1:
             trk = self.tracks[k]
-            trk.kf.update(boxes[i])
+            trk.kf.update(trk.kf.measurement(boxes[i]))
             trk.score = float(scores[i])
+            trk.source = serial[i]
             trk.hits += 1
             trk.misses = 0
         extended = {k for _, k in matches2}
         for k in extended:
             trk = self.tracks[k]
             if cfgs[trk.label].second_stage_update:
-                trk.kf.update(boxes[low_box[k]])
+                trk.kf.update(trk.kf.measurement(boxes[low_box[k]]))
             else:
                 trk.kf.update(trk.kf.x[:7].copy())  # its own prediction: the low-score box is not trusted
             trk.misses = 0
@@ -223,7 +261,7 @@ class ReferenceTracker:
         for i in first:
             if i not in matched_det:
                 kf = ReferenceKalman(boxes[i], cfgs[labels[i]])
-                self.tracks.append(ReferenceTrack(self.next_id, int(labels[i]), kf, float(scores[i])))
+                self.tracks.append(ReferenceTrack(self.next_id, int(labels[i]), kf, float(scores[i]), serial[i]))
                 self.next_id += 1
 
         out = []
@@ -232,11 +270,16 @@ class ReferenceTracker:
             confirmed = trk.hits >= cfg.min_hits or self.frame_count <= cfg.min_hits
             if trk.misses <= cfg.output_coasted and confirmed and (not trk.extended or cfg.output_extended):
                 out.append(trk)
+        self.last_sources = np.array([t.source for t in out], dtype=np.int64)
         state = np.array([t.kf.x for t in out]).reshape(-1, 10)
+        out_boxes = np.array([t.kf.box() for t in out]).reshape(-1, 7)
+        velocities = state[:, 7:10].copy()
+        if not in_world:
+            out_boxes, velocities = transform_boxes(out_boxes, pose), velocities @ pose[:3, :3].T
         return Tracks(
-            boxes=state[:, :7].copy(),
+            boxes=out_boxes,
             track_ids=np.array([t.track_id for t in out], dtype=np.int64),
             labels=np.array([t.label for t in out], dtype=np.int64),
             scores=np.array([t.score for t in out], dtype=np.float64),
-            velocities=state[:, 7:10].copy(),
+            velocities=velocities,
         )

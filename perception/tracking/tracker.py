@@ -21,12 +21,22 @@ import math
 import numpy as np
 import torch
 
+from perception.core.boxes import transform_boxes
 from perception.core.types import Detections, Tracks
 from perception.tracking import lifecycle
-from perception.tracking.association import gain_matrix, match
-from perception.tracking.config import TrackerConfig, paper_diou_config
-from perception.tracking.inputs import check_update_inputs
-from perception.tracking.motion import COV_DIM, full_covariance, kf_init, kf_predict, kf_update, noise_tables
+from perception.tracking.association import affinity_matrix, gain_matrix, match, match_then_threshold
+from perception.tracking.config import EgoMotion, TrackerConfig, paper_diou_config
+from perception.tracking.inputs import check_relative_motion, check_update_inputs
+from perception.tracking.motion import (
+    COV_DIM,
+    from_filter,
+    full_covariance,
+    kf_init,
+    kf_predict,
+    kf_update,
+    noise_tables,
+    to_filter,
+)
 from perception.tracking.nms import nms_keep
 
 
@@ -57,6 +67,8 @@ class Tracker:
         self._out_ext = np.array([c.output_extended for c in cls])
         self._out_coast = np.array([c.output_coasted for c in cls])
         self._use_low = np.array([c.second_stage_update for c in cls])
+        self._raw = np.array([c.threshold_after_matching for c in cls])  # (C,) AB3DMOT's matching rule
+        self._bottom = torch.tensor([c.kalman.bottom_anchor for c in cls], device=self.device)  # (C,)
         noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
         self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)
         self.reset()
@@ -72,9 +84,13 @@ class Tracker:
         self.hits = np.zeros(0, dtype=np.int64)  # (T,)
         self.misses = np.zeros(0, dtype=np.int64)  # (T,)
         self.scores = np.zeros(0)  # (T,)
+        self.sources = np.zeros(0, dtype=np.int64)  # (T,) serial number of the last stage-1 detection of each track
+        self.last_sources = np.zeros(0, dtype=np.int64)  # (M,) ``sources`` of the tracks the last update returned
+        self.detections_seen = 0  # detections given to ``update`` since the reset (serial numbers count them)
         self.next_id = 0
         self.frame_count = 0
         self.last_timestamp: float | None = None
+        self.last_pose: np.ndarray | None = None  # (4, 4) world-from-ego of the previous frame
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -90,15 +106,27 @@ class Tracker:
     def _index(self, idx: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(idx, dtype=torch.long, device=self.device)
 
-    def update(self, detections: Detections, ego_pose, timestamp: float) -> Tracks:
-        boxes, scores, labels, _ = check_update_inputs(detections, ego_pose, timestamp, self.last_timestamp)
+    def update(self, detections: Detections, ego_pose, timestamp: float, relative_motion=None) -> Tracks:
+        """One frame: detections in the ego frame, ``ego_pose`` (4, 4) world-from-ego, ``timestamp`` (s) -> Tracks
+        in the world frame. ``relative_motion`` (4, 4), used with ``EgoMotion.POSITIONS`` only: this-frame-from-
+        previous-frame motion of the sensor, if not that of the two poses (a caller reproducing another system's
+        ego-motion estimate)."""
+        in_world = self.config.ego_motion is EgoMotion.WORLD
+        boxes, scores, labels, pose = check_update_inputs(
+            detections, ego_pose, timestamp, self.last_timestamp, to_world=in_world
+        )
+        if relative_motion is not None:
+            relative_motion = check_relative_motion(relative_motion)
         dt = 0.0 if self.last_timestamp is None else timestamp - self.last_timestamp
         self.last_timestamp = float(timestamp)
+        last_pose, self.last_pose = self.last_pose, pose
         self.frame_count += 1
+        serial = self.detections_seen + np.arange(len(boxes))  # (N,) serial numbers of this frame's detections
+        self.detections_seen += len(boxes)
         if self._use_nms and len(boxes) > 1:
             # on the host, where the detections arrive: a handful of boxes per class
             keep = nms_keep(torch.as_tensor(boxes), torch.as_tensor(scores), torch.as_tensor(labels), self._nms).numpy()
-            boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
+            boxes, scores, labels, serial = boxes[keep], scores[keep], labels[keep], serial[keep]
         # the detections of either stage, with the threshold each must exceed
         first = scores >= self._score1[labels]  # (N,)
         rows = np.flatnonzero(first | (scores >= self._score2[labels]))
@@ -114,21 +142,24 @@ class Tracker:
         if n_trk:
             x, cov = kf_predict(x, cov, self._q[self.labels_t], dt)
             track_scores = track_scores * self._decay[self.labels]
+            if not in_world and last_pose is not None:  # AB3DMOT: positions into this frame, nothing else
+                rel = np.linalg.solve(pose, last_pose) if relative_motion is None else relative_motion
+                rel = self._tensor(rel)  # (4, 4) this-frame-from-previous
+                x = torch.cat([x[:, :3] @ rel[:3, :3].T + rel[:3, 3], x[:, 3:]], dim=1)
 
         # stage 1: confident detections against every track; stage 2: the others against the tracks left unmatched
-        gain = gain_matrix(det_boxes, det_labels, x[:, :7], self.labels_t, self._affinities, self._tensor(thr))
+        pred = from_filter(x[:, :7], self._bottom[self.labels_t])  # (T, 7) predicted boxes
+        gain = gain_matrix(det_boxes, det_labels, pred, self.labels_t, self._affinities, self._tensor(thr))
         gain = gain.cpu().numpy()  # (K, T)
         r1, r2 = np.flatnonzero(is_first), np.flatnonzero(~is_first)
-        d1, t1 = match(gain[r1], self.labels, self._matchings)
-        d1 = r1[d1]
+        d1, t1 = self._match(gain, r1, np.arange(n_trk), labels[rows], thr, det_boxes, pred)
         matched = np.zeros(n_trk, dtype=bool)
         matched[t1] = True
         free = np.flatnonzero(~matched)
         t2 = free[:0]
         d2 = r2[:0]
         if r2.size and free.size:
-            d2, t2 = match(gain[np.ix_(r2, free)], self.labels[free], self._matchings)
-            d2, t2 = r2[d2], free[t2]
+            d2, t2 = self._match(gain, r2, free, labels[rows], thr, det_boxes, pred)
         extended = np.zeros(n_trk, dtype=bool)
         extended[t2] = True
 
@@ -138,13 +169,16 @@ class Tracker:
         if upd.size:
             upd_t, t2_t = self._index(upd), self._index(t2)
             low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
-            z2 = torch.where(low, det_boxes[self._index(d2)], x[t2_t, :7])
-            z = torch.cat([det_boxes[self._index(d1)], z2])  # (U, 7)
+            det_z = to_filter(det_boxes, self._bottom[det_labels])  # (K, 7) detections as measurements
+            z2 = torch.where(low, det_z[self._index(d2)], x[t2_t, :7])
+            z = torch.cat([det_z[self._index(d1)], z2])  # (U, 7)
             x_u, cov_u = kf_update(x[upd_t], cov[upd_t], z, self._r[self.labels_t[upd_t]])
             x = x.index_copy(0, upd_t, x_u)
             cov = cov.index_copy(0, upd_t, cov_u)
             track_scores = track_scores.copy()
             track_scores[t1] = scores[rows[d1]]
+        sources = self.sources.copy()
+        sources[t1] = serial[rows[d1]]
         hits, misses = lifecycle.advance(self.hits, self.misses, matched, extended)
 
         # deaths, then births from the unmatched confident detections (appended in detection order)
@@ -154,7 +188,8 @@ class Tracker:
         born = np.flatnonzero(unmatched)  # indices into rows
         n_born = born.size
         alive_t, born_t = self._index(alive), self._index(born)
-        bx, bcov = kf_init(det_boxes[born_t], self._cov0[det_labels[born_t]])
+        born_labels_t = det_labels[born_t]
+        bx, bcov = kf_init(to_filter(det_boxes[born_t], self._bottom[born_labels_t]), self._cov0[born_labels_t])
         self.x = torch.cat([x[alive_t], bx])
         self.cov = torch.cat([cov[alive_t], bcov])
         self.labels_t = torch.cat([self.labels_t[alive_t], det_labels[born_t]])
@@ -165,6 +200,7 @@ class Tracker:
         self.hits = np.concatenate([hits[alive], np.ones(n_born, dtype=np.int64)])
         self.misses = np.concatenate([misses[alive], np.zeros(n_born, dtype=np.int64)])
         self.scores = np.concatenate([track_scores[alive], scores[rows[born]]])
+        self.sources = np.concatenate([sources[alive], serial[rows[born]]])
         ext = np.concatenate([extended[alive], np.zeros(n_born, dtype=bool)])
 
         out = lifecycle.reported(
@@ -177,14 +213,43 @@ class Tracker:
             self.frame_count,
         )
         out_idx = np.flatnonzero(out)
-        state = self.x[self._index(out_idx)].cpu().numpy()
+        self.last_sources = self.sources[out_idx]
+        out_t = self._index(out_idx)
+        state = self.x[out_t]
+        out_boxes = from_filter(state[:, :7], self._bottom[self.labels_t[out_t]]).cpu().numpy()
+        velocities = state[:, 7:10].cpu().numpy()
+        if not in_world:  # reported in the world frame all the same
+            out_boxes, velocities = transform_boxes(out_boxes, pose), velocities @ pose[:3, :3].T
         return Tracks(
-            boxes=state[:, :7].copy(),
+            boxes=out_boxes,
             track_ids=self.ids[out_idx],
             labels=self.labels[out_idx],
             scores=self.scores[out_idx],
-            velocities=state[:, 7:10].copy(),
+            velocities=velocities,
         )
+
+    def _match(self, gain, det_rows, trk_cols, det_labels, thr, det_boxes, pred) -> tuple[np.ndarray, np.ndarray]:
+        """Matches among detections ``det_rows`` and tracks ``trk_cols`` (indices into the gain matrix (K, T)).
+
+        Classes with ``threshold_after_matching`` are matched on the raw affinities of their pairs (AB3DMOT's rule,
+        ``association.match_then_threshold``); the others on the thresholded gains. -> (det index, track index).
+        """
+        raw_cols = self._raw[self.labels[trk_cols]]  # (M,)
+        sub = gain[np.ix_(det_rows, trk_cols)]
+        if raw_cols.any():
+            sub = np.where(raw_cols[None, :], 0.0, sub)
+        d, t = match(sub, self.labels[trk_cols], self._matchings)
+        d_out, t_out = [det_rows[d]], [trk_cols[t]]
+        for c in np.flatnonzero(self._raw):
+            rows_c = det_rows[det_labels[det_rows] == c]
+            cols_c = trk_cols[self.labels[trk_cols] == c]
+            if rows_c.size == 0 or cols_c.size == 0:
+                continue
+            aff = affinity_matrix(self._affinities[c], det_boxes[self._index(rows_c)], pred[self._index(cols_c)])
+            dc, tc = match_then_threshold(aff.cpu().numpy(), thr[rows_c], self._matchings[c])
+            d_out.append(rows_c[dc])
+            t_out.append(cols_c[tc])
+        return np.concatenate(d_out), np.concatenate(t_out)
 
 
 def empty_detections() -> Detections:

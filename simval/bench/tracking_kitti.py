@@ -72,6 +72,7 @@ class KittiSequence:
     poses: np.ndarray  # (F, 4, 4) world-from-LiDAR
     gt: object  # KittiLabels, label_02
     detections: object  # KittiLabels, the three PointRCNN files
+    oxts: np.ndarray  # (F, 30) OXTS packets
 
 
 def data_root(path: Path | None = None) -> Path:
@@ -121,6 +122,7 @@ def load_sequence(root: Path, name: str, num_frames: int) -> KittiSequence:
         poses=kitti_lidar_poses(oxts, calib),
         gt=read_tracking_labels(root / "label_02" / f"{name}.txt"),
         detections=dets,
+        oxts=oxts,
     )
 
 
@@ -147,18 +149,75 @@ def project_2d(boxes_cam: np.ndarray, P2: np.ndarray) -> np.ndarray:
     return np.stack([lo[:, 0].clip(0, w), lo[:, 1].clip(0, h), hi[:, 0].clip(0, w), hi[:, 1].clip(0, h)], axis=1)
 
 
-def track_sequence(seq: KittiSequence, config, classes, logit_scores: bool = True) -> tuple[object, float, float]:
+# upright camera axes (x_cam, z_cam, -y_cam) from KITTI's rectified camera axes (x right, y down, z forward)
+UPRIGHT_FROM_RECT = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, -1.0, 0, 0], [0, 0, 0, 1.0]])
+
+
+def upright_to_cam_boxes(boxes: np.ndarray) -> np.ndarray:
+    """Inverse of ``cam_to_upright_boxes``: (N, 7) ``[x, y, z, l, w, h, yaw]`` -> KITTI ``[x, y, z, h, w, l, ry]``."""
+    from perception.core.boxes import wrap_angle
+
+    x, y, z, length, w, h, yaw = np.asarray(boxes, dtype=np.float64).reshape(-1, 7).T
+    return np.stack([x, -z + h / 2.0, y, h, w, length, wrap_angle(-yaw)], axis=1)
+
+
+def ab3dmot_relative_motions(seq: KittiSequence) -> np.ndarray:
+    """(F, 4, 4) AB3DMOT's ego-motion estimate between frames, this-frame-from-previous in the upright camera frame.
+
+    AB3DMOT (``get_ego_traj`` / ``egomotion_compensation_ID``) rotates IMU points by ``R_prev R_cur^T`` of its ENU
+    poses (first position subtracted, rotations kept) and translates by ``R_cur^T (t_prev - t_cur)``; the sensor's
+    motion is ``R_cur^T R_prev``. The two differ where the IMU is tilted (a few millimetres per frame at 20 m), and
+    the difference is visible in its output; used only to reproduce that output exactly. Entry 0 is the identity.
+    """
+    from perception.data.kitti_format import _homogeneous, oxts_poses
+
+    roll, pitch, yaw = seq.oxts[0, 3:6]
+    c, s_ = np.cos, np.sin
+    rx = np.array([[1, 0, 0], [0, c(roll), -s_(roll)], [0, s_(roll), c(roll)]])
+    ry = np.array([[c(pitch), 0, s_(pitch)], [0, 1, 0], [-s_(pitch), 0, c(pitch)]])
+    rz = np.array([[c(yaw), -s_(yaw), 0], [s_(yaw), c(yaw), 0], [0, 0, 1]])
+    first = np.eye(4)
+    first[:3, :3] = rz @ ry @ rx
+    enu = first @ oxts_poses(seq.oxts)  # (F, 4, 4) ENU rotations, positions relative to the first
+    imu_from_up = np.linalg.inv(_homogeneous(seq.calib.Tr_imu_to_velo)) @ np.linalg.inv(
+        UPRIGHT_FROM_RECT @ seq.calib.velo_to_rect
+    )
+    out = np.tile(np.eye(4), (len(enu), 1, 1))
+    for k in range(1, len(enu)):
+        rel = np.eye(4)
+        rel[:3, :3] = enu[k - 1, :3, :3] @ enu[k, :3, :3].T
+        rel[:3, 3] = enu[k, :3, :3].T @ (enu[k - 1, :3, 3] - enu[k, :3, 3])
+        out[k] = np.linalg.solve(imu_from_up, rel @ imu_from_up)
+    return out
+
+
+def track_sequence(
+    seq: KittiSequence,
+    config,
+    classes,
+    logit_scores: bool = True,
+    camera_frame: bool = False,
+    detection_2d: bool = False,
+    ab3dmot_ego: bool = False,
+) -> tuple[object, float, float]:
     """Run one tracker over the sequence with the detections of ``classes``.
 
     ``logit_scores``: write the track scores back on PointRCNN's logit scale (as AB3DMOT's output, whose scores are
     the raw detection scores); the evaluation ranks tracks by their *mean* score, which is not invariant to the
     monotone sigmoid. False: write the probabilities the tracker works with.
+    ``camera_frame``: give the tracker the boxes in the upright camera frame (x_cam, z_cam, -y_cam), where AB3DMOT
+    tracks, instead of the LiDAR frame (the camera is tilted by a fraction of a degree against the LiDAR, so overlaps
+    and heights differ slightly).
+    ``detection_2d``: write, as each track's 2D box and observation angle, those of the detection that last updated
+    it (AB3DMOT's output) instead of the image projection of the tracked 3D box. The evaluation uses the 2D boxes
+    to drop tracker boxes shorter than 25 px or inside DontCare regions.
+    ``ab3dmot_ego``: with ``camera_frame`` and ``EgoMotion.POSITIONS``, move the tracks by AB3DMOT's ego-motion
+    estimate (``ab3dmot_relative_motions``) rather than by the motion between the poses.
 
     Returns (KittiLabels output, wall seconds in ``update``, CPU seconds of this thread in ``update``).
     """
     import torch
 
-    from perception.core.boxes import transform_boxes
     from perception.core.classes import CLASS_NAMES
     from perception.core.types import Detections
     from perception.data.kitti_format import KittiLabels, cam_to_lidar_boxes, lidar_to_cam_boxes
@@ -168,7 +227,19 @@ def track_sequence(seq: KittiSequence, config, classes, logit_scores: bool = Tru
     det = seq.detections
     keep = np.isin(det.labels, [int(c) for c in classes])
     frames = det.frame[keep]
-    boxes = cam_to_lidar_boxes(det.boxes_cam[keep], seq.calib).reshape(-1, 7)
+    if camera_frame:
+        from perception.data.kitti_format import cam_to_upright_boxes
+
+        boxes = cam_to_upright_boxes(det.boxes_cam[keep].reshape(-1, 7)).reshape(-1, 7)
+        # world-from-upright camera: world-from-LiDAR @ LiDAR-from-rectified camera @ rectified-from-upright
+        poses = seq.poses @ np.linalg.inv(UPRIGHT_FROM_RECT @ seq.calib.velo_to_rect)
+        motions = ab3dmot_relative_motions(seq) if ab3dmot_ego else None
+    else:
+        boxes = cam_to_lidar_boxes(det.boxes_cam[keep], seq.calib).reshape(-1, 7)
+        poses = seq.poses
+        if ab3dmot_ego:
+            raise ValueError("ab3dmot_ego: AB3DMOT's ego-motion estimate is defined in the camera frame (camera_frame)")
+        motions = None
     scores = 1.0 / (1.0 + np.exp(-det.score[keep]))
     labels = det.labels[keep]
     order = np.argsort(frames, kind="stable")
@@ -176,39 +247,73 @@ def track_sequence(seq: KittiSequence, config, classes, logit_scores: bool = Tru
     n_frames = min(seq.num_frames, len(seq.poses))
     starts = np.searchsorted(frames, np.arange(n_frames + 1))
     tracker = Tracker(config)
-    out_frame, out_id, out_label, out_box, out_score = [], [], [], [], []
+    out_frame, out_id, out_label, out_box, out_score, out_source = [], [], [], [], [], []
     seconds = cpu = 0.0
     for f in range(n_frames):
         s, e = starts[f], starts[f + 1]
         dets = Detections(boxes=boxes[s:e], scores=scores[s:e], labels=labels[s:e])
         t0, c0 = time.perf_counter(), time.thread_time()
-        tracks = tracker.update(dets, seq.poses[f], f * FRAME_DT)
+        tracks = tracker.update(dets, poses[f], f * FRAME_DT, None if motions is None else motions[f])
         seconds += time.perf_counter() - t0
         cpu += time.thread_time() - c0
         if len(tracks):
             out_frame.append(np.full(len(tracks), f))
             out_id.append(tracks.track_ids)
             out_label.append(tracks.labels)
-            out_box.append(transform_boxes(tracks.boxes, np.linalg.inv(seq.poses[f])))
+            out_box.append(_world_to_sensor(tracks.boxes, poses[f]))
             out_score.append(tracks.scores)
+            out_source.append(tracker.last_sources)  # serial numbers = indices into this sorted detection list
     n = sum(len(x) for x in out_frame)
     cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731
-    boxes_cam = lidar_to_cam_boxes(cat(out_box, (0, 7)), seq.calib).reshape(-1, 7)
+    if camera_frame:
+        boxes_cam = upright_to_cam_boxes(cat(out_box, (0, 7)))
+    else:
+        boxes_cam = lidar_to_cam_boxes(cat(out_box, (0, 7)), seq.calib).reshape(-1, 7)
     label_arr = cat(out_label, (0,)).astype(np.int64)
     ry = boxes_cam[:, 6]
+    track_scores = cat(out_score, (0,))
+    alpha, bbox2d = ry - np.arctan2(boxes_cam[:, 0], boxes_cam[:, 2]), project_2d(boxes_cam, seq.calib.P2)
+    if detection_2d:
+        source = cat(out_source, (0,)).astype(np.int64)
+        alpha, bbox2d = det.alpha[keep][order][source], det.bbox2d[keep][order][source]
     out = KittiLabels(
         frame=cat(out_frame, (0,)).astype(np.int64),
         track_id=cat(out_id, (0,)).astype(np.int64),
         type_name=np.array([CLASS_NAMES[c] for c in label_arr], dtype="<U14"),
         truncation=np.zeros(n),
         occlusion=np.zeros(n, dtype=np.int64),
-        alpha=ry - np.arctan2(boxes_cam[:, 0], boxes_cam[:, 2]),
-        bbox2d=project_2d(boxes_cam, seq.calib.P2),
+        alpha=alpha,
+        bbox2d=bbox2d,
         boxes_cam=boxes_cam,
-        score=_logit(cat(out_score, (0,))) if logit_scores else cat(out_score, (0,)),
+        score=_to_logits(track_scores, scores, det.score[keep][order]) if logit_scores else track_scores,
         source=f"tracker:{seq.name}",
     )
     return out, seconds, cpu
+
+
+def _world_to_sensor(boxes: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Exact inverse of ``transform_boxes(boxes, pose)`` (which turns headings by the pose's angle about z; with a
+    tilted pose that is not what ``transform_boxes(., inv(pose))`` turns them back by)."""
+    from perception.core.boxes import wrap_angle
+
+    out = np.asarray(boxes, dtype=np.float64).copy()
+    out[:, :3] = (out[:, :3] - pose[:3, 3]) @ pose[:3, :3]
+    out[:, 6] = wrap_angle(out[:, 6] - np.arctan2(pose[1, 0], pose[0, 0]))
+    return out
+
+
+def _to_logits(p: np.ndarray, probabilities: np.ndarray, logits: np.ndarray) -> np.ndarray:
+    """Track scores (probabilities) -> logits: a score that is one of the detections' ``probabilities`` gets that
+    detection's exact ``logit`` (the evaluation thresholds at the track scores themselves, so a rounding error of
+    the round trip would move a track across a threshold); others (decayed scores) go through ``_logit``."""
+    out = _logit(p)
+    if len(probabilities) == 0 or len(p) == 0:
+        return out
+    order = np.argsort(probabilities, kind="stable")
+    pos = np.searchsorted(probabilities[order], p).clip(0, len(order) - 1)
+    exact = probabilities[order][pos] == p
+    out[exact] = logits[order][pos[exact]]
+    return out
 
 
 def _logit(p: np.ndarray) -> np.ndarray:

@@ -32,8 +32,10 @@ def test_ground_truth_detections_are_tracked_almost_perfectly(kitti_root):
     assert wall > 0 and cpu > 0
     assert len(out) >= 0.97 * len(cars)
     res = evaluate_amota([kitti_mot_sequence(gt, out, "car", seq.num_frames)], iou_threshold=0.5, mode="3d")
-    assert res.best.mota > 0.98 and res.best.recall > 0.98
-    assert res.best.id_switches == 0 and res.best.fp == 0
+    # sAMOTA, not the best-MOTA pass: the written scores are the exact logits, and the best pass is taken at one of
+    # the evaluation's own score thresholds, which here leaves out the tracks of lowest mean score
+    assert res.samota > 0.98
+    assert res.best.id_switches == 0 and res.best.fp == 0 and res.best.precision == 1.0
 
 
 def test_projected_2d_boxes_cover_the_detectors_boxes(kitti_root):
@@ -54,3 +56,45 @@ def test_written_scores_return_to_the_detector_logits():
     np.testing.assert_allclose(tk._logit(1.0 / (1.0 + np.exp(-logits))), logits, atol=1e-9)
     decayed = tk._logit(np.array([0.0, 1e-20, 1.0]))  # a fully decayed score stays finite and ordered
     assert np.isfinite(decayed).all() and decayed[0] <= decayed[1] < decayed[2]
+
+
+def test_track_scores_are_written_as_the_exact_detector_logits():
+    """A track score that is a detection's probability goes back to that detection's logit bit for bit (the
+    evaluation thresholds at the scores themselves); a decayed score goes through the logit function."""
+    logits = np.array([-0.8512, 0.0, 2.2031, 6.1007, 9.2874])
+    probs = 1.0 / (1.0 + np.exp(-logits))
+    out = tk._to_logits(np.array([probs[3], probs[0], probs[4] * 0.5]), probs, logits)
+    assert out[0] == logits[3] and out[1] == logits[0]
+    assert out[2] == pytest.approx(tk._logit(np.array([probs[4] * 0.5]))[0])
+
+
+@pytest.mark.parametrize("name, frames", [("0006", 270), ("0012", 78)])
+def test_ab3dmot_preset_reproduces_ab3dmots_output_exactly(kitti_root, name, frames):
+    """AB3DMOT's settings in this tracker, in the camera frame, with its ego-motion estimate and its output rule
+    (last detection's 2D box and score): every box, 2D box and score of AB3DMOT's released val output, and the same
+    track identities (a one-to-one map of ids)."""
+    from perception.data.kitti_format import read_tracking_labels
+    from perception.tracking import ab3dmot_kitti_config
+
+    seq = tk.load_sequence(kitti_root, name, frames)
+    ref_all = read_tracking_labels(kitti_root / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1" / f"{name}.txt")
+    compared = 0
+    for key in tk.CLASS_KEYS:
+        out, _, _ = tk.track_sequence(
+            seq, ab3dmot_kitti_config(), (tk._class_of(key),), camera_frame=True, detection_2d=True, ab3dmot_ego=True
+        )
+        ref = ref_all.select(np.array([t.lower() == key for t in ref_all.type_name]))
+        assert len(out) == len(ref), key
+        o = np.lexsort((out.boxes_cam[:, 0], out.frame))
+        r = np.lexsort((ref.boxes_cam[:, 0], ref.frame))
+        assert np.array_equal(out.frame[o], ref.frame[r])
+        a, b = out.boxes_cam[o], ref.boxes_cam[r]
+        np.testing.assert_allclose(a[:, :6], b[:, :6], atol=1e-5, err_msg=key)  # written with %f (6 decimals)
+        turn = np.angle(np.exp(1j * (a[:, 6] - b[:, 6])))  # AB3DMOT writes some headings beyond pi
+        np.testing.assert_allclose(turn, 0.0, atol=1e-5, err_msg=key)
+        np.testing.assert_allclose(out.bbox2d[o], ref.bbox2d[r], atol=2e-6, err_msg=key)
+        np.testing.assert_allclose(out.score[o], ref.score[r], atol=2e-6, err_msg=key)
+        pairs = set(zip(out.track_id[o].tolist(), ref.track_id[r].tolist(), strict=True))
+        assert len(pairs) == len({a for a, _ in pairs}) == len({b for _, b in pairs}), key
+        compared += len(out)
+    assert compared > 100

@@ -10,6 +10,8 @@ from perception.core.types import Detections
 from perception.tracking import (
     Affinity,
     ClassConfig,
+    EgoMotion,
+    KalmanConfig,
     Matching,
     ReferenceTracker,
     Tracker,
@@ -18,6 +20,7 @@ from perception.tracking import (
     paper_diou_config,
     simpletrack_config,
 )
+from perception.tracking.association import match_then_threshold
 from perception.tracking.motion import full_covariance, kf_init, kf_predict, kf_update, noise_tables
 from perception.tracking.reference import ReferenceKalman
 from perception.tracking.tracker import empty_detections
@@ -108,6 +111,34 @@ CONFIGS = {
             ),
         ),
     ),
+    # AB3DMOT's matching rule (raw affinities, threshold afterwards) and bottom-anchored filter, in the world frame
+    "raw-matching": TrackerConfig(
+        classes=(
+            ClassConfig(
+                affinity=Affinity.CENTRE_DISTANCE,
+                match_threshold=-1.5,
+                second_stage_threshold=-1.0,
+                threshold_after_matching=True,
+                kalman=KalmanConfig(init_vel_var=1e6, bottom_anchor=True),
+            ),
+            ClassConfig(
+                affinity=Affinity.GIOU_3D,
+                match_threshold=-0.3,
+                second_stage_threshold=-0.2,
+                matching=Matching.GREEDY,
+                threshold_after_matching=True,
+                nms_threshold=0.3,
+                output_coasted=1,
+            ),
+            ClassConfig(
+                affinity=Affinity.DIOU_3D,
+                match_threshold=-0.4,
+                threshold_after_matching=True,
+                second_stage_update=True,
+                kalman=KalmanConfig(bottom_anchor=True),
+            ),
+        ),
+    ),
 }
 
 
@@ -129,6 +160,7 @@ def test_batched_equals_reference_on_random_sequences(name, seed):
     for f, (dets, pose, t) in enumerate(random_sequence(seed)):
         a, b = batched.update(dets, pose, t), ref.update(dets, pose, t)
         assert_same_tracks(a, b, f"{name} seed {seed} frame {f}")
+        assert np.array_equal(batched.last_sources, ref.last_sources), f"{name} seed {seed} frame {f}"
         # full internal state too, not only what is reported
         assert len(batched) == len(ref.tracks)
         np.testing.assert_allclose(batched.x.numpy(), np.array([k.kf.x for k in ref.tracks]).reshape(-1, 10), atol=1e-5)
@@ -330,3 +362,78 @@ def test_bad_config_is_rejected_clearly():
         ClassConfig(second_stage_score=0.6)
     with pytest.raises(ValueError, match="one ClassConfig per class"):
         TrackerConfig(classes=(ClassConfig(),))
+
+
+def test_matching_on_raw_affinities_differs_from_thresholded_gains():
+    """Centre distance < 2 m. Thresholded gains match d0 with t1 (the only pair of d0 that beats t0's). On raw
+    affinities Hungarian minimises the total distance, pairs d0-t0 and d1-t1 (which then fails the threshold)."""
+    dist = np.array([[1.5, 1.0], [10.0, 3.0]])  # (det, track) metres
+    d, t = match_then_threshold(-dist, np.full(2, -2.0), Matching.HUNGARIAN)
+    assert d.tolist() == [0] and t.tolist() == [0]
+    d, t = match_then_threshold(-dist, np.full(2, -2.0), Matching.GREEDY)  # greedy: the same as thresholded
+    assert d.tolist() == [0] and t.tolist() == [1]
+    # the same situation in the trackers: tracks t0 at (0, 0), t1 at (0, 2.5); d0 at (0, 1.5), d1 at (3, 2.5)
+    size = [0.8, 0.6, 1.7, 0.0]
+    first = np.array([[0.0, 0.0, 0.0, *size], [0.0, 2.5, 0.0, *size]])
+    second = np.array([[0.0, 1.5, 0.0, *size], [3.0, 2.5, 0.0, *size]])
+    labels = np.zeros(2, dtype=np.int64)
+    for raw, id_at_d0 in ((True, 0), (False, 1)):
+        cfg = ClassConfig(
+            affinity=Affinity.CENTRE_DISTANCE, match_threshold=-2.0, min_hits=1, threshold_after_matching=raw
+        )
+        config = TrackerConfig(classes=(cfg, cfg, cfg))
+        for tracker in (Tracker(config), ReferenceTracker(config)):
+            tracker.update(Detections(first, np.full(2, 0.9), labels), np.eye(4), 0.0)
+            out = tracker.update(Detections(second, np.full(2, 0.9), labels), np.eye(4), 0.1)
+            ids = dict(zip(out.boxes[:, 0].round(3).tolist(), out.track_ids.tolist(), strict=True))
+            assert ids == {0.0: id_at_d0, 3.0: 2}, (raw, type(tracker).__name__)
+
+
+def test_bottom_anchor_keeps_a_constant_bottom_exactly():
+    """Detections with the bottom face at z = 0 and a changing height: the bottom-anchored filter keeps the bottom
+    at 0 (its measurements of it never change); the centre-anchored one lets it drift while h is filtered."""
+    for bottom, tol in ((True, 1e-12), (False, None)):
+        cfg = ClassConfig(min_hits=1, kalman=KalmanConfig(bottom_anchor=bottom))
+        config = TrackerConfig(classes=(cfg, cfg, cfg))
+        for tracker in (Tracker(config), ReferenceTracker(config)):
+            worst = 0.0
+            for f in range(12):
+                h = 1.2 if f % 2 else 1.8
+                box = np.array([[1.0 * f, 0.0, h / 2, 4.5, 1.8, h, 0.0]])
+                out = tracker.update(Detections(box, np.array([0.9]), np.array([1])), np.eye(4), f * DT)
+                worst = max(worst, abs(out.boxes[0, 2] - out.boxes[0, 5] / 2))
+            if tol is None:
+                assert worst > 0.01
+            else:
+                assert worst < tol
+
+
+def test_positions_only_ego_motion_moves_positions_not_headings():
+    """AB3DMOT's ego compensation: a static object seen from a turning ego keeps its world position exactly (each
+    frame's prediction lands on the detection), while the heading, not rotated with the ego, lags behind."""
+    cfg = replace(ab3dmot_kitti_config().for_class(1), min_hits=1)
+    config = TrackerConfig(classes=(cfg, cfg, cfg), ego_motion=EgoMotion.POSITIONS)
+    world_box = np.array([[10.0, 5.0, 0.0, 4.5, 1.8, 1.5, 0.4]])
+    for tracker in (Tracker(config), ReferenceTracker(config)):
+        for f in range(10):
+            ego = pose_matrix(1.0 * f, 0.2 * f, 0.0, 0.05 * f)
+            ego_box = transform_boxes(world_box, np.linalg.inv(ego))
+            out = tracker.update(Detections(ego_box, np.array([0.9]), np.array([1])), ego, f * DT)
+        assert out.track_ids.tolist() == [0]
+        np.testing.assert_allclose(out.boxes[0, :6], world_box[0, :6], atol=1e-9)
+        np.testing.assert_allclose(out.velocities[0], 0.0, atol=1e-9)
+        assert 0.001 < abs(out.boxes[0, 6] - world_box[0, 6]) < 0.05  # one frame's ego turn, partly filtered
+
+
+def test_relative_motion_overrides_the_poses_and_is_checked():
+    config = replace(ab3dmot_kitti_config(), ego_motion=EgoMotion.POSITIONS)
+    seq = list(random_sequence(3, frames=12))
+    for tracker_cls in (Tracker, ReferenceTracker):
+        a, b = tracker_cls(config), tracker_cls(config)
+        last = None
+        for dets, pose, t in seq:
+            rel = np.eye(4) if last is None else np.linalg.inv(pose) @ last
+            assert_same_tracks(a.update(dets, pose, t), b.update(dets, pose, t, relative_motion=rel), f"{t}")
+            last = pose
+        with pytest.raises(ValueError, match=r"relative_motion: expected a \(4, 4\)"):
+            a.update(seq[0][0], seq[-1][1], 5.0, relative_motion=np.eye(3))
