@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from simval.sensors.raycast import RaycastScene, cast_rays
+from simval.sensors.raycast import RaycastScene, SplitCaster, cast_rays
 
 
 @dataclass(frozen=True)
@@ -292,15 +292,29 @@ class Lidar:
         if advance is not None and slices == 1:
             advance(cfg.period)  # snapshot at the reference time (end of the sweep)
         n_cast = len(bounds) - 1 if slices > 1 else 1
+        # the split caster casts the moving geoms slice by slice as the world advances, and the static geoms, which
+        # do not move, once for all slices afterwards (the same answer as casting each slice whole)
+        split = isinstance(cast, SplitCaster) and n_cast > 1
+        moving, ai, ei = [], np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
         for k in range(n_cast):
             T = np.asarray(pose(), dtype=np.float64)
             poses.append(T)
             a, b = bounds[k], bounds[k + 1]
             np.matmul(true_dirs[a:b], T[:3, :3].T, out=d_world[a:b])
-            dist[a:b], geom[a:b], normal[a:b] = cast(scene, T[:3, 3], d_world[a:b], cfg.max_range)
+            if split:
+                cells = cast.cells(d_world[a:b])
+                ai[a:b], ei[a:b] = cells[5], cells[4]
+                moving.append((a, cast.cast_moving(scene, T[:3, 3], d_world[a:b], cfg.max_range, cells)))
+            else:
+                dist[a:b], geom[a:b], normal[a:b] = cast(scene, T[:3, 3], d_world[a:b], cfg.max_range)
             slice_of[a:b] = k
             if slices > 1 and k < n_cast - 1:
                 advance(cfg.period / slices)
+        if split:
+            origins = np.stack([T[:3, 3] for T in poses])
+            dist, geom, normal = cast.cast_static(origins, bounds[: n_cast + 1], d_world, cfg.max_range, ai, ei)
+            for a, answers in moving:
+                cast.merge(dist, geom, normal, answers, offset=a)
         ref = poses[-1]
 
         # the measurement model, on the rays that hit something in range (in place, the same operations in the same

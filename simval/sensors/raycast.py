@@ -444,20 +444,20 @@ class SplitCaster:
             sectors.append(np.unique(np.concatenate([rect_ids[reach], self._plane_ids])))
         return _StaticPlan(near=near, labels=labels, flat=flat, sectors=sectors)
 
-    def _cast_flat(self, plan: _StaticPlan, origin: np.ndarray, dirs: np.ndarray, labels: np.ndarray, cutoff: float):
+    def _cast_flat(self, plan: _StaticPlan, origins: np.ndarray, slice_of, dirs: np.ndarray, labels, cutoff: float):
         """The static planes and the plan's flat slabs, for rays near no other static solid: dist (R,), static-model
         geom id (R,), normal (R, 3), and (R,) bool the rays to cast instead (they pass within ``FLAT_MARGIN`` of a
         slab's edges, where a side face may be hit). A plane is hit as ``mj_rayPlane`` computes it (front face,
         within its size; a size of 0 is infinite), a slab on its top face (``mj_rayBox``'s arithmetic for that face,
         which is the nearest face of the box for a ray entering it from above); the lowest id wins a tie, as in
-        ``mj_multiRay``."""
+        ``mj_multiRay``. ``origins`` (K, 3): ray r starts at ``origins[slice_of[r]]`` (``slice_of`` None: K = 1)."""
         n = len(dirs)
         dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
         cast = np.zeros(n, dtype=bool)
         sm, sd = self.static_model, self.static_data
-        o = [float(x) for x in origin]
         e = self.FLAT_MARGIN
         comps = np.ascontiguousarray(dirs.T)  # (3, R)
+        ray_origin = None if slice_of is None else np.ascontiguousarray(origins[slice_of].T)  # (3, R)
         # an upright geom (z axis up) is met on its top or front face only by rays going down: those are worked on
         down = np.flatnonzero(comps[2] < 0)  # (D,)
         v_down = comps[:, down]  # (3, D)
@@ -468,14 +468,23 @@ class SplitCaster:
         horizontal = 0.0  # the largest horizontal length of a downward ray's direction (1 or less for unit rays)
         if slabs:
             horizontal = float(np.sqrt(np.max(v_down[0] * v_down[0] + v_down[1] * v_down[1]))) * (1 + 1e-9)
+
+        def local_origin(mat, pos, rays):
+            """The rays' origin in the geom's frame, ``ray_map``'s arithmetic: three floats or three (len(rays),)."""
+            if ray_origin is None:
+                o = origins[0]
+                return _local_point(mat, [float(o[0]) - float(pos[0]), float(o[1]) - float(pos[1]),
+                                          float(o[2]) - float(pos[2])])  # fmt: skip
+            dif = [ray_origin[c, rays] - pos[c] for c in range(3)]
+            return [_local(mat, dif, k) for k in range(3)]
+
         for g, bit in ids:
             mat = sd.geom_xmat[g].reshape(3, 3)
             pos, size = sd.geom_xpos[g], sm.geom_size[g]
-            dif = [o[0] - float(pos[0]), o[1] - float(pos[1]), o[2] - float(pos[2])]
-            lpnt = _local_point(mat, dif)
             upright = mat[0, 2] == 0 and mat[1, 2] == 0 and mat[2, 2] == 1
             if bit < 0:  # plane: x = -lpnt_z / lvec_z on the front face
                 rays, v = (down, v_down) if upright else (np.arange(n), comps)
+                lpnt = local_origin(mat, pos, rays)
                 lz = _local(mat, v, 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     x = -lpnt[2] / lz
@@ -486,9 +495,11 @@ class SplitCaster:
             else:  # flat slab (culled by mj_multiRay beyond the cutoff from its bounding sphere)
                 mine = np.flatnonzero(lab_down & lab_down.dtype.type(1 << bit))
                 rays = down[mine]
-                if np.sqrt(dif[0] * dif[0] + dif[1] * dif[1] + dif[2] * dif[2]) > cutoff + sm.geom_rbound[g] - 1e-9:
+                reach = np.sqrt(np.sum((origins - pos) ** 2, axis=1)).max()
+                if reach > cutoff + sm.geom_rbound[g] - 1e-9:
                     cast[rays] = True  # (seldom: a slab at the end of the range)
                     continue
+                lpnt = local_origin(mat, pos, rays)
                 v = v_down[:, mine]
                 lz = _local(mat, v, 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -512,64 +523,117 @@ class SplitCaster:
         return dist, geom, normal, cast
 
     def __call__(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
-        if scene.model is not self.model:
-            raise ValueError("SplitCaster: built for another model")
+        """dist (R,), geom id (R,), normal (R, 3) as ``cast_rays`` gives them."""
         dirs = np.ascontiguousarray(dirs, dtype=np.float64)
         n = len(dirs)
+        if scene.model is not self.model:
+            raise ValueError("SplitCaster: built for another model")
         if n == 0:
             return cast_rays(scene, origin, dirs, cutoff, static)
-        cells = self._ray_cells(dirs)
+        cells = self.cells(dirs)
         if static:
-            # rays near a static solid: a sector at a time, against slot copies of the static geoms whose bounds
-            # reach the sector; the other rays can meet only the static planes and flat slab tops
-            plan = self._plan(origin, cutoff) if n >= self.STATIC_GRID_MIN_RAYS else None
-            if plan is None:
-                dist, sgeom, normal = _multiray(self.static_model, self.static_data, origin, dirs, ALL_GROUPS, True,
-                                                -1, cutoff)  # fmt: skip
-            else:
-                ai, ei = cells[5], cells[4]
-                flat_cell = ei * self.AZ_BINS
-                flat_cell += ai
-                near = np.take(plan.near, flat_cell)
-                dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.empty((n, 3))
-                far = np.flatnonzero(~near)
-                dist[far], sgeom[far], normal[far], recast = self._cast_flat(
-                    plan, origin, dirs[far], np.take(plan.labels, flat_cell[far]), cutoff
-                )
-                cast = np.concatenate([np.flatnonzero(near), far[recast]])
-                for k, rays in _groups(cast, ai[cast] // self.SECTOR_COLS):
-                    dist[rays], sgeom[rays], normal[rays] = self._cast_slots(
-                        self.static_model, self.static_data, plan.sectors[k], origin, dirs[rays], cutoff
-                    )
-            geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
+            origins = np.asarray(origin, dtype=np.float64).reshape(1, 3)
+            dist, geom, normal = self.cast_static(origins, np.array([0, n]), dirs, cutoff, cells[5], cells[4])
         else:
             dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
-        if len(self.moving_ids) == 0:
-            return dist, geom, normal
+        self.merge(dist, geom, normal, self.cast_moving(scene, origin, dirs, cutoff, cells, static))
+        return dist, geom, normal
+
+    def cells(self, dirs: np.ndarray):
+        """The rays' grid cells, for ``cast_static`` and ``cast_moving`` (see ``_ray_cells``)."""
+        return self._ray_cells(np.ascontiguousarray(dirs, dtype=np.float64))
+
+    def cast_static(self, origins: np.ndarray, bounds: np.ndarray, dirs: np.ndarray, cutoff: float, ai, ei):
+        """The static geoms alone, for rays cast in slices from several origins: rays ``bounds[k]:bounds[k + 1]`` from
+        ``origins[k]`` (K, 3). ``ai``, ``ei`` (R,): the absolute grid cells of ``self.cells`` (``ai_abs``, ``ei``).
+        The static geoms never move, so a sweep casts them once after its slices (the slot casts still go by slice
+        and sector; the direct answers, the grid lookups and their bookkeeping are done once). Returns dist (R,),
+        full-model geom id (R,), normal (R, 3)."""
+        n = len(dirs)
+        dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.empty((n, 3))
+        plans = [self._plan(o, cutoff) if n >= self.STATIC_GRID_MIN_RAYS else None for o in origins]
+        k = 0
+        while k < len(origins):  # runs of slices served by one plan (one, or two where it was rebuilt mid-sweep)
+            j = k + 1
+            while j < len(origins) and plans[j] is plans[k]:
+                j += 1
+            a, b = bounds[k], bounds[j]
+            self._static_run(plans[k], origins[k:j], bounds[k : j + 1] - a, dirs[a:b], ai[a:b], ei[a:b], cutoff,
+                             dist[a:b], sgeom[a:b], normal[a:b])  # fmt: skip
+            k = j
+        geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
+        return dist, geom, normal
+
+    def _static_run(self, plan, origins, bounds, dirs, ai, ei, cutoff, dist, sgeom, normal) -> None:
+        """``cast_static`` for slices that share one plan, into the views dist, sgeom (static-model ids), normal."""
+        if plan is None:  # every ray against the static model
+            for k, o in enumerate(origins):
+                a, b = bounds[k], bounds[k + 1]
+                dist[a:b], sgeom[a:b], normal[a:b] = _multiray(self.static_model, self.static_data, o, dirs[a:b],
+                                                               ALL_GROUPS, True, -1, cutoff)  # fmt: skip
+            return
+        # rays near a static solid: a slice and a sector at a time, against slot copies of the static geoms whose
+        # bounds reach the sector; the other rays can meet only the static planes and flat slab tops
+        flat_cell = ei * self.AZ_BINS
+        flat_cell += ai
+        near = np.take(plan.near, flat_cell)
+        far = np.flatnonzero(~near)
+        slice_of = None if len(origins) == 1 else np.repeat(np.arange(len(origins)), np.diff(bounds))
+        dist[far], sgeom[far], normal[far], recast = self._cast_flat(
+            plan, origins, None if slice_of is None else slice_of[far], dirs[far], np.take(plan.labels, flat_cell[far]),
+            cutoff,
+        )  # fmt: skip
+        cast = np.concatenate([np.flatnonzero(near), far[recast]])
+        n_sec = len(plan.sectors)
+        key = ai[cast] // self.SECTOR_COLS
+        if slice_of is not None:
+            key += slice_of[cast] * n_sec
+        for k, rays in _groups(cast, key):
+            s, sec = divmod(k, n_sec)
+            dist[rays], sgeom[rays], normal[rays] = self._cast_slots(
+                self.static_model, self.static_data, plan.sectors[sec], origins[s], dirs[rays], cutoff
+            )
+
+    def cast_moving(self, scene: RaycastScene, origin, dirs: np.ndarray, cutoff: float, cells, static: bool = True):
+        """The moving geoms' answers for the rays that pass near them, in the world's current state: a list of
+        (rays (M,), dist, geom id, normal, whole) to ``merge`` into the static answer (``whole``: the answer of the
+        full model, where the moving geoms have no usable bounds)."""
+        if scene.model is not self.model:
+            raise ValueError("SplitCaster: built for another model")
+        if len(self.moving_ids) == 0 or len(dirs) == 0:
+            return []
         rects = None if self._moving_unbounded else self._rects(self.model, scene.data, self.moving_ids, origin,
                                                                  cells, cutoff)  # fmt: skip
         idx = np.flatnonzero(self._paint_rects(rects, cells))
         if len(idx) == 0:
-            return dist, geom, normal
+            return []
         if rects is None:  # no usable bounds: the candidates see the full model
-            dist[idx], geom[idx], normal[idx] = cast_rays(scene, origin, dirs[idx], cutoff, static)
-            return dist, geom, normal
+            return [(idx, *cast_rays(scene, origin, dirs[idx], cutoff, static), True)]
         # the candidates, a sector of columns at a time, against a small model holding only the moving geoms
-        # whose rectangles reach that sector; their answer replaces the static one where nearer (the lower id
-        # wins a tie, as in one mj_multiRay call)
+        # whose rectangles reach that sector
         rect_ids, (c0, _, _, _), lo_a, hi_a, _, _ = rects
         cols = self.MOVING_SECTOR_COLS
+        out = []
         for k, rays in _groups(idx, (cells[3][idx] - c0) // cols):
             lo, hi = k * cols, (k + 1) * cols - 1
             sel = np.unique(rect_ids[(lo_a <= hi) & (hi_a >= lo)])  # (G,) full-model ids, in id order
-            if len(sel) == 0:
+            if len(sel):
+                out.append((rays, *self._cast_slots(self.model, scene.data, sel, origin, dirs[rays], cutoff), False))
+        return out
+
+    @staticmethod
+    def merge(dist, geom, normal, answers, offset: int = 0) -> None:
+        """Put ``cast_moving``'s answers (ray indices + offset) into the static answer, in place: where nearer, the
+        lower id winning a tie, as in one mj_multiRay call (the full model's answer replaces it)."""
+        for rays, dm, gm, nm, whole in answers:
+            rays = rays + offset if offset else rays
+            if whole:
+                dist[rays], geom[rays], normal[rays] = dm, gm, nm
                 continue
-            dm, gm, nm = self._cast_slots(self.model, scene.data, sel, origin, dirs[rays], cutoff)
             d0, g0 = dist[rays], geom[rays]
             take = (gm >= 0) & ((g0 < 0) | (dm < d0) | ((dm == d0) & (gm < g0)))
             r = rays[take]
             dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
-        return dist, geom, normal
 
     def _cast_slots(self, m: mujoco.MjModel, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
         """Cast against the moving geoms ``sel`` (full-model ids) alone: they are copied (type, size, bounds and

@@ -77,6 +77,29 @@ def test_rig_never_sees_the_robot_and_split_caster_is_exact(scenario):
     assert robot_exclusion(world.model, world.robot_body_ids)[1] == world.robot_body_ids[0]
 
 
+def test_distorted_sweep_with_split_caster_equals_one_multiray_per_slice(scenario):
+    """The split caster casts a distorted sweep's moving geoms slice by slice and its static geoms once afterwards:
+    the same bytes as one mj_multiRay call per slice on the full model, while the robot drives through the rebuilds
+    of the static grid."""
+    sweeps = {}
+    for name in ("split", "multiray"):
+        world = World(scenario, seed=0)
+        world.step(0.3)
+        with SensorRig(world, SensorRigConfig(camera=None)) as rig:
+            rig.caster.STATIC_REACH = 0.05  # rebuilt every few slices
+            cast = rig.caster if name == "split" else cast_rays
+            site = rig.config.lidar_site
+            rng = np.random.default_rng(1)
+            sweeps[name] = [
+                rig.lidar.sweep(rig.scene, lambda w=world, s=site: w.site_pose(s), rng, advance=world.step, cast=cast)
+                for _ in range(3)
+            ]
+    for a, b in zip(sweeps["split"], sweeps["multiray"], strict=True):
+        assert len(a) > 5000
+        assert a.points.tobytes() == b.points.tobytes()
+        np.testing.assert_array_equal(a.geom_ids, b.geom_ids)
+
+
 def test_rig_config_errors(scenario):
     world = World(scenario, seed=0)
     with pytest.raises(ValueError, match="no site 'robot/nope'"):
