@@ -122,7 +122,7 @@ class RTMCT(nn.Module):
         """
         v = obs[:, -1] - obs[:, -2]  # (B, 2) last displacement
         speed = v.norm(dim=-1)  # (B,)
-        floor = self.speed_floor[cls]  # (B,)
+        floor = self.speed_floor.index_select(0, cls)  # (B,)
         turn = speed >= 0.5 * floor
         safe = torch.where(turn, speed, torch.ones_like(speed))
         c = torch.where(turn, -v[:, 0] / safe, torch.ones_like(speed))
@@ -181,7 +181,7 @@ class RTMCT(nn.Module):
         if frame is not None:
             nbr = turn_neighbors(nbr, frame[1], self.cfg.sentinel)
         obs_part, ref_part = self._encode_self_parts(obs, cls, frame)  # (B, 1, d), (C, n, d)
-        x = ref_part[cls].add_(obs_part)  # (B, n, d) the mode tokens, as encode_self
+        x = ref_part.index_select(0, cls).add_(obs_part)  # (B, n, d) the mode tokens, as encode_self
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         attend = torch.cat([nbr_mask.new_ones(B, 1), nbr_mask], dim=1)  # (B, 1 + K) True = attend
         for layer in self.decoder.layers:
@@ -191,15 +191,17 @@ class RTMCT(nn.Module):
             x = layer.norm3(layer.linear2(layer.linear1(x).relu_()).add_(x))
         if self.decoder.norm is not None:
             x = self.decoder.norm(x)
-        w_s, b_s = self.score_head.weight[cls], self.score_head.bias[cls]  # (B, d, 1), (B, 1)
+        # index_select: the per-agent picks of class weights (advanced indexing is ~4x slower on the CPU)
+        w_s, b_s = self.score_head.weight.index_select(0, cls), self.score_head.bias.index_select(0, cls)
         scores = torch.baddbmm(b_s[:, None, :], x, w_s).reshape(B, n).softmax(dim=-1)  # (B, n)
-        refs = self.references[cls]  # (B, n, T_pred, 2)
+        refs = self.references.index_select(0, cls)  # (B, n, T_pred, 2)
         if top_k is not None:
             scores, order = scores.topk(top_k, dim=1)  # (B, k) highest first
             x = torch.gather(x, 1, order[:, :, None].expand(-1, -1, x.shape[-1]))  # (B, k, d)
             refs = refs[torch.arange(B, device=cls.device)[:, None], order]  # (B, k, T_pred, 2)
         m = x.shape[1]
-        head = torch.baddbmm(self.traj_head.bias[cls][:, None, :], x, self.traj_head.weight[cls])  # (B, m, 2 T_pred)
+        w_t, b_t = self.traj_head.weight.index_select(0, cls), self.traj_head.bias.index_select(0, cls)
+        head = torch.baddbmm(b_t[:, None, :], x, w_t)  # (B, m, 2 T_pred)
         return self.head_to_trajectories(head.reshape(B, m, T, 2), refs, cls, frame), scores
 
     def encode_neighbors(self, nbr: torch.Tensor, nbr_cls: torch.Tensor) -> torch.Tensor:
@@ -221,7 +223,7 @@ class RTMCT(nn.Module):
         if self.cfg.anchor:
             scale, rot = self.agent_frame(obs, cls) if frame is None else frame
             unit = (obs @ rot).reshape(B, -1) / scale[:, None]  # u = R^T x, per row
-            return torch.cat([unit, (scale / self.class_scale[cls])[:, None]], dim=1)
+            return torch.cat([unit, (scale / self.class_scale.index_select(0, cls))[:, None]], dim=1)
         if self.cfg.scale_inputs:
             obs = obs / self.class_scale[cls][:, None, None]
         return obs.reshape(B, -1)
@@ -238,7 +240,8 @@ class RTMCT(nn.Module):
         B, split = obs.shape[0], self.obs_features
         w, b = self.self_encoder.weight, self.self_encoder.bias  # (C, in, d), (C, d)
         ref_part = self._ref_block() @ w[:, split:] + b[:, None]  # (C, n, d)
-        obs_part = torch.bmm(self._obs_block(obs, cls, frame).reshape(B, 1, split), w[cls, :split])  # (B, 1, d)
+        w_obs = w[:, :split].index_select(0, cls)  # (B, split, d)
+        obs_part = torch.bmm(self._obs_block(obs, cls, frame).reshape(B, 1, split), w_obs)  # (B, 1, d)
         return obs_part, ref_part
 
     def encode_self(self, obs: torch.Tensor, cls: torch.Tensor, frame=None) -> torch.Tensor:
@@ -266,10 +269,6 @@ def turn_neighbors(nbr: torch.Tensor, rot: torch.Tensor, sentinel: float) -> tor
     return torch.where(missing, nbr, torch.bmm(nbr.reshape(B, K * T, 2), rot).reshape(B, K, T, 2))
 
 
-# From this many key slots (the null token + neighbours) on, nn.MultiheadAttention's cross-attention is faster than
-# the folded one (its fused masked softmax is vectorised over 16 float lanes): for 100 agents and 17 slots 2.8 ms vs
-# 4.3 ms per layer, for 50 agents and 7 slots 2.4 ms vs 1.1 ms (1 thread, development machine).
-LIBRARY_CROSS_FROM = 16
 MASKED_SCORE = -1e9  # attention score bias of a masked neighbour slot in the folded cross-attention
 
 
@@ -299,17 +298,16 @@ def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.
     score_hl = (Wq_h x + bq_h) . k_hl / sqrt(hd) = x . (Wq_h^T k_hl) / sqrt(hd) + bq_h . k_hl / sqrt(hd), and the
     output Wo (concat_h sum_l p_hl v_hl) + bo = sum_hl p_hl (Wo_h v_hl) + bo. So the H L keys are mapped into the token
     space once per agent (L << n rows), and the attention is two batched matmuls over all heads at once, without the
-    per-token query and output projections (same result up to float rounding). From ``LIBRARY_CROSS_FROM`` key slots
-    on, the library's attention is the faster one and is used instead.
+    per-token query and output projections (same result up to float rounding).
 
     The scores are laid out (B, H, L, n), so the softmax over the L keys reduces over a middle axis, vectorised along
     the n tokens (a reduction over a last axis of ~10 slots is not). A masked key gets a -1e9 bias instead of -inf and
     the shifted scores are clamped at -80 before the exponential: torch's vectorised exp falls back to a slow path for
     arguments that underflow (-inf included), ~10x slower. exp(-80) ~ 2e-35 of the largest weight (1) is what a
-    masked key still receives: equal to the masked softmax in float32.
+    masked key still receives: equal to the masked softmax in float32. Faster than ``nn.MultiheadAttention`` at every
+    slot count measured (d_model 32, 1 thread): 50 agents and 7 slots 0.31 vs 1.20 ms, 100 agents and 17 slots 1.55
+    vs 1.58 ms, 25 slots 2.2 vs 7.9 ms.
     """
-    if memory.shape[1] >= LIBRARY_CROSS_FROM:
-        return mha(x, memory, memory, key_padding_mask=~attend, need_weights=False)[0]
     B, n, d = x.shape
     L, H = memory.shape[1], mha.num_heads
     hd = d // H

@@ -72,7 +72,7 @@ def test_fast_forward_equals_reference():
     comparison on the shipped weights is in test_shipped_weights.py)."""
     for cfg in (CODA, SIM, ETH_UCY):
         model = _perturbed(cfg).double()
-        for K in (0, 1, 6, 16):  # 16: the library cross-attention from LIBRARY_CROSS_FROM slots on
+        for K in (0, 1, 6, 16):  # 16: every slot filled
             inputs = _double(_random_inputs(cfg, 11, K, seed=K))
             with torch.inference_mode():
                 t_ref, s_ref = model.forward_reference(*inputs)
