@@ -11,8 +11,8 @@ unchanged) so that its score thresholds are probabilities; the written track sco
 as AB3DMOT's output, because the evaluation averages the scores of each track. Output 2D boxes (used by the
 evaluation's small-object and DontCare rules) are the image projection of the tracked 3D box, clipped to the image.
 
-``--split train`` runs on the ten KITTI tracking training sequences outside the val split; ``--tune`` searches the
-per-class settings there (never on val) and prints the ranking.
+``--split train`` runs on the ten KITTI tracking training sequences outside the val split; ``--cv`` chooses the
+per-class settings by cross-validation over val folds plus train (``simval.bench.tracking_kitti_cv``).
 """
 
 from __future__ import annotations
@@ -47,19 +47,22 @@ def add_arguments(parser) -> None:
         help="tracker preset (default kitti; ab3dmot: AB3DMOT's own KITTI settings in this tracker)",
     )
     parser.add_argument("--iou", type=float, default=0.25, help="3D IoU threshold of the evaluation (default 0.25)")
-    parser.add_argument("--tune", action="store_true", help="search per-class settings on the train split")
-    parser.add_argument("--tune-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes to search")
-    parser.add_argument(
-        "--tune-from",
-        choices=("kitti", "paper", "simpletrack", "ab3dmot"),
-        default="paper",
-        help="preset the search starts at",
-    )
+    parser.add_argument("--cv-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes of --cv")
     parser.add_argument(
         "--scores",
         choices=("logit", "probability"),
         default="logit",
         help="scale of the written track scores (default logit: PointRCNN's raw scale, as AB3DMOT's output)",
+    )
+    parser.add_argument(
+        "--cv",
+        action="store_true",
+        help="cross-validated choice of the per-class settings over val folds + train (simval.bench.tracking_kitti_cv)",
+    )
+    parser.add_argument(
+        "--ab3dmot-ego",
+        action="store_true",
+        help="with --config ab3dmot: AB3DMOT's own ego-motion estimate (reproduces its output exactly)",
     )
     parser.add_argument("--data", type=Path, default=None, help="kitti_tracking folder (default ../shared/data/...)")
 
@@ -328,16 +331,26 @@ def _class_of(key: str):
     return {"car": ObjectClass.CAR, "pedestrian": ObjectClass.PEDESTRIAN, "cyclist": ObjectClass.CYCLIST}[key]
 
 
+def run_options(config_name: str, ab3dmot_ego: bool = False) -> dict:
+    """``track_sequence`` options of a preset: every run writes the last detection's 2D box (AB3DMOT's output rule,
+    so the evaluation's 2D filters treat all alike); AB3DMOT's preset also tracks in the camera frame, as AB3DMOT."""
+    if ab3dmot_ego and config_name != "ab3dmot":
+        raise ValueError(f"--ab3dmot-ego: only with --config ab3dmot, got --config {config_name}")
+    camera = config_name == "ab3dmot"
+    return {"camera_frame": camera, "detection_2d": True, "ab3dmot_ego": ab3dmot_ego}
+
+
 def evaluate_class(
-    seqs: list[KittiSequence], config, key: str, iou: float, logit_scores: bool = True
+    seqs: list[KittiSequence], config, key: str, iou: float, logit_scores: bool = True, **options
 ) -> tuple[object, tuple[float, float], int]:
-    """Track one class over ``seqs`` and score it. -> (AmotaResult, (wall, CPU) update seconds, frames)."""
+    """Track one class over ``seqs`` (``track_sequence`` ``options``) and score it.
+    -> (AmotaResult, (wall, CPU) update seconds, frames)."""
     from simval.metrics.kitti_eval import kitti_mot_sequence
     from simval.metrics.tracking import evaluate_amota
 
     mot, wall, cpu, frames = [], 0.0, 0.0, 0
     for seq in seqs:
-        out, w, c = track_sequence(seq, config, (_class_of(key),), logit_scores)
+        out, w, c = track_sequence(seq, config, (_class_of(key),), logit_scores, **options)
         wall, cpu = wall + w, cpu + c
         frames += min(seq.num_frames, len(seq.poses))
         mot.append(kitti_mot_sequence(seq.gt, out, key, seq.num_frames))
@@ -356,138 +369,27 @@ def _preset(name: str):
     return presets[name]()
 
 
-def _search_space():
-    """Values tried for each setting; an association rule is an (affinity, threshold) pair used by both stages."""
-    from perception.tracking import Affinity, Matching
-
-    return {
-        "rule": (
-            (Affinity.DIOU_3D, -0.1),
-            (Affinity.DIOU_3D, -0.2),
-            (Affinity.DIOU_3D, -0.4),
-            (Affinity.DIOU_3D, -0.6),
-            (Affinity.GIOU_3D, -0.2),
-            (Affinity.GIOU_3D, -0.5),
-            (Affinity.IOU_3D, 0.01),
-        ),
-        "score_threshold": (0.3, 0.4, 0.5, 0.6, 0.7),  # 0.3: every PointRCNN detection (lowest logit -0.85)
-        "second_stage_score": (None, 0.0),
-        "max_age": (2, 3, 4, 6, 8),
-        "min_hits": (1, 2, 3),
-        "output_extended": (True, False),
-        # (output_coasted, score_decay): reporting coasted tracks pays only with their last score kept (AB3DMOT)
-        "coasting": ((0, 0.01), (0, 1.0), (1, 0.01), (1, 1.0), (2, 1.0), (3, 1.0)),
-        "matching": (Matching.HUNGARIAN, Matching.GREEDY),
-    }
-
-
-def _class_config(setting: dict):
-    from perception.tracking import ClassConfig
-
-    affinity, threshold = setting["rule"]
-    second = setting["second_stage_score"]
-    return ClassConfig(
-        affinity=affinity,
-        match_threshold=threshold,
-        second_stage_threshold=threshold,
-        matching=setting["matching"],
-        score_threshold=setting["score_threshold"],
-        second_stage_score=None if second is None else min(second, setting["score_threshold"]),
-        max_age=setting["max_age"],
-        min_hits=setting["min_hits"],
-        output_extended=setting["output_extended"],
-        output_coasted=setting["coasting"][0],
-        score_decay=setting["coasting"][1],
-    )
-
-
-def _describe(setting: dict) -> str:
-    affinity, threshold = setting["rule"]
-    parts = [f"{affinity.name}>{threshold}"] + [
-        f"{k}={getattr(v, 'name', v)}" for k, v in setting.items() if k != "rule"
-    ]
-    return " ".join(parts)
-
-
-def _setting_of(cfg) -> dict:
-    """The search coordinates of a ClassConfig (its two stages share one association rule)."""
-    return {
-        "rule": (cfg.affinity, cfg.match_threshold),
-        "score_threshold": cfg.score_threshold,
-        "second_stage_score": cfg.second_stage_score,
-        "max_age": cfg.max_age,
-        "min_hits": cfg.min_hits,
-        "output_extended": cfg.output_extended,
-        "coasting": (cfg.output_coasted, cfg.score_decay),
-        "matching": cfg.matching,
-    }
-
-
-def tune(
-    seqs: list[KittiSequence], iou: float, classes=CLASS_KEYS, passes: int = 2, start_config=None, logit_scores=True
-) -> dict:
-    """Coordinate search of each class's settings on ``seqs`` (the train split), by sAMOTA.
-
-    Starts from ``start_config``'s settings for the class (default the paper's) and changes one setting at a time to
-    its best value, for ``passes`` rounds over all settings. Prints every improvement; returns the trail per class.
-    """
-    from perception.tracking import TrackerConfig, paper_diou_config
-
-    space = _search_space()
-    start_config = start_config or paper_diou_config()
-    out = {}
-    for key in classes:
-        start = _setting_of(start_config.for_class(_class_of(key)))
-        cache: dict[str, float] = {}
-
-        def score(setting: dict, key=key, cache=cache) -> float:
-            name = _describe(setting)
-            if name not in cache:
-                tc = TrackerConfig().with_class(_class_of(key), _class_config(setting))
-                res, _, _ = evaluate_class(seqs, tc, key, iou, logit_scores)
-                cache[name] = res.samota * 100
-            return cache[name]
-
-        best = dict(start)
-        best_score = score(best)
-        trail = [(best_score, _describe(best))]
-        print(f"{key}: start {best_score:.2f}  {_describe(best)}", flush=True)
-        for _ in range(passes):
-            improved = False
-            for name, values in space.items():
-                for v in values:
-                    trial = {**best, name: v}
-                    s = score(trial)
-                    if s > best_score + 1e-9:
-                        best, best_score, improved = trial, s, True
-                        trail.append((s, _describe(best)))
-                        print(f"{key}: {s:.2f}  {_describe(best)}", flush=True)
-            if not improved:
-                break
-        out[key] = {"best": _describe(best), "samota": best_score, "trail": trail, "evaluated": len(cache)}
-    return out
-
-
 def main(args) -> int:
     from simval.bench.common import machine_info, print_table
     from simval.commands.bench import write_json
 
     root = data_root(args.data)
-    split = "train" if args.tune else args.split
+    if args.cv:
+        from simval.bench import tracking_kitti_cv as cv
+
+        result = cv.run(root, args.iou, tuple(args.cv_classes))
+        cv.print_report(result)
+        write_json(args.json, {"iou": args.iou, "folds": cv.VAL_FOLDS, "classes": result, "machine": machine_info()})
+        return 0
+    split = args.split
     logit = args.scores == "logit"
     seqs = [load_sequence(root, n, nf) for n, nf in split_sequences(root, split)]
-    if args.tune:
-        start = _preset(args.tune_from)
-        search = tune(seqs, args.iou, tuple(args.tune_classes), start_config=start, logit_scores=logit)
-        payload = {"split": "train", "iou": args.iou, "scores": args.scores, "search": search}
-        payload["machine"] = machine_info()
-        write_json(args.json, payload)
-        return 0
     config = _preset(args.config)
+    options = run_options(args.config, args.ab3dmot_ego)
     ab3dmot_run = _ab3dmot_output_scores(root, args.iou) if split == "val" else None
     rows, per_class = [], {}
     for key in CLASS_KEYS:
-        res, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit)
+        res, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit, **options)
         ref = AB3DMOT[key]
         per_class[key] = {
             **res.as_dict(),
@@ -516,7 +418,7 @@ def main(args) -> int:
     joint_wall = joint_cpu = 0.0
     joint_frames = 0
     for seq in seqs:
-        _, w, c = track_sequence(seq, config, tuple(_class_of(k) for k in CLASS_KEYS))
+        _, w, c = track_sequence(seq, config, tuple(_class_of(k) for k in CLASS_KEYS), **options)
         joint_wall, joint_cpu = joint_wall + w, joint_cpu + c
         joint_frames += min(seq.num_frames, len(seq.poses))
     rows.append(("all classes", "", "", "", "", "", joint_frames / joint_cpu, joint_frames / joint_wall, ""))

@@ -98,3 +98,39 @@ def test_ab3dmot_preset_reproduces_ab3dmots_output_exactly(kitti_root, name, fra
         assert len(pairs) == len({a for a, _ in pairs}) == len({b for _, b in pairs}), key
         compared += len(out)
     assert compared > 100
+
+
+def test_cross_validation_folds_partition_the_val_sequences(kitti_root):
+    from simval.bench import tracking_kitti_cv as cv
+
+    val = sorted(n for n, _ in tk.split_sequences(kitti_root, "val"))
+    folds = [n for fold in cv.VAL_FOLDS for n in fold]
+    assert sorted(folds) == val and len(folds) == len(set(folds))
+    train = {n for n, _ in tk.split_sequences(kitti_root, "train")}
+    assert not train & set(val) and len(train) == 10
+
+
+def test_cross_validation_candidates_are_distinct_and_start_from_ab3dmot():
+    from perception.tracking import ab3dmot_kitti_config
+    from simval.bench import tracking_kitti_cv as cv
+
+    for key in tk.CLASS_KEYS:
+        cands = cv.candidates(key)
+        assert cands[0].name == "ab3dmot" and cands[0].config == ab3dmot_kitti_config().for_class(tk._class_of(key))
+        assert len({repr(c.config) for c in cands}) == len(cands) > 10
+        assert len({c.name for c in cands}) == len(cands)
+
+
+def test_run_options_reject_ab3dmots_ego_estimate_outside_its_preset():
+    assert tk.run_options("ab3dmot", ab3dmot_ego=True)["camera_frame"]
+    assert not tk.run_options("kitti")["camera_frame"] and tk.run_options("kitti")["detection_2d"]
+    with pytest.raises(ValueError, match="--ab3dmot-ego: only with --config ab3dmot"):
+        tk.run_options("kitti", ab3dmot_ego=True)
+
+
+def test_ab3dmot_ego_estimate_needs_the_camera_frame(kitti_root):
+    from perception.tracking import ab3dmot_kitti_config
+
+    seq = tk.load_sequence(kitti_root, "0012", 78)
+    with pytest.raises(ValueError, match="ab3dmot_ego: .* camera frame"):
+        tk.track_sequence(seq, ab3dmot_kitti_config(), (tk._class_of("car"),), ab3dmot_ego=True)
