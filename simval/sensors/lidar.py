@@ -292,19 +292,18 @@ class Lidar:
         if advance is not None and slices == 1:
             advance(cfg.period)  # snapshot at the reference time (end of the sweep)
         n_cast = len(bounds) - 1 if slices > 1 else 1
-        # the split caster casts the moving geoms slice by slice as the world advances, and the static geoms, which
-        # do not move, once for all slices afterwards (the same answer as casting each slice whole)
-        split = isinstance(cast, SplitCaster) and n_cast > 1
-        moving, ai, ei = [], np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        # the split caster casts a distorted sweep after its slices: the static geoms, which do not move, for all
+        # slices at once, and the moving geoms with the frames recorded at each slice's instant (the same answer as
+        # casting each slice whole as the world advances)
+        split = isinstance(cast, SplitCaster) and n_cast > 1 and cast.batches_slices
+        frames = []
         for k in range(n_cast):
             T = np.asarray(pose(), dtype=np.float64)
             poses.append(T)
             a, b = bounds[k], bounds[k + 1]
             np.matmul(true_dirs[a:b], T[:3, :3].T, out=d_world[a:b])
             if split:
-                cells = cast.cells(d_world[a:b])
-                ai[a:b], ei[a:b] = cells[5], cells[4]
-                moving.append((a, cast.cast_moving(scene, T[:3, 3], d_world[a:b], cfg.max_range, cells)))
+                frames.append(cast.frames(scene))
             else:
                 dist[a:b], geom[a:b], normal[a:b] = cast(scene, T[:3, 3], d_world[a:b], cfg.max_range)
             slice_of[a:b] = k
@@ -312,9 +311,11 @@ class Lidar:
                 advance(cfg.period / slices)
         if split:
             origins = np.stack([T[:3, 3] for T in poses])
+            cells = cast.cells(d_world)
+            ai, ei = cells[5], cells[4]
             dist, geom, normal = cast.cast_static(origins, bounds[: n_cast + 1], d_world, cfg.max_range, ai, ei)
-            for a, answers in moving:
-                cast.merge(dist, geom, normal, answers, offset=a)
+            answers = cast.cast_moving_slices(origins, bounds[: n_cast + 1], d_world, cfg.max_range, frames, ai, ei)
+            cast.merge(dist, geom, normal, answers)
         ref = poses[-1]
 
         # the measurement model, on the rays that hit something in range (in place, the same operations in the same

@@ -59,6 +59,14 @@ def _local_point(mat: np.ndarray, dif) -> list[float]:
 
 
 @dataclass
+class _Frames:
+    """The geoms' frames at one instant (what ``_cast_slots`` reads of an MjData)."""
+
+    geom_xpos: np.ndarray  # (ngeom, 3) world
+    geom_xmat: np.ndarray  # (ngeom, 9) world, row-major
+
+
+@dataclass
 class _StaticPlan:
     """The static cast's grid and sectors for LiDAR origins within one cell (cached by ``SplitCaster``)."""
 
@@ -227,7 +235,7 @@ class SplitCaster:
         self._slab_pieces = self._pieces(self._slab_ids)
         self._plan_key: tuple[np.ndarray, float] | None = None  # (origin, cutoff) the cached plan was built for
         self._plan_cache: _StaticPlan | None = None
-        self._slots: dict[int, tuple[mujoco.MjModel, mujoco.MjData]] = {}  # slot models for _cast_slots, by size
+        self._slots: dict[tuple[int, bool], list] = {}  # _cast_slots models by (size, static): model, data, held
 
     def candidates(
         self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, cells=None
@@ -261,29 +269,31 @@ class SplitCaster:
         window of the grid is painted for the moving geoms)."""
         A, E = self.AZ_BINS, self.EL_BINS
         da, de = 2 * np.pi / A, np.pi / E
-        norm = np.sqrt(np.einsum("ri,ri->r", dirs, dirs))
-        ray_el = np.arcsin(np.clip(dirs[:, 2] / norm, -1, 1))
-        ray_az = np.arctan2(dirs[:, 1], dirs[:, 0])
+        x, y, z = np.ascontiguousarray(dirs.T)
+        ray_el = np.arctan2(z, np.hypot(x, y))  # the elevation, whatever the rays' length
+        ray_az = np.arctan2(y, x)
         ray_az += np.pi
         ray_az /= da
         ai_abs = np.clip(ray_az.astype(np.int64), 0, A - 1)  # floor: non-negative
         ray_el += np.pi / 2
         ray_el /= de
         ei = np.clip(ray_el.astype(np.int64), 0, E - 1)
-        shift = int(round(float(np.arctan2(dirs[:, 1].sum(), dirs[:, 0].sum())) / da))
-        ai = ai_abs - shift
-        ai %= A
+        shift = int(round(float(np.arctan2(y.sum(), x.sum())) / da)) % A
+        ai = ai_abs - shift  # (ai_abs - shift) mod A
+        ai[ai < 0] += A
         return shift * da, float(ai.min()) * da - np.pi, float(ai.max() + 1) * da - np.pi, ai, ei, ai_abs
 
     def _grid(self, rects, h: int, w: int) -> np.ndarray:
         """(h, w) bool: the cells of the rectangles (window-relative bounds)."""
         _, _, lo_a, hi_a, lo_e, hi_e = rects
-        diff = np.zeros((h + 1, w + 1), dtype=np.int32)
-        np.add.at(diff, (lo_e, lo_a), 1)
-        np.add.at(diff, (lo_e, hi_a + 1), -1)
-        np.add.at(diff, (hi_e + 1, lo_a), -1)
-        np.add.at(diff, (hi_e + 1, hi_a + 1), 1)
-        return np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0
+        # corners of each rectangle in a difference array (+1 at its low corners' diagonal, -1 at the others)
+        w1 = w + 1
+        corner = np.concatenate([lo_e * w1 + lo_a, lo_e * w1 + hi_a + 1, (hi_e + 1) * w1 + lo_a,
+                                 (hi_e + 1) * w1 + hi_a + 1])  # fmt: skip
+        k = len(lo_a)
+        sign = np.concatenate([np.ones(k), -np.ones(2 * k), np.ones(k)])
+        diff = np.bincount(corner, sign, minlength=(h + 1) * w1).reshape(h + 1, w1)
+        return np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0.5
 
     def _paint_rects(self, rects, cells) -> np.ndarray:
         ai, ei = cells[3], cells[4]
@@ -309,8 +319,8 @@ class SplitCaster:
         aabb_all, rbound_all = (m.geom_aabb[ids], m.geom_rbound[ids]) if boxes is None else boxes
         ref, az_min, az_max, ai, ei = cells[:5]
         o = np.asarray(origin, dtype=np.float64)
-        A, E = self.AZ_BINS, self.EL_BINS
-        da, de = 2 * np.pi / A, np.pi / E
+        A = self.AZ_BINS
+        da = 2 * np.pi / A
         c0, c1, r0, r1 = int(ai.min()), int(ai.max()), int(ei.min()), int(ei.max())
         # cheap pre-selection with bounding spheres: within range and, in azimuth, overlapping the rays' sector
         v = d.geom_xpos[ids] - o
@@ -319,11 +329,10 @@ class SplitCaster:
         keep = np.sqrt(np.einsum("gi,gi->g", v, v)) - rb <= cutoff
         if az_max - az_min < np.pi:
             half = np.where(d_xy > rb, np.arcsin(np.clip(rb / np.maximum(d_xy, 1e-12), 0, 1)), np.pi)
-            az_s = _wrap(np.arctan2(v[:, 1], v[:, 0]) - ref)
-            overlap = np.zeros(len(ids), dtype=bool)
-            for shift in (-2 * np.pi, 0.0, 2 * np.pi):
-                overlap |= (az_s + shift + half >= az_min - da) & (az_s + shift - half <= az_max + da)
-            keep &= overlap | (half >= np.pi)
+            # the sphere's azimuth interval meets the rays' (widened by a column) on the circle
+            mid, width = 0.5 * (az_min + az_max), 0.5 * (az_max - az_min) + da
+            gap = np.abs(_wrap(np.arctan2(v[:, 1], v[:, 0]) - (ref + mid)))
+            keep &= gap <= half + width + 1e-9
         ids, aabb = ids[keep], aabb_all[keep]
         window = (c0, r0, c1 - c0 + 1, r1 - r0 + 1)
         if len(ids) == 0:
@@ -333,6 +342,30 @@ class SplitCaster:
         # aabb: (G, 6) centre, half sizes in the geom frame
         local = aabb[:, None, :3] + (aabb[:, None, 3:] + grow) * _SIGNS[None]
         corners = np.einsum("gij,gkj->gki", d.geom_xmat[ids].reshape(-1, 3, 3), local) + (d.geom_xpos[ids] - o)[:, None]
+        bounds = self._corner_bounds(corners, ref)
+        if bounds is None:
+            return None
+        a_lo, a_hi, e0, e1 = bounds
+        # boxes that wrap around +-pi become two column ranges
+        low, high = a_lo < 0, a_hi > A - 1
+        lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
+        hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
+        lo_e = np.concatenate([e0, e0[low], e0[high]])
+        hi_e = np.concatenate([e1, e1[low], e1[high]])
+        rect_ids = np.concatenate([ids, ids[low], ids[high]])
+        # clip to the rays' window
+        lo_a, hi_a = np.maximum(lo_a, c0) - c0, np.minimum(hi_a, c1) - c0
+        lo_e, hi_e = np.maximum(lo_e, r0) - r0, np.minimum(hi_e, r1) - r0
+        ok = (lo_a <= hi_a) & (lo_e <= hi_e)
+        return rect_ids[ok], window, lo_a[ok], hi_a[ok], lo_e[ok], hi_e[ok]
+
+    def _corner_bounds(self, corners: np.ndarray, ref, straddle_full: bool = False):
+        """Grid bounds of boxes given by their corners relative to the origin, (G, 8, 3): a_lo, a_hi (G,) columns of
+        azimuth measured from ``ref`` (scalar or (G,); they may leave [0, A): the box wraps), e0, e1 (G,) rows. A box
+        whose footprint circle holds the origin's vertical line and whose height range holds the origin: None, or
+        with ``straddle_full`` every cell."""
+        A, E = self.AZ_BINS, self.EL_BINS
+        da, de = 2 * np.pi / A, np.pi / E
         centre = corners.mean(axis=1)  # (G, 3)
         rho_c = np.hypot(centre[:, 0], centre[:, 1])
         r_xy = np.max(np.hypot(corners[..., 0] - centre[:, None, 0], corners[..., 1] - centre[:, None, 1]), axis=1)
@@ -342,7 +375,8 @@ class SplitCaster:
         # the origin's vertical line passes through the footprint circle of these: every azimuth, and an elevation
         # band only where the box lies wholly below (a ground slab) or above the origin
         around = rho_min <= 0
-        if np.any(around & (z_lo <= 0) & (z_hi >= 0)):
+        straddle = around & (z_lo <= 0) & (z_hi >= 0)
+        if not straddle_full and np.any(straddle):
             return None
         rho_min = np.where(around, rho_max, rho_min)
         # elevation bounds: max of z / rho over the box is at most z_max / rho_min (z_max > 0) or z_max / rho_max
@@ -357,20 +391,10 @@ class SplitCaster:
         a_lo = np.floor((az_c + rel.min(axis=1) - 1e-9 + np.pi) / da).astype(np.int64)  # may leave [0, A): wraps
         a_hi = np.floor((az_c + rel.max(axis=1) + 1e-9 + np.pi) / da).astype(np.int64)
         a_lo[around], a_hi[around] = 0, A - 1
+        el_lo[straddle], el_hi[straddle] = -np.pi / 2, np.pi / 2
         e0 = np.clip(np.floor((el_lo - 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
         e1 = np.clip(np.floor((el_hi + 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
-        # boxes that wrap around +-pi become two column ranges
-        low, high = a_lo < 0, a_hi > A - 1
-        lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
-        hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
-        lo_e = np.concatenate([e0, e0[low], e0[high]])
-        hi_e = np.concatenate([e1, e1[low], e1[high]])
-        rect_ids = np.concatenate([ids, ids[low], ids[high]])
-        # clip to the rays' window
-        lo_a, hi_a = np.maximum(lo_a, c0) - c0, np.minimum(hi_a, c1) - c0
-        lo_e, hi_e = np.maximum(lo_e, r0) - r0, np.minimum(hi_e, r1) - r0
-        ok = (lo_a <= hi_a) & (lo_e <= hi_e)
-        return rect_ids[ok], window, lo_a[ok], hi_a[ok], lo_e[ok], hi_e[ok]
+        return a_lo, a_hi, e0, e1
 
     def _plan(self, origin: np.ndarray, cutoff: float) -> _StaticPlan | None:
         """The static grid and sectors for this origin: the last plan built, while the origin stays within
@@ -584,12 +608,13 @@ class SplitCaster:
             cutoff,
         )  # fmt: skip
         cast = np.concatenate([np.flatnonzero(near), far[recast]])
-        n_sec = len(plan.sectors)
+        n_slices = len(origins)
         key = ai[cast] // self.SECTOR_COLS
-        if slice_of is not None:
-            key += slice_of[cast] * n_sec
+        if slice_of is not None:  # sector by sector (a sector's slot model is filled once), slice by slice
+            key *= n_slices
+            key += slice_of[cast]
         for k, rays in _groups(cast, key):
-            s, sec = divmod(k, n_sec)
+            sec, s = divmod(k, n_slices)
             dist[rays], sgeom[rays], normal[rays] = self._cast_slots(
                 self.static_model, self.static_data, plan.sectors[sec], origins[s], dirs[rays], cutoff
             )
@@ -621,6 +646,102 @@ class SplitCaster:
                 out.append((rays, *self._cast_slots(self.model, scene.data, sel, origin, dirs[rays], cutoff), False))
         return out
 
+    @property
+    def batches_slices(self) -> bool:
+        """Whether ``cast_moving_slices`` can serve a sweep (the moving geoms have bounds and copy into slots)."""
+        return not self._moving_unbounded
+
+    @staticmethod
+    def frames(scene: RaycastScene) -> _Frames:
+        """The geoms' current frames, for ``cast_moving_slices`` after the world has moved on."""
+        return _Frames(scene.data.geom_xpos.copy(), scene.data.geom_xmat.copy())
+
+    def cast_moving_slices(self, origins, bounds, dirs: np.ndarray, cutoff: float, frames: list, ai_abs, ei):
+        """``cast_moving`` of every slice of a sweep at once, each slice with the frames the world had at its
+        instant: rays ``bounds[k]:bounds[k + 1]`` from ``origins[k]`` (K, 3) against the moving geoms as in
+        ``frames[k]``. The bounds of all (slice, geom) pairs are computed together (as ``_rects`` does for one slice)
+        and painted on one stack of slice windows; the slot casts go by slice and sector as in ``cast_moving``.
+        ``ai_abs``, ``ei`` (R,): the rays' cells (``self.cells``). Returns answers for ``merge``."""
+        A, cols = self.AZ_BINS, self.MOVING_SECTOR_COLS
+        da = 2 * np.pi / A
+        K, ids = len(origins), self.moving_ids
+        if self._moving_unbounded:
+            raise ValueError("cast_moving_slices: the moving geoms have no usable bounds; cast slice by slice")
+        if len(ids) == 0 or len(dirs) == 0:
+            return []
+        counts = np.diff(bounds)
+        if np.any(counts <= 0):
+            raise ValueError(f"cast_moving_slices: empty slice in bounds {np.asarray(bounds).tolist()}")
+        starts = np.asarray(bounds[:-1])
+        slice_of = np.repeat(np.arange(K), counts)  # (R,)
+        # each slice's columns measured from a whole column near its mean direction (as _ray_cells), its window
+        mean_az = np.arctan2(np.add.reduceat(dirs[:, 1], starts), np.add.reduceat(dirs[:, 0], starts))
+        shift = np.round(mean_az / da).astype(np.int64) % A  # (K,)
+        ai = ai_abs - shift[slice_of]
+        ai[ai < 0] += A
+        c0, c1 = np.minimum.reduceat(ai, starts), np.maximum.reduceat(ai, starts)  # (K,)
+        r0, r1 = np.minimum.reduceat(ei, starts), np.maximum.reduceat(ei, starts)
+        ref, az_min, az_max = shift * da, c0 * da - np.pi, (c1 + 1) * da - np.pi
+        # pre-selection of the (slice, geom) pairs by bounding spheres, as in _rects
+        pos = np.stack([f.geom_xpos[ids] for f in frames])  # (K, G, 3)
+        v = pos - np.asarray(origins, dtype=np.float64)[:, None]
+        rb = self.model.geom_rbound[ids] * (1 + 1e-9) + 1e-9  # (G,)
+        d_xy = np.hypot(v[..., 0], v[..., 1])  # (K, G)
+        keep = np.sqrt(np.einsum("kgi,kgi->kg", v, v)) - rb <= cutoff
+        half = np.where(d_xy > rb, np.arcsin(np.clip(rb / np.maximum(d_xy, 1e-12), 0, 1)), np.pi)
+        mid, width = 0.5 * (az_min + az_max), 0.5 * (az_max - az_min) + da
+        gap = np.abs(_wrap(np.arctan2(v[..., 1], v[..., 0]) - (ref + mid)[:, None]))
+        keep &= (gap <= half + width[:, None] + 1e-9) | (az_max - az_min >= np.pi)[:, None]
+        ps, pg = np.nonzero(keep)  # (P,) slice and position in moving_ids of each pair
+        if len(ps) == 0:
+            return []
+        # each pair's box corners relative to its slice's origin, its grid bounds (a box around the origin's
+        # vertical line at its height: every cell of the slice)
+        aabb = self.model.geom_aabb[ids[pg]]
+        local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]  # (P, 8, 3)
+        xmat = np.stack([f.geom_xmat[ids] for f in frames])[ps, pg].reshape(-1, 3, 3)
+        corners = np.einsum("gij,gkj->gki", xmat, local) + v[ps, pg][:, None]
+        a_lo, a_hi, e0, e1 = self._corner_bounds(corners, ref[ps], straddle_full=True)
+        low, high = a_lo < 0, a_hi > A - 1
+        lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
+        hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
+        lo_e = np.concatenate([e0, e0[low], e0[high]])
+        hi_e = np.concatenate([e1, e1[low], e1[high]])
+        rect_s = np.concatenate([ps, ps[low], ps[high]])
+        rect_ids = ids[np.concatenate([pg, pg[low], pg[high]])]
+        # clip to each slice's window
+        lo_a, hi_a = np.maximum(lo_a, c0[rect_s]) - c0[rect_s], np.minimum(hi_a, c1[rect_s]) - c0[rect_s]
+        lo_e, hi_e = np.maximum(lo_e, r0[rect_s]) - r0[rect_s], np.minimum(hi_e, r1[rect_s]) - r0[rect_s]
+        ok = (lo_a <= hi_a) & (lo_e <= hi_e)
+        rect_s, rect_ids, lo_a, hi_a, lo_e, hi_e = (a[ok] for a in (rect_s, rect_ids, lo_a, hi_a, lo_e, hi_e))
+        if len(rect_s) == 0:
+            return []
+        # the slices' windows stacked, each padded to the largest: (K, H, W)
+        H, W = int((r1 - r0).max()) + 1, int((c1 - c0).max()) + 1
+        grid = self._grid((None, None, lo_a, hi_a, lo_e + rect_s * (H + 1), hi_e + rect_s * (H + 1)), K * (H + 1), W)
+        cell = slice_of * (H + 1)
+        cell += ei - r0[slice_of]
+        cell *= W
+        cell += ai - c0[slice_of]
+        idx = np.flatnonzero(np.take(grid.reshape(-1), cell))
+        if len(idx) == 0:
+            return []
+        n_sec = (W + cols - 1) // cols
+        key = slice_of[idx] * n_sec
+        key += (ai[idx] - c0[slice_of[idx]]) // cols
+        out = []
+        order = np.argsort(rect_s, kind="stable")  # the rectangles of each slice, contiguous
+        rect_start = np.searchsorted(rect_s[order], np.arange(K + 1))
+        for k, rays in _groups(idx, key):
+            sl, sec = divmod(k, n_sec)
+            mine = order[rect_start[sl] : rect_start[sl + 1]]
+            lo, hi = sec * cols, (sec + 1) * cols - 1
+            sel = np.unique(rect_ids[mine[(lo_a[mine] <= hi) & (hi_a[mine] >= lo)]])  # full-model ids, in order
+            if len(sel):
+                answer = self._cast_slots(self.model, frames[sl], sel, origins[sl], dirs[rays], cutoff)
+                out.append((rays, *answer, False))
+        return out
+
     @staticmethod
     def merge(dist, geom, normal, answers, offset: int = 0) -> None:
         """Put ``cast_moving``'s answers (ray indices + offset) into the static answer, in place: where nearer, the
@@ -636,15 +757,17 @@ class SplitCaster:
             dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
 
     def _cast_slots(self, m: mujoco.MjModel, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
-        """Cast against the moving geoms ``sel`` (full-model ids) alone: they are copied (type, size, bounds and
-        their current frames) into the first slots of a private world-body model, the other slots disabled by
-        group. ``mj_multiRay`` costs per geom of the model, so a small model is the saving; the ray-geom tests are
-        the same arithmetic on the same numbers as in the full model."""
+        """Cast against the geoms ``sel`` (ids of (m, data)) alone: they are copied (type, size, bounds and their
+        current frames) into the first slots of a private world-body model, the other slots disabled by group.
+        ``mj_multiRay`` costs per geom of the model, so a small model is the saving; the ray-geom tests are the same
+        arithmetic on the same numbers as in the full model. The static model's geoms never move: a slot model that
+        holds the same selection of them already is cast as it is."""
         k = len(sel)
         size = 8
         while size < k:
             size *= 2
-        slots = self._slots.get(size)
+        fixed = m is self.static_model
+        slots = self._slots.get((size, fixed))
         if slots is None:
             spec = mujoco.MjSpec()
             for _ in range(size):
@@ -653,15 +776,17 @@ class SplitCaster:
             # mj_multiRay first tests a ray against each body's bounding sphere (compiled from the geoms it held);
             # the world body's is made to hold everything, so the per-geom bounds of the copied geoms decide
             sm.bvh_aabb[sm.body_bvhadr[0]] = [0.0, 0.0, 0.0, 1e9, 0.0, 0.0]
-            slots = self._slots[size] = (sm, mujoco.MjData(sm))
-        sm, sd = slots
-        sm.geom_type[:k] = m.geom_type[sel]
-        sm.geom_size[:k] = m.geom_size[sel]
-        sm.geom_rbound[:k] = m.geom_rbound[sel]
-        sm.geom_aabb[:k] = m.geom_aabb[sel]
-        sm.geom_group[:k] = 0
-        sm.geom_group[k:] = 1
-        sd.geom_xpos[:k] = data.geom_xpos[sel]
-        sd.geom_xmat[:k] = data.geom_xmat[sel]
+            slots = self._slots[(size, fixed)] = [sm, mujoco.MjData(sm), None]
+        sm, sd, held = slots
+        if not (fixed and held is not None and np.array_equal(held, sel)):
+            sm.geom_type[:k] = m.geom_type[sel]
+            sm.geom_size[:k] = m.geom_size[sel]
+            sm.geom_rbound[:k] = m.geom_rbound[sel]
+            sm.geom_aabb[:k] = m.geom_aabb[sel]
+            sm.geom_group[:k] = 0
+            sm.geom_group[k:] = 1
+            sd.geom_xpos[:k] = data.geom_xpos[sel]
+            sd.geom_xmat[:k] = data.geom_xmat[sel]
+            slots[2] = sel.copy() if fixed else None
         dist, g, normal = _multiray(sm, sd, origin, dirs, (1, 0, 0, 0, 0, 0), True, -1, cutoff)
         return dist, np.where(g >= 0, sel[np.maximum(g, 0)], -1).astype(np.int32), normal
