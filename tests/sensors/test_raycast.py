@@ -147,3 +147,36 @@ def test_flat_slab_tops_equal_multiray_bit_for_bit():
         far = ~caster.near_static(origin, dirs, 30.0)
         hit_slab += np.isin(g[far], [1, 2, 3, 4, 5]).sum()
     assert hit_slab > 5000  # most slab hits came from the direct answer
+
+
+def test_slices_cast_after_the_sweep_equal_multiray_per_slice():
+    """cast_static for all slices and cast_moving_slices with each slice's recorded frames give what mj_multiRay
+    gives on each slice in the world's state at that slice, also from an origin inside an agent's bounding circle at
+    its height (every ray of that slice is then a candidate); an empty slice is refused."""
+    w = _busy_world()
+    scene = w.scene(geomgroup=(1, 1, 1, 1, 0, 1), bodyexclude=w.model.body("robot").id)
+    caster = SplitCaster(scene)
+    rng = np.random.default_rng(2)
+    az = np.sort(rng.uniform(-np.pi, np.pi, 6000))  # slices are azimuth sectors, as in a sweep
+    el = rng.uniform(-0.4, 0.4, 6000)
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    bounds = np.array([0, 1000, 2500, 4000, 6000])
+    origins = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [4.0, 1.2, 1.2], [0.15, 0.1, 1.0]])
+    frames, refs = [], []
+    for k in range(4):
+        a, b = bounds[k], bounds[k + 1]
+        refs.append(cast_rays(scene, origins[k], dirs[a:b], 40.0))
+        frames.append(caster.frames(scene))
+        w.advance(0.05)
+    cells = caster.cells(dirs)
+    d, g, n = caster.cast_static(origins, bounds, dirs, 40.0, cells[5], cells[4])
+    answers = caster.cast_moving_slices(origins, bounds, dirs, 40.0, frames, cells[5], cells[4])
+    caster.merge(d, g, n, answers)
+    np.testing.assert_array_equal(g, np.concatenate([r[1] for r in refs]))
+    np.testing.assert_allclose(d, np.concatenate([r[0] for r in refs]), atol=1e-9)
+    np.testing.assert_allclose(n, np.concatenate([r[2] for r in refs]), atol=1e-9)
+    third = np.concatenate([rays for rays, *_ in answers])
+    assert np.isin(np.arange(2500, 4000), third).all()  # the slice from inside an agent's circle: every ray
+    assert np.isin(w.geom_agent_ids[g[g >= 0]], np.arange(1, 7)).sum() > 20
+    with pytest.raises(ValueError, match="empty slice"):
+        caster.cast_moving_slices(origins, np.array([0, 1000, 1000, 4000, 6000]), dirs, 40.0, frames, *cells[5:3:-1])
