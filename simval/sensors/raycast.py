@@ -295,6 +295,20 @@ class SplitCaster:
         diff = np.bincount(corner, sign, minlength=(h + 1) * w1).reshape(h + 1, w1)
         return np.cumsum(np.cumsum(diff, axis=0), axis=1)[:h, :w] > 0.5
 
+    @staticmethod
+    def _fill(rects, grid: np.ndarray, value) -> np.ndarray:
+        """``grid`` with each rectangle's cells set (bool) or or-ed with its entry of ``value`` (one per rectangle),
+        one slice per rectangle: for the few rectangles of the static geoms, over the whole grid, cheaper than the
+        difference array of ``_grid`` (the same cells, tested)."""
+        _, _, lo_a, hi_a, lo_e, hi_e = rects
+        values = [value] * len(lo_a) if np.isscalar(value) else value
+        for a0, a1, e0, e1, val in zip(lo_a.tolist(), hi_a.tolist(), lo_e.tolist(), hi_e.tolist(), values, strict=True):
+            if grid.dtype == bool:
+                grid[e0 : e1 + 1, a0 : a1 + 1] = val
+            else:
+                grid[e0 : e1 + 1, a0 : a1 + 1] |= val
+        return grid
+
     def _paint_rects(self, rects, cells) -> np.ndarray:
         ai, ei = cells[3], cells[4]
         if rects is None:
@@ -445,19 +459,13 @@ class SplitCaster:
         rects_tall = self._rects(sm, sd, tall, centre, whole, cutoff, grow)
         if rects_tall is None:
             return None
-        near = self._grid(rects_tall, E, A).reshape(-1)
+        near = self._fill(rects_tall, np.zeros((E, A), dtype=bool), True).reshape(-1)
         piece_ids, (aabb, rbound) = self._slab_pieces
         mine = np.isin(piece_ids, flat)
         rects_flat = self._rects(sm, sd, piece_ids[mine], centre, whole, cutoff, grow, (aabb[mine], rbound[mine]))
         labels = np.zeros((E, A), dtype=np.min_scalar_type(max(1 << max(len(flat) - 1, 0), 1)))
-        for j, f in enumerate(flat):
-            mine = rects_flat[0] == f
-            if mine.any():  # painted on the window of its own rectangles
-                lo_a, hi_a, lo_e, hi_e = (r[mine] for r in rects_flat[2:])
-                c0, r0 = int(lo_a.min()), int(lo_e.min())
-                w, h = int(hi_a.max()) - c0 + 1, int(hi_e.max()) - r0 + 1
-                one = (None, None, lo_a - c0, hi_a - c0, lo_e - r0, hi_e - r0)
-                labels[r0 : r0 + h, c0 : c0 + w][self._grid(one, h, w)] |= labels.dtype.type(1 << j)
+        bit = {int(f): labels.dtype.type(1 << j) for j, f in enumerate(flat)}
+        self._fill(rects_flat, labels, [bit[int(f)] for f in rects_flat[0]])
         labels = labels.reshape(-1)
         rect_ids = np.concatenate([rects_tall[0], rects_flat[0]])
         lo_a = np.concatenate([rects_tall[2], rects_flat[2]])

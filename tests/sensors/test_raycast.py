@@ -180,3 +180,22 @@ def test_slices_cast_after_the_sweep_equal_multiray_per_slice():
     assert np.isin(w.geom_agent_ids[g[g >= 0]], np.arange(1, 7)).sum() > 20
     with pytest.raises(ValueError, match="empty slice"):
         caster.cast_moving_slices(origins, np.array([0, 1000, 1000, 4000, 6000]), dirs, 40.0, frames, *cells[5:3:-1])
+
+
+def test_rectangle_fill_equals_difference_array():
+    """The static grids painted one slice per rectangle equal the difference-array paint (overlapping rectangles,
+    single cells, the grid's edges), as bools and as or-ed bit labels."""
+    caster = SplitCaster(_busy_world().scene())
+    rng = np.random.default_rng(4)
+    lo_a, lo_e = rng.integers(0, 60, 40), rng.integers(0, 20, 40)
+    hi_a, hi_e = np.minimum(lo_a + rng.integers(0, 15, 40), 59), np.minimum(lo_e + rng.integers(0, 6, 40), 19)
+    lo_a[0], hi_a[0], lo_e[0], hi_e[0] = 0, 59, 19, 19
+    rects = (None, None, lo_a, hi_a, lo_e, hi_e)
+    want = caster._grid(rects, 20, 60)
+    np.testing.assert_array_equal(caster._fill(rects, np.zeros((20, 60), dtype=bool), True), want)
+    bits = rng.integers(0, 3, 40)
+    labels = caster._fill(rects, np.zeros((20, 60), dtype=np.uint8), [np.uint8(1 << b) for b in bits])
+    for b in range(3):
+        mine = bits == b
+        one = (None, None, lo_a[mine], hi_a[mine], lo_e[mine], hi_e[mine])
+        np.testing.assert_array_equal((labels >> b) & 1 == 1, caster._grid(one, 20, 60))
