@@ -19,7 +19,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weights", default=WEIGHTS_DIR / "rtmct" / "sim.pt")
     p.add_argument("--agents", type=int, nargs="+", default=[10, 50, 100])
     p.add_argument("--repeats", type=int, default=30)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1, 2],
+        help="torch thread counts to time, in turn (the pipeline runs with torch's default, one per core)",
+    )
     p.add_argument("--seed", type=int, default=0)
 
 
@@ -49,7 +55,7 @@ def main(args) -> int:
     from simval.bench.common import machine_info, print_table, time_calls_interleaved
     from simval.commands.bench import write_json
 
-    torch.set_num_threads(args.threads)
+    pipeline_threads = torch.get_num_threads()  # torch's default, what `simval run` uses (one per core)
     weights = Path(args.weights)
     if weights.is_file():
         model = load_model(weights)
@@ -58,76 +64,94 @@ def main(args) -> int:
         model = RTMCT(SIM).eval()
     cfg = model.cfg
     # the shipped model on the fast path, the same on the readable reference path (forward_reference on
-    # cfg.max_neighbors slots: the baseline of the speed-up), and the paper's width (d_model 128, FFN 256)
+    # cfg.max_neighbors slots: the baseline of the speed-up), and untrained models of other widths: the previous
+    # simulator width (d_model 64, 4 heads, FFN 128) and the paper's (d_model 128, FFN 256)
     variants = {"shipped": Predictor(model, top_k=5), "shipped, reference path": Predictor(model, top_k=5, fast=False)}
-    if cfg.d_model != 128:
-        variants["d_model 128"] = Predictor(RTMCT(replace(cfg, d_model=128, ffn_dim=256)), top_k=5)
-    rng = np.random.default_rng(args.seed)
+    for d, h, f in ((64, 4, 128), (128, 4, 256)):
+        if (cfg.d_model, cfg.num_heads, cfg.ffn_dim) != (d, h, f):
+            torch.manual_seed(0)
+            other = RTMCT(replace(cfg, d_model=d, num_heads=h, ffn_dim=f))
+            variants[f"d_model {d} / {h} heads / FFN {f}"] = Predictor(other, top_k=5)
     rows, out = [], {}
     robot_cls = np.array([cfg.robot_slot])
-    for n in args.agents:
-        hist, labels, robot = make_frame(cfg, n, rng)
-        slots = np.array([cfg.class_slot(int(c)) for c in labels])
-        batches = {fast: build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast) for fast in (1, 0)}
-        calls = {}
-        for name, pred in variants.items():
-            b = batches[pred.fast]
-            inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
-            forward = pred.model.forward_fast if pred.fast else pred.model.forward_reference
-
-            def full(hist=hist, labels=labels, robot=robot, pred=pred):
-                return pred.predict(hist, labels, robot_history=robot)
-
-            def pre(hist=hist, slots=slots, robot=robot, fast=pred.fast):
-                return build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast)
-
-            def fwd(inputs=inputs, forward=forward):
-                with torch.inference_mode():
-                    forward(*inputs)
-
-            calls.update({f"{name}/total": full, f"{name}/pre": pre, f"{name}/forward": fwd})
-        timings = time_calls_interleaved(calls, repeats=args.repeats, warmup=3)
-        for name in variants:
-            total, pre, fwd = (timings[f"{name}/{part}"] for part in ("total", "pre", "forward"))
-            b = batches[variants[name].fast]
-            rows.append(
-                [name, n, total.median_ms, total.cpu_median_ms, pre.cpu_median_ms, fwd.median_ms, fwd.cpu_median_ms]
-                + [total.min_s * 1e3, total.max_s * 1e3]
-            )
-            out.setdefault(name, {})[n] = {
-                "total_ms": total.median_ms,
-                "total_cpu_ms": total.cpu_median_ms,
-                "preprocess_ms": pre.median_ms,
-                "preprocess_cpu_ms": pre.cpu_median_ms,
-                "forward_ms": fwd.median_ms,
-                "forward_cpu_ms": fwd.cpu_median_ms,
-                "total_min_ms": total.min_s * 1e3,
-                "total_max_ms": total.max_s * 1e3,
-                "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
-                "neighbour_slots": int(b.nbr.shape[1]),
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        rng = np.random.default_rng(args.seed)  # the same frames for every thread count
+        for n in args.agents:
+            hist, labels, robot = make_frame(cfg, n, rng)
+            slots = np.array([cfg.class_slot(int(c)) for c in labels])
+            batches = {
+                fast: build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast) for fast in (1, 0)
             }
+            calls = {}
+            for name, pred in variants.items():
+                b = batches[pred.fast]
+                inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+                forward = pred.model.forward_fast if pred.fast else pred.model.forward_reference
+
+                def full(hist=hist, labels=labels, robot=robot, pred=pred):
+                    return pred.predict(hist, labels, robot_history=robot)
+
+                def pre(hist=hist, slots=slots, robot=robot, fast=pred.fast):
+                    return build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast)
+
+                def fwd(inputs=inputs, forward=forward):
+                    with torch.inference_mode():
+                        forward(*inputs)
+
+                calls.update({f"{name}/total": full, f"{name}/pre": pre, f"{name}/forward": fwd})
+            timings = time_calls_interleaved(calls, repeats=args.repeats, warmup=3)
+            for name in variants:
+                total, pre, fwd = (timings[f"{name}/{part}"] for part in ("total", "pre", "forward"))
+                b = batches[variants[name].fast]
+                rows.append(
+                    [name, threads, n, total.median_ms, total.cpu_median_ms, pre.cpu_median_ms, fwd.median_ms]
+                    + [fwd.cpu_median_ms, total.min_s * 1e3, total.max_s * 1e3]
+                )
+                out.setdefault(str(threads), {}).setdefault(name, {})[n] = {
+                    "total_ms": total.median_ms,
+                    "total_cpu_ms": total.cpu_median_ms,
+                    "preprocess_ms": pre.median_ms,
+                    "preprocess_cpu_ms": pre.cpu_median_ms,
+                    "forward_ms": fwd.median_ms,
+                    "forward_cpu_ms": fwd.cpu_median_ms,
+                    "total_min_ms": total.min_s * 1e3,
+                    "total_max_ms": total.max_s * 1e3,
+                    "mean_neighbours": float(b.nbr_mask.sum(1).mean()),
+                    "neighbour_slots": int(b.nbr.shape[1]),
+                }
+    torch.set_num_threads(pipeline_threads)
     print_table(
-        f"RTMCT predictor latency in ms, median of {args.repeats} interleaved runs ({args.threads} thread(s), top-5 "
-        "modes)",
-        ["model", "agents", "total", "total CPU", "pre-process CPU", "forward", "forward CPU", "min", "max"],
+        f"RTMCT predictor latency in ms, median of {args.repeats} interleaved runs (top-5 modes; CPU: this process's "
+        "CPU time, all threads)",
+        ["model", "threads", "agents", "total", "total CPU", "pre-process CPU", "forward", "forward CPU", "min", "max"],
         rows,
-        width=160,
+        width=170,
     )
-    speedup = {}
-    for n in args.agents:
-        fast, ref = out["shipped"][n], out["shipped, reference path"][n]
-        speedup[n] = {
-            "total": ref["total_ms"] / fast["total_ms"],
-            "total_cpu": ref["total_cpu_ms"] / fast["total_cpu_ms"],
-        }
-        print(
-            f"{n} agents: fast path {fast['total_ms']:.2f} ms (CPU {fast['total_cpu_ms']:.2f}), reference path "
-            f"{ref['total_ms']:.2f} ms (CPU {ref['total_cpu_ms']:.2f}): x{speedup[n]['total']:.2f} "
-            f"(CPU x{speedup[n]['total_cpu']:.2f})"
-        )
-    goal = out["shipped"].get(50, {}).get("total_ms")
-    if goal is not None:
-        print(f"50 agents: {goal:.2f} ms (goal <= {GOAL_MS} ms): {'met' if goal <= GOAL_MS else 'NOT met'}")
+    speedup: dict = {}
+    for threads in args.threads:
+        res = out[str(threads)]
+        for n in args.agents:
+            fast, ref = res["shipped"][n], res["shipped, reference path"][n]
+            speedup.setdefault(str(threads), {})[n] = {
+                "total": ref["total_ms"] / fast["total_ms"],
+                "total_cpu": ref["total_cpu_ms"] / fast["total_cpu_ms"],
+            }
+            ratio = ref["total_ms"] / fast["total_ms"]
+            print(
+                f"{threads} thread(s), {n} agents: fast path {fast['total_ms']:.2f} ms "
+                f"(CPU {fast['total_cpu_ms']:.2f}), reference path {ref['total_ms']:.2f} ms: x{ratio:.2f}"
+            )
+    goal = {}
+    for threads in args.threads:
+        ms = out[str(threads)]["shipped"].get(50, {}).get("total_ms")
+        if ms is not None:
+            goal[str(threads)] = ms
+            where = "the pipeline's thread count" if threads == pipeline_threads else "not the pipeline's thread count"
+            print(
+                f"50 agents, {threads} thread(s) ({where}): {ms:.2f} ms (goal <= {GOAL_MS} ms): "
+                f"{'met' if ms <= GOAL_MS else 'NOT met'}"
+            )
     write_json(
         args.json,
         {
@@ -135,8 +159,13 @@ def main(args) -> int:
             "machine": machine_info(),
             "weights": str(weights),
             "d_model": cfg.d_model,
-            "results": out,
+            "num_heads": cfg.num_heads,
+            "ffn_dim": cfg.ffn_dim,
+            "pipeline_threads": pipeline_threads,
+            "results_by_threads": out,
             "speedup_vs_reference_path": speedup,
+            "goal_ms": GOAL_MS,
+            "total_ms_at_50_agents": goal,
         },
     )
     return 0
