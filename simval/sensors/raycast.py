@@ -233,6 +233,8 @@ class SplitCaster:
         thin = sm.geom_size[:, 2] <= self.FLAT_HALF_HEIGHT
         self._slab_ids = np.flatnonzero(upright & thin & (sm.geom_type == mujoco.mjtGeom.mjGEOM_BOX))  # (B,) static
         self._slab_pieces = self._pieces(self._slab_ids)
+        self._static_ids_or_miss = np.append(self.static_ids, -1).astype(np.int32)  # (S + 1,) full-model ids
+        self._flat_normals = sd.geom_xmat[:, [2, 5, 8]].copy()  # (S, 3) the static geoms' z axes, world
         self._plan_key: tuple[np.ndarray, float] | None = None  # (origin, cutoff) the cached plan was built for
         self._plan_cache: _StaticPlan | None = None
         self._slots: dict[tuple[int, bool], list] = {}  # _cast_slots models by (size, static): model, data, held
@@ -476,24 +478,23 @@ class SplitCaster:
             sectors.append(np.unique(np.concatenate([rect_ids[reach], self._plane_ids])))
         return _StaticPlan(near=near, labels=labels, flat=flat, sectors=sectors)
 
-    def _cast_flat(self, plan: _StaticPlan, origins: np.ndarray, slice_of, dirs: np.ndarray, labels, cutoff: float):
-        """The static planes and the plan's flat slabs, for rays near no other static solid: dist (R,), static-model
-        geom id (R,), normal (R, 3), and (R,) bool the rays to cast instead (they pass within ``FLAT_MARGIN`` of a
-        slab's edges, where a side face may be hit). A plane is hit as ``mj_rayPlane`` computes it (front face,
-        within its size; a size of 0 is infinite), a slab on its top face (``mj_rayBox``'s arithmetic for that face,
-        which is the nearest face of the box for a ray entering it from above); the lowest id wins a tie, as in
-        ``mj_multiRay``. ``origins`` (K, 3): ray r starts at ``origins[slice_of[r]]`` (``slice_of`` None: K = 1)."""
-        n = len(dirs)
-        dist, geom, normal = np.full(n, -1.0), np.full(n, -1, dtype=np.int32), np.zeros((n, 3))
+    def _cast_flat(self, plan: _StaticPlan, origins, slice_of, comps, far, flat_cell, cutoff, dist, sgeom):
+        """The static planes and the plan's flat slabs, for the rays ``far`` (near no other static solid), written
+        into dist and sgeom (static-model ids; both -1 beforehand); the normals are the geoms' z axes
+        (``_flat_normals``). Returns (F,) bool over ``far``: the rays to cast instead (they pass within
+        ``FLAT_MARGIN`` of a slab's edges, where a side face may be hit). A plane is hit as ``mj_rayPlane`` computes
+        it (front face, within its size; a size of 0 is infinite), a slab on its top face (``mj_rayBox``'s arithmetic
+        for that face, which is the nearest face of the box for a ray entering it from above); the lowest id wins a
+        tie, as in ``mj_multiRay``. comps (3, R): the rays' directions; ray r starts at ``origins[slice_of[r]]``
+        (``slice_of`` None: one origin)."""
+        n = comps.shape[1]
         cast = np.zeros(n, dtype=bool)
         sm, sd = self.static_model, self.static_data
         e = self.FLAT_MARGIN
-        comps = np.ascontiguousarray(dirs.T)  # (3, R)
-        ray_origin = None if slice_of is None else np.ascontiguousarray(origins[slice_of].T)  # (3, R)
         # an upright geom (z axis up) is met on its top or front face only by rays going down: those are worked on
-        down = np.flatnonzero(comps[2] < 0)  # (D,)
+        down = far[comps[2, far] < 0]  # (D,)
         v_down = comps[:, down]  # (3, D)
-        lab_down = labels[down]
+        lab_down = np.take(plan.labels, flat_cell[down])
         present = int(np.bitwise_or.reduce(lab_down)) if len(down) else 0  # the slabs whose bounds some ray meets
         slabs = [(int(f), j) for j, f in enumerate(plan.flat) if present >> j & 1]
         ids = sorted([(int(p), -1) for p in self._plane_ids] + slabs)
@@ -503,19 +504,20 @@ class SplitCaster:
 
         def local_origin(mat, pos, rays):
             """The rays' origin in the geom's frame, ``ray_map``'s arithmetic: three floats or three (len(rays),)."""
-            if ray_origin is None:
+            if slice_of is None:
                 o = origins[0]
                 return _local_point(mat, [float(o[0]) - float(pos[0]), float(o[1]) - float(pos[1]),
                                           float(o[2]) - float(pos[2])])  # fmt: skip
-            dif = [ray_origin[c, rays] - pos[c] for c in range(3)]
-            return [_local(mat, dif, k) for k in range(3)]
+            o = origins[slice_of[rays]]
+            return [_local(mat, [o[:, c] - pos[c] for c in range(3)], k) for k in range(3)]
 
+        first = True
         for g, bit in ids:
             mat = sd.geom_xmat[g].reshape(3, 3)
             pos, size = sd.geom_xpos[g], sm.geom_size[g]
             upright = mat[0, 2] == 0 and mat[1, 2] == 0 and mat[2, 2] == 1
             if bit < 0:  # plane: x = -lpnt_z / lvec_z on the front face
-                rays, v = (down, v_down) if upright else (np.arange(n), comps)
+                rays, v = (down, v_down) if upright else (far, comps[:, far])
                 lpnt = local_origin(mat, pos, rays)
                 lz = _local(mat, v, 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -548,11 +550,13 @@ class SplitCaster:
                 reach &= x <= cutoff
                 cast[rays[reach]] = True
             ok &= x <= cutoff
-            d_cur = dist[rays]
-            ok &= (d_cur < 0) | (x < d_cur)
+            if not first:
+                d_cur = dist[rays]
+                ok &= (d_cur < 0) | (x < d_cur)
+            first = False
             sel = rays[ok]
-            dist[sel], geom[sel], normal[sel] = x[ok], g, mat[:, 2]
-        return dist, geom, normal, cast
+            dist[sel], sgeom[sel] = x[ok], g
+        return cast[far]
 
     def __call__(self, scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cutoff: float, static: bool = True):
         """dist (R,), geom id (R,), normal (R, 3) as ``cast_rays`` gives them."""
@@ -593,7 +597,7 @@ class SplitCaster:
             self._static_run(plans[k], origins[k:j], bounds[k : j + 1] - a, dirs[a:b], ai[a:b], ei[a:b], cutoff,
                              dist[a:b], sgeom[a:b], normal[a:b])  # fmt: skip
             k = j
-        geom = np.where(sgeom >= 0, self.static_ids[np.maximum(sgeom, 0)], -1).astype(np.int32)
+        geom = np.take(self._static_ids_or_miss, sgeom)  # -1 (no hit) takes the last entry, -1
         return dist, geom, normal
 
     def _static_run(self, plan, origins, bounds, dirs, ai, ei, cutoff, dist, sgeom, normal) -> None:
@@ -611,10 +615,12 @@ class SplitCaster:
         near = np.take(plan.near, flat_cell)
         far = np.flatnonzero(~near)
         slice_of = None if len(origins) == 1 else np.repeat(np.arange(len(origins)), np.diff(bounds))
-        dist[far], sgeom[far], normal[far], recast = self._cast_flat(
-            plan, origins, None if slice_of is None else slice_of[far], dirs[far], np.take(plan.labels, flat_cell[far]),
-            cutoff,
-        )  # fmt: skip
+        dist[:], sgeom[:] = -1.0, -1
+        recast = self._cast_flat(plan, origins, slice_of, np.ascontiguousarray(dirs.T), far, flat_cell, cutoff, dist,
+                                 sgeom)  # fmt: skip
+        hit = far[sgeom[far] >= 0]
+        normal[far] = 0.0
+        normal[hit] = self._flat_normals[sgeom[hit]]
         cast = np.concatenate([np.flatnonzero(near), far[recast]])
         n_slices = len(origins)
         key = ai[cast] // self.SECTOR_COLS
@@ -797,4 +803,4 @@ class SplitCaster:
             sd.geom_xmat[:k] = data.geom_xmat[sel]
             slots[2] = sel.copy() if fixed else None
         dist, g, normal = _multiray(sm, sd, origin, dirs, (1, 0, 0, 0, 0, 0), True, -1, cutoff)
-        return dist, np.where(g >= 0, sel[np.maximum(g, 0)], -1).astype(np.int32), normal
+        return dist, np.take(np.append(sel, -1).astype(np.int32), g), normal  # -1 (no hit) takes the last entry
