@@ -139,7 +139,7 @@ def _multiray(model, data, origin, dirs, geomgroup, static, bodyexclude, cutoff)
     n = len(dirs)
     dist = np.empty(n, dtype=np.float64)
     geom = np.empty(n, dtype=np.int32)
-    normal = np.zeros((n, 3), dtype=np.float64)
+    normal = np.empty((n, 3), dtype=np.float64)  # mj_multiRay writes every ray's (zeros where no hit)
     if n == 0:
         return dist, geom, normal
     group = np.asarray(geomgroup, dtype=np.uint8)
@@ -148,10 +148,11 @@ def _multiray(model, data, origin, dirs, geomgroup, static, bodyexclude, cutoff)
         model, data, origin, dirs.reshape(-1), group, static, bodyexclude, geom, dist, normal.reshape(-1), n,
         float(cutoff),
     )  # fmt: skip
-    miss = (geom < 0) | (dist > cutoff)  # the cutoff culls bounding volumes only; planes are infinite
-    geom[miss] = -1
-    dist[miss] = -1.0
-    normal[miss] = 0.0
+    miss = dist > cutoff  # the cutoff culls bounding volumes only; planes are infinite (no hit: -1, -1, zeros)
+    if miss.any():
+        geom[miss] = -1
+        dist[miss] = -1.0
+        normal[miss] = 0.0
     return dist, geom, normal
 
 
@@ -276,10 +277,10 @@ class SplitCaster:
         ray_az = np.arctan2(y, x)
         ray_az += np.pi
         ray_az /= da
-        ai_abs = np.clip(ray_az.astype(np.int64), 0, A - 1)  # floor: non-negative
+        ai_abs = np.minimum(ray_az.astype(np.int64), A - 1)  # floor: non-negative
         ray_el += np.pi / 2
         ray_el /= de
-        ei = np.clip(ray_el.astype(np.int64), 0, E - 1)
+        ei = np.minimum(ray_el.astype(np.int64), E - 1)
         shift = int(round(float(np.arctan2(y.sum(), x.sum())) / da)) % A
         ai = ai_abs - shift  # (ai_abs - shift) mod A
         ai[ai < 0] += A
@@ -586,7 +587,7 @@ class SplitCaster:
         and sector; the direct answers, the grid lookups and their bookkeeping are done once). Returns dist (R,),
         full-model geom id (R,), normal (R, 3)."""
         n = len(dirs)
-        dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.empty((n, 3))
+        dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.zeros((n, 3))
         plans = [self._plan(o, cutoff) if n >= self.STATIC_GRID_MIN_RAYS else None for o in origins]
         k = 0
         while k < len(origins):  # runs of slices served by one plan (one, or two where it was rebuilt mid-sweep)
@@ -619,8 +620,7 @@ class SplitCaster:
         recast = self._cast_flat(plan, origins, slice_of, np.ascontiguousarray(dirs.T), far, flat_cell, cutoff, dist,
                                  sgeom)  # fmt: skip
         hit = far[sgeom[far] >= 0]
-        normal[far] = 0.0
-        normal[hit] = self._flat_normals[sgeom[hit]]
+        normal[hit] = self._flat_normals[sgeom[hit]]  # (the other far rays keep the zeros they start with)
         cast = np.concatenate([np.flatnonzero(near), far[recast]])
         n_slices = len(origins)
         key = ai[cast] // self.SECTOR_COLS
