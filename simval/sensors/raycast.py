@@ -197,6 +197,7 @@ class SplitCaster:
     STATIC_REACH = 0.3  # m, a static grid and sectors serve every origin within this of the one they were built for
     FLAT_MARGIN = 1e-4  # m, rays meeting a flat slab's top within this of its edges are cast, not answered directly
     PIECE = 2.0  # m, flat slabs are bounded on the grid by pieces of at most this length and width
+    SOLID_PIECE = 8.0  # m, and the other static boxes (buildings) by pieces of at most this size
     FLAT_HALF_HEIGHT = 0.05  # m, boxes at most twice this high are flat slabs (taller ones: side faces get hit)
 
     def __init__(self, scene: RaycastScene):
@@ -233,7 +234,8 @@ class SplitCaster:
         upright = (mat[:, 2] == 0) & (mat[:, 5] == 0) & (mat[:, 8] == 1)
         thin = sm.geom_size[:, 2] <= self.FLAT_HALF_HEIGHT
         self._slab_ids = np.flatnonzero(upright & thin & (sm.geom_type == mujoco.mjtGeom.mjGEOM_BOX))  # (B,) static
-        self._slab_pieces = self._pieces(self._slab_ids)
+        self._slab_pieces = self._pieces(self._slab_ids, self.PIECE)
+        self._solid_pieces = self._pieces(self._solid_ids, self.SOLID_PIECE)
         self._static_ids_or_miss = np.append(self.static_ids, -1).astype(np.int32)  # (S + 1,) full-model ids
         self._flat_normals = sd.geom_xmat[:, [2, 5, 8]].copy()  # (S, 3) the static geoms' z axes, world
         self._plan_key: tuple[np.ndarray, float] | None = None  # (origin, cutoff) the cached plan was built for
@@ -428,8 +430,8 @@ class SplitCaster:
         self._plan_key, self._plan_cache = (o.copy(), float(cutoff)), self._build_plan(o, cutoff)
         return self._plan_cache
 
-    def _pieces(self, ids: np.ndarray):
-        """(ids, boxes) for ``_rects``: each box of the static model cut into pieces of at most ``PIECE`` m along its
+    def _pieces(self, ids: np.ndarray, piece: float):
+        """(ids, boxes) for ``_rects``: each box of the static model cut into pieces of at most ``piece`` m along its
         axes (a long road seen from near one end spans a wide angular box; its pieces bound it much tighter); other
         geoms keep their own box."""
         sm = self.static_model
@@ -438,7 +440,7 @@ class SplitCaster:
             c, h = sm.geom_aabb[g, :3], sm.geom_aabb[g, 3:]
             n = [1, 1, 1]
             if sm.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                n = [max(1, int(np.ceil(2 * h[k] / self.PIECE))) for k in range(3)]
+                n = [max(1, int(np.ceil(2 * h[k] / piece))) for k in range(3)]
             half = h / n
             for i in range(n[0]):
                 for j in range(n[1]):
@@ -459,7 +461,9 @@ class SplitCaster:
         flat = self._slab_ids[top < centre[2] - grow - 1e-6][:64]  # slab tops below every origin of the cell
         tall = np.setdiff1d(self._solid_ids, flat)
         whole = (0.0, -np.pi, np.pi, np.array([0, A - 1]), np.array([0, E - 1]))  # the whole grid as the window
-        rects_tall = self._rects(sm, sd, tall, centre, whole, cutoff, grow)
+        piece_ids, (aabb, rbound) = self._solid_pieces
+        mine = np.isin(piece_ids, tall)
+        rects_tall = self._rects(sm, sd, piece_ids[mine], centre, whole, cutoff, grow, (aabb[mine], rbound[mine]))
         if rects_tall is None:
             return None
         near = self._fill(rects_tall, np.zeros((E, A), dtype=bool), True).reshape(-1)
@@ -759,16 +763,20 @@ class SplitCaster:
     @staticmethod
     def merge(dist, geom, normal, answers, offset: int = 0) -> None:
         """Put ``cast_moving``'s answers (ray indices + offset) into the static answer, in place: where nearer, the
-        lower id winning a tie, as in one mj_multiRay call (the full model's answer replaces it)."""
-        for rays, dm, gm, nm, whole in answers:
-            rays = rays + offset if offset else rays
-            if whole:
-                dist[rays], geom[rays], normal[rays] = dm, gm, nm
-                continue
-            d0, g0 = dist[rays], geom[rays]
-            take = (gm >= 0) & ((g0 < 0) | (dm < d0) | ((dm == d0) & (gm < g0)))
-            r = rays[take]
-            dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
+        lower id winning a tie, as in one mj_multiRay call (the full model's answer replaces it). Each ray has at
+        most one answer."""
+        parts = [a for a in answers if not a[4]]
+        for rays, dm, gm, nm, _ in (a for a in answers if a[4]):
+            r = rays + offset
+            dist[r], geom[r], normal[r] = dm, gm, nm
+        if not parts:
+            return
+        rays = np.concatenate([a[0] for a in parts]) + offset
+        dm, gm, nm = (np.concatenate([a[k] for a in parts]) for k in (1, 2, 3))
+        d0, g0 = dist[rays], geom[rays]
+        take = (gm >= 0) & ((g0 < 0) | (dm < d0) | ((dm == d0) & (gm < g0)))
+        r = rays[take]
+        dist[r], geom[r], normal[r] = dm[take], gm[take], nm[take]
 
     def _cast_slots(self, m: mujoco.MjModel, data: mujoco.MjData, sel: np.ndarray, origin, dirs, cutoff: float):
         """Cast against the geoms ``sel`` (ids of (m, data)) alone: they are copied (type, size, bounds and their
