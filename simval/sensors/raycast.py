@@ -194,7 +194,7 @@ class SplitCaster:
     SECTOR_COLS = 60  # columns of the grid per sector of the static slot-model casts (30 deg)
     MOVING_SECTOR_COLS = 60  # columns of the grid per sector of the moving geoms' slot-model casts
     STATIC_GRID_MIN_RAYS = 0  # batches from which the static cast goes by the grid and sectors (1 << 30: never)
-    STATIC_REACH = 0.3  # m, a static grid and sectors serve every origin within this of the one they were built for
+    STATIC_REACH = 0.15  # m, a static grid and sectors serve every origin within this of the one they were built for
     FLAT_MARGIN = 1e-4  # m, rays meeting a flat slab's top within this of its edges are cast, not answered directly
     PIECE = 2.0  # m, flat slabs are bounded on the grid by pieces of at most this length and width
     SOLID_PIECE = 8.0  # m, and the other static boxes (buildings) by pieces of at most this size
@@ -345,7 +345,7 @@ class SplitCaster:
         v = d.geom_xpos[ids] - o
         rb = (rbound_all + grow) * (1 + 1e-9) + 1e-9
         d_xy = np.hypot(v[:, 0], v[:, 1])
-        keep = np.sqrt(np.einsum("gi,gi->g", v, v)) - rb <= cutoff
+        keep = np.hypot(d_xy, v[:, 2]) - rb <= cutoff
         if az_max - az_min < np.pi:
             half = np.where(d_xy > rb, np.arcsin(np.clip(rb / np.maximum(d_xy, 1e-12), 0, 1)), np.pi)
             # the sphere's azimuth interval meets the rays' (widened by a column) on the circle
@@ -360,7 +360,8 @@ class SplitCaster:
         # each selected geom's bounding box (its local AABB) in world coordinates relative to the origin: (G, 8, 3)
         # aabb: (G, 6) centre, half sizes in the geom frame
         local = aabb[:, None, :3] + (aabb[:, None, 3:] + grow) * _SIGNS[None]
-        corners = np.einsum("gij,gkj->gki", d.geom_xmat[ids].reshape(-1, 3, 3), local) + (d.geom_xpos[ids] - o)[:, None]
+        xmat = d.geom_xmat[ids].reshape(-1, 3, 3)
+        corners = np.matmul(local, xmat.transpose(0, 2, 1)) + (d.geom_xpos[ids] - o)[:, None]  # (G, 8, 3)
         bounds = self._corner_bounds(corners, ref)
         if bounds is None:
             return None
@@ -385,7 +386,8 @@ class SplitCaster:
         with ``straddle_full`` every cell."""
         A, E = self.AZ_BINS, self.EL_BINS
         da, de = 2 * np.pi / A, np.pi / E
-        centre = corners.mean(axis=1)  # (G, 3)
+        centre = np.add.reduce(corners, axis=1)  # (G, 3) the box centres
+        centre *= 0.125
         rho_c = np.hypot(centre[:, 0], centre[:, 1])
         r_xy = np.max(np.hypot(corners[..., 0] - centre[:, None, 0], corners[..., 1] - centre[:, None, 1]), axis=1)
         r_xy = r_xy * (1 + 1e-9) + 1e-9
@@ -507,14 +509,20 @@ class SplitCaster:
         if slabs:
             horizontal = float(np.sqrt(np.max(v_down[0] * v_down[0] + v_down[1] * v_down[1]))) * (1 + 1e-9)
 
-        def local_origin(mat, pos, rays):
-            """The rays' origin in the geom's frame, ``ray_map``'s arithmetic: three floats or three (len(rays),)."""
+        o_down = None if slice_of is None else np.ascontiguousarray(origins[slice_of[down]].T)  # (3, D)
+
+        def local_origin(mat, pos, rays, mine=None):
+            """The origin of the rays (``down[mine]``, all of ``down`` with None) in the geom's frame, ``ray_map``'s
+            arithmetic: three floats (one origin) or three (len(rays),)."""
             if slice_of is None:
                 o = origins[0]
                 return _local_point(mat, [float(o[0]) - float(pos[0]), float(o[1]) - float(pos[1]),
                                           float(o[2]) - float(pos[2])])  # fmt: skip
-            o = origins[slice_of[rays]]
-            return [_local(mat, [o[:, c] - pos[c] for c in range(3)], k) for k in range(3)]
+            if rays is down:
+                o = o_down if mine is None else o_down[:, mine]
+            else:
+                o = np.ascontiguousarray(origins[slice_of[rays]].T)
+            return [_local(mat, [o[c] - pos[c] for c in range(3)], k) for k in range(3)]
 
         first = True
         for g, bit in ids:
@@ -538,7 +546,7 @@ class SplitCaster:
                 if reach > cutoff + sm.geom_rbound[g] - 1e-9:
                     cast[rays] = True  # (seldom: a slab at the end of the range)
                     continue
-                lpnt = local_origin(mat, pos, rays)
+                lpnt = local_origin(mat, pos, down, mine)
                 v = v_down[:, mine]
                 lz = _local(mat, v, 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -705,7 +713,7 @@ class SplitCaster:
         v = pos - np.asarray(origins, dtype=np.float64)[:, None]
         rb = self.model.geom_rbound[ids] * (1 + 1e-9) + 1e-9  # (G,)
         d_xy = np.hypot(v[..., 0], v[..., 1])  # (K, G)
-        keep = np.sqrt(np.einsum("kgi,kgi->kg", v, v)) - rb <= cutoff
+        keep = np.hypot(d_xy, v[..., 2]) - rb <= cutoff
         half = np.where(d_xy > rb, np.arcsin(np.clip(rb / np.maximum(d_xy, 1e-12), 0, 1)), np.pi)
         mid, width = 0.5 * (az_min + az_max), 0.5 * (az_max - az_min) + da
         gap = np.abs(_wrap(np.arctan2(v[..., 1], v[..., 0]) - (ref + mid)[:, None]))
@@ -718,7 +726,7 @@ class SplitCaster:
         aabb = self.model.geom_aabb[ids[pg]]
         local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]  # (P, 8, 3)
         xmat = np.stack([f.geom_xmat[ids] for f in frames])[ps, pg].reshape(-1, 3, 3)
-        corners = np.einsum("gij,gkj->gki", xmat, local) + v[ps, pg][:, None]
+        corners = np.matmul(local, xmat.transpose(0, 2, 1)) + v[ps, pg][:, None]  # (P, 8, 3)
         a_lo, a_hi, e0, e1 = self._corner_bounds(corners, ref[ps], straddle_full=True)
         low, high = a_lo < 0, a_hi > A - 1
         lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
