@@ -524,6 +524,9 @@ class SplitCaster:
                 o = np.ascontiguousarray(origins[slice_of[rays]].T)
             return [_local(mat, [o[c] - pos[c] for c in range(3)], k) for k in range(3)]
 
+        pos_all = sd.geom_xpos[[g for g, _ in ids]]  # (G, 3)
+        dist_to = np.sqrt(np.sum((origins[:, None] - pos_all[None]) ** 2, axis=2)).max(axis=0)  # (G,) farthest origin
+        reach = {g: float(d) for (g, _), d in zip(ids, dist_to, strict=True)}
         first = True
         for g, bit in ids:
             mat = sd.geom_xmat[g].reshape(3, 3)
@@ -542,8 +545,7 @@ class SplitCaster:
             else:  # flat slab (culled by mj_multiRay beyond the cutoff from its bounding sphere)
                 mine = np.flatnonzero(lab_down & lab_down.dtype.type(1 << bit))
                 rays = down[mine]
-                reach = np.sqrt(np.sum((origins - pos) ** 2, axis=1)).max()
-                if reach > cutoff + sm.geom_rbound[g] - 1e-9:
+                if reach[g] > cutoff + sm.geom_rbound[g] - 1e-9:
                     cast[rays] = True  # (seldom: a slab at the end of the range)
                     continue
                 lpnt = local_origin(mat, pos, down, mine)
@@ -551,17 +553,19 @@ class SplitCaster:
                 lz = _local(mat, v, 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     x = (size[2] - lpnt[2]) / lz  # the top face, as mj_rayBox solves it
-                    span = (-2.0 * size[2]) / lz  # (R,) length of the ray through the slab's height
-                a0 = np.abs(lpnt[0] + x * _local(mat, v, 0))
-                a1 = np.abs(lpnt[1] + x * _local(mat, v, 1))
-                ok = (lz < -mujoco.mjMINVAL) & (a0 <= size[0] - e) & (a1 <= size[1] - e)
-                # within the slab's height the ray moves at most span * horizontal sideways: near the footprint it
-                # may meet a side face, and is cast (the origin is above the top: rays not going down miss the box)
-                span *= horizontal
+                    span = (-2.0 * size[2] * horizontal) / lz  # (R,) sideways travel through the slab's height
+                out0 = np.abs(lpnt[0] + x * _local(mat, v, 0))
+                out0 -= size[0]  # (R,) how far outside the top's rectangle (< 0: inside)
+                out1 = np.abs(lpnt[1] + x * _local(mat, v, 1))
+                out1 -= size[1]
+                ok = np.maximum(out0, out1, out=out0)
+                # near the footprint (within span + e) a ray may meet a side face: it is cast (the origin is above
+                # the top: rays not going down miss the box)
+                neg = lz < -mujoco.mjMINVAL
                 span += e
-                reach = (a0 <= size[0] + span) & (a1 <= size[1] + span) & (lz < -mujoco.mjMINVAL) & ~ok
-                reach &= x <= cutoff
-                cast[rays[reach]] = True
+                reach_side = (ok <= span) & (ok > -e) & neg & (x <= cutoff)
+                cast[rays[reach_side]] = True
+                ok = (ok <= -e) & neg
             ok &= x <= cutoff
             if not first:
                 d_cur = dist[rays]
