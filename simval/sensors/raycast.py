@@ -386,11 +386,12 @@ class SplitCaster:
         with ``straddle_full`` every cell."""
         A, E = self.AZ_BINS, self.EL_BINS
         da, de = 2 * np.pi / A, np.pi / E
-        centre = np.add.reduce(corners, axis=1)  # (G, 3) the box centres
-        centre *= 0.125
+        centre = corners[:, 0] + corners[:, 7]  # (G, 3) the box centres: midpoints of opposite corners (_SIGNS)
+        centre *= 0.5
         rho_c = np.hypot(centre[:, 0], centre[:, 1])
-        r_xy = np.max(np.hypot(corners[..., 0] - centre[:, None, 0], corners[..., 1] - centre[:, None, 1]), axis=1)
-        r_xy = r_xy * (1 + 1e-9) + 1e-9
+        # the footprint's radius about the centre: corners k and 7 - k are opposite, so four of them give it
+        dxy = corners[:, :4, :2] - centre[:, None, :2]
+        r_xy = np.sqrt(np.max(np.einsum("gki,gki->gk", dxy, dxy), axis=1)) * (1 + 1e-9) + 1e-9
         rho_min, rho_max = rho_c - r_xy, rho_c + r_xy
         z_lo, z_hi = corners[..., 2].min(axis=1), corners[..., 2].max(axis=1)
         # the origin's vertical line passes through the footprint circle of these: every azimuth, and an elevation
