@@ -3,13 +3,19 @@ caster for scenes with many small moving geoms.
 
 ``mj_multiRay`` visits every geom of the model for every ray (even those disabled by group), so its cost grows with
 rays x geoms (one RS-16 sweep, 28,800 rays, in the campus scene with 30 articulated agents, 463 geoms: ~29 ms of
-CPU). ``SplitCaster`` gives the same answer faster: every ray is cast against a small model holding only the static
-geoms (in large batches only the rays near a static solid, by sector against copies of the solids near it; the
-others can meet only the static planes, whose answer is computed directly); only the rays that pass near a moving
-geom (within the azimuth/elevation bounds of its bounding box, painted on a 0.5 x 1 deg grid) are cast again, a 30
-deg sector at a time, against a slot model holding copies of just the moving geoms whose bounds reach that sector,
-and the nearer answer is kept. A ray that passes near no moving geom cannot hit one, so the static answer is the
-full answer.
+CPU). ``SplitCaster`` gives the same answer faster, still with ``mj_multiRay`` as the caster:
+
+- static geoms: only the rays whose direction cell (0.5 x 1 deg grid) meets the angular bounds of a static solid are
+  cast, a 30 deg sector at a time, against a small model holding copies of the static geoms reaching the sector; the
+  other rays can meet only the static planes and the tops of flat slabs (ground patches, roads) below the LiDAR, whose
+  answer is computed directly with ``mj_rayPlane`` / ``mj_rayBox``'s arithmetic (rays near a slab's edges are cast).
+  The grid and sectors are cached for origins within ``STATIC_REACH`` of the one they were built for.
+- moving geoms: only the rays that pass near one (within the angular bounds of its bounding box) are cast again,
+  a sector at a time, against a slot model holding copies of just the moving geoms reaching that sector, and the
+  nearer answer is kept. A ray that passes near no moving geom cannot hit one, so the static answer is the full one.
+- a sweep cast in slices (motion distortion) records the moving geoms' frames at each slice and casts after its
+  slices: the static geoms for all slices at once, the moving ones with each slice's frames (``cast_static``,
+  ``cast_moving_slices``, ``merge``).
 """
 
 from __future__ import annotations
@@ -184,9 +190,11 @@ def cast_rays_loop(scene: RaycastScene, origin: np.ndarray, dirs: np.ndarray, cu
 
 
 class SplitCaster:
-    """Exact equivalent of ``cast_rays`` for one scene: static geoms in a small model of their own, moving ones
-    tested only on the rays whose direction cell meets their bounding sphere's angular box. Build once per world (the
-    static geoms must not move afterwards)."""
+    """Exact equivalent of ``cast_rays`` for one scene (the module docstring tells how). Build once per world (the
+    static geoms must not move afterwards). ``cast_rays`` (one ``mj_multiRay``) is the reference it is tested
+    against; calling it gives the same ids, and distances and normals bit for bit where the static geoms' frames
+    survive their copy exactly (axis-aligned ones, as on the campus: the sweep bytes are pinned), within 1e-9
+    otherwise."""
 
     # the candidate grid: azimuth x elevation cells
     AZ_BINS = 720  # 0.5 deg
