@@ -190,11 +190,14 @@ ETH_UCY = RTMCTConfig(
 # scales from the motion capability of the simulated classes: about half the fastest scenario speed (cyclists 5.5 m/s,
 # cars 8 m/s), so the fastest references (speed factor 2) reach it: 0.3 and 0.4 m per frame; pedestrians keep the
 # CODa 0.1 m (1 m/s; social forces push them above their preferred 1.0-1.5 m/s). With a mean-speed scale (0.2 m for
-# cyclists) a cyclist at 4.2 m/s lay beyond every reference and was predicted ~1 m off. Half the paper's width
-# (d_model 64, FFN 128): the paper's 4.3 ms was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x
-# 49 modes is ~1.6 GFLOP per frame, and d_model 64 cuts that ~4x (see `simval bench predictor`). Agents here move
-# centimetres per frame, so the reciprocal inputs are clipped, the SmoothL1 turns linear at 0.1 m and inputs are
-# scaled per class.
+# cyclists) a cyclist at 4.2 m/s lay beyond every reference and was predicted ~1 m off. The references are anchored to
+# each agent's own speed and heading (``anchor``; the class scales then only scale the speed input), floored at
+# 0.3 / 1 / 1 m/s: with the fixed class scales pedestrians were predicted only 12 % better than constant velocity
+# (centimetre errors, docs/prediction.md). A quarter of the paper's width with one head (d_model 32, FFN 64): the
+# paper's 4.3 ms was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x 49 modes is ~1.6 GFLOP per
+# frame (see `simval bench predictor`). Agents here move centimetres per frame, so the reciprocal inputs are clipped
+# and the SmoothL1 turns linear at 2 cm (0.1 m: pedestrians 25.7 % below constant velocity on validation instead of
+# 27.4 %).
 SIM = RTMCTConfig(
     name="sim",
     obs_len=8,
@@ -204,10 +207,11 @@ SIM = RTMCTConfig(
     radii=(2.0, 5.0, 3.0),
     robot_radius=2.0,
     speed_scale=(0.1, 0.4, 0.3),
-    d_model=64,
-    ffn_dim=128,
+    d_model=32,
+    num_heads=1,
+    ffn_dim=64,
     reciprocal_max=10.0,
-    smooth_l1_beta=0.1,
+    smooth_l1_beta=0.02,
     anchor=True,
     speed_floor=(0.03, 0.1, 0.1),
 )
