@@ -74,11 +74,12 @@ class _Frames:
 
 @dataclass
 class _StaticPlan:
-    """The static cast's grid and sectors for LiDAR origins within one cell (cached by ``SplitCaster``)."""
+    """The static cast's grid and sectors for LiDAR origins within ``STATIC_REACH`` of one (cached by
+    ``SplitCaster``)."""
 
     near: np.ndarray  # (E * A,) bool: cells meeting the angular bounds of a static solid that is not a flat slab
     labels: np.ndarray  # (E * A,) unsigned: bit j set where the bounds of flat slab ``flat[j]`` meet the cell
-    flat: np.ndarray  # (F,) static-model ids of the slabs answered directly (their top below every origin of the cell)
+    flat: np.ndarray  # (F,) static-model ids of the slabs answered directly (their top below every origin served)
     sectors: list[np.ndarray]  # per sector of SECTOR_COLS absolute columns: static-model ids of the slot cast
 
 
@@ -267,8 +268,8 @@ class SplitCaster:
 
     def near_static(self, origin: np.ndarray, dirs: np.ndarray, cutoff: float) -> np.ndarray:
         """(R,) bool: rays whose cell meets the angular extent of a static geom other than a plane or a flat slab
-        (seen from anywhere in the origin's cell). The other rays can hit only the static planes and slab tops, whose
-        answer is computed directly (or, near a slab's edges, cast)."""
+        (seen from anywhere within ``STATIC_REACH`` of the origin the grid was built for). The other rays can hit only
+        the static planes and slab tops, whose answer is computed directly (or, near a slab's edges, cast)."""
         plan = self._plan(origin, cutoff)
         if plan is None:
             return np.ones(len(dirs), dtype=bool)
@@ -465,11 +466,12 @@ class SplitCaster:
         return np.array(out_ids, dtype=np.int64), (aabb, rbound)
 
     def _build_plan(self, centre: np.ndarray, cutoff: float) -> _StaticPlan | None:
+        """The plan for the origins within ``STATIC_REACH`` of ``centre`` (see ``_plan``)."""
         A, E, S = self.AZ_BINS, self.EL_BINS, self.SECTOR_COLS
         sm, sd = self.static_model, self.static_data
         grow = self.STATIC_REACH
         top = sd.geom_xpos[self._slab_ids, 2] + sm.geom_size[self._slab_ids, 2]
-        flat = self._slab_ids[top < centre[2] - grow - 1e-6][:64]  # slab tops below every origin of the cell
+        flat = self._slab_ids[top < centre[2] - grow - 1e-6][:64]  # slab tops below every origin served (64 bits)
         tall = np.setdiff1d(self._solid_ids, flat)
         whole = (0.0, -np.pi, np.pi, np.array([0, A - 1]), np.array([0, E - 1]))  # the whole grid as the window
         piece_ids, (aabb, rbound) = self._solid_pieces
