@@ -342,7 +342,7 @@ class Lidar:
         idx = hit[keep]  # (N,) kept rays, in firing order
 
         local = np.take(self.dirs, idx, axis=0)
-        local *= r_meas[keep, None]  # (N, 3) reported: nominal direction times measured range
+        local *= r_meas[keep][:, None]  # (N, 3) reported: nominal direction times measured range
         if cfg.deskew and len(poses) > 1:
             P = np.stack(poses)[slice_of[idx]]  # (N, 4, 4) LiDAR pose at each point's firing slice
             world = np.einsum("nij,nj->ni", P[:, :3, :3], local) + P[:, :3, 3]

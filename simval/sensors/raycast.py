@@ -247,6 +247,9 @@ class SplitCaster:
         self._solid_pieces = self._pieces(self._solid_ids, self.SOLID_PIECE)
         self._static_ids_or_miss = np.append(self.static_ids, -1).astype(np.int32)  # (S + 1,) full-model ids
         self._flat_normals = sd.geom_xmat[:, [2, 5, 8]].copy()  # (S, 3) the static geoms' z axes, world
+        flat_ids = np.concatenate([self._plane_ids, self._slab_ids])
+        self._flat_up = bool(np.all(self._flat_normals[flat_ids] == (0.0, 0.0, 1.0)))
+        self._sector_of_col = (np.arange(self.AZ_BINS) // self.SECTOR_COLS).astype(np.int64)  # (A,)
         self._plan_key: tuple[np.ndarray, float] | None = None  # (origin, cutoff) the cached plan was built for
         self._plan_cache: _StaticPlan | None = None
         self._slots: dict[tuple[int, bool], list] = {}  # _cast_slots models by (size, static): model, data, held
@@ -513,12 +516,15 @@ class SplitCaster:
         down = far[comps[2, far] < 0]  # (D,)
         v_down = comps[:, down]  # (3, D)
         lab_down = np.take(plan.labels, flat_cell[down])
-        present = int(np.bitwise_or.reduce(lab_down)) if len(down) else 0  # the slabs whose bounds some ray meets
+        labelled = np.flatnonzero(lab_down)  # (B,) the downward rays within some slab's bounds, positions in down
+        lab_down = lab_down[labelled]
+        present = int(np.bitwise_or.reduce(lab_down)) if len(labelled) else 0  # the slabs whose bounds rays meet
         slabs = [(int(f), j) for j, f in enumerate(plan.flat) if present >> j & 1]
         ids = sorted([(int(p), -1) for p in self._plane_ids] + slabs)
-        horizontal = 0.0  # the largest horizontal length of a downward ray's direction (1 or less for unit rays)
+        horizontal = 0.0  # the largest horizontal length of those rays' directions (1 or less for unit rays)
         if slabs:
-            horizontal = float(np.sqrt(np.max(v_down[0] * v_down[0] + v_down[1] * v_down[1]))) * (1 + 1e-9)
+            v = v_down[:2, labelled]
+            horizontal = float(np.sqrt(np.max(v[0] * v[0] + v[1] * v[1]))) * (1 + 1e-9)
 
         o_down = None if slice_of is None else np.ascontiguousarray(origins[slice_of[down]].T)  # (3, D)
 
@@ -554,7 +560,7 @@ class SplitCaster:
                     if size[k] > 0:
                         ok &= np.abs(lpnt[k] + x * _local(mat, v, k)) <= size[k]
             else:  # flat slab (culled by mj_multiRay beyond the cutoff from its bounding sphere)
-                mine = np.flatnonzero(lab_down & lab_down.dtype.type(1 << bit))
+                mine = labelled[np.flatnonzero(lab_down & lab_down.dtype.type(1 << bit))]
                 rays = down[mine]
                 if reach[g] > cutoff + sm.geom_rbound[g] - 1e-9:
                     cast[rays] = True  # (seldom: a slab at the end of the range)
@@ -647,10 +653,13 @@ class SplitCaster:
         recast = self._cast_flat(plan, origins, slice_of, np.ascontiguousarray(dirs.T), far, flat_cell, cutoff, dist,
                                  sgeom)  # fmt: skip
         hit = far[sgeom[far] >= 0]
-        normal[hit] = self._flat_normals[sgeom[hit]]  # (the other far rays keep the zeros they start with)
+        if self._flat_up:  # every plane and slab faces +z: one column to write
+            normal[hit, 2] = 1.0
+        else:
+            normal[hit] = self._flat_normals[sgeom[hit]]  # (the other far rays keep the zeros they start with)
         cast = np.concatenate([np.flatnonzero(near), far[recast]])
         n_slices = len(origins)
-        key = ai[cast] // self.SECTOR_COLS
+        key = np.take(self._sector_of_col, ai[cast])
         if slice_of is not None:  # sector by sector (a sector's slot model is filled once), slice by slice
             key *= n_slices
             key += slice_of[cast]
