@@ -5,6 +5,7 @@ from perception.prediction.config import CODA
 from perception.prediction.preprocess import (
     build_agent_batch,
     fill_history,
+    min_distances,
     normalization,
     reciprocal,
     select_neighbors,
@@ -104,3 +105,20 @@ def test_agent_batch_sentinels_robot_and_padding():
     assert np.all(np.abs(b.nbr[0, robot_slot, -2:]) < 10)
     # pedestrian moves toward -x in its normalised frame; the robot on its left (+y world) is at -y after rotating by pi
     np.testing.assert_allclose(b.nbr[0, robot_slot, -1], [0.0, -1.5], atol=1e-6)
+
+
+def test_min_distances_equal_a_pairwise_loop():
+    """Minimum same-time distance over the slots where both agents are valid, inf when there is none."""
+    rng = np.random.default_rng(3)
+    pos = rng.normal(0, 4, size=(9, 6, 2))
+    pos[rng.random((9, 6)) < 0.3] = np.nan
+    pos[4, :3], pos[5, 3:] = np.nan, np.nan  # never seen at the same time
+    valid = np.isfinite(pos).all(-1)
+    expected = np.full((5, 9), np.inf)
+    for i in range(5):
+        for j in range(9):
+            both = [t for t in range(6) if valid[i, t] and valid[j, t]]
+            if both:
+                expected[i, j] = min(np.hypot(*(pos[i, t] - pos[j, t])) for t in both)
+    np.testing.assert_allclose(min_distances(pos, valid, 5), expected, rtol=1e-12)
+    assert np.isinf(min_distances(pos, valid)[4, 5])
