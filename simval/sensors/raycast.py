@@ -430,20 +430,45 @@ class SplitCaster:
         e1 = np.clip(np.floor((el_hi + 1e-9 + np.pi / 2) / de), 0, E - 1).astype(np.int64)
         return a_lo, a_hi, e0, e1
 
-    def _plan(self, origin: np.ndarray, cutoff: float) -> _StaticPlan | None:
+    def _plan(self, origin: np.ndarray, cutoff: float, ahead: np.ndarray | None = None) -> _StaticPlan | None:
         """The static grid and sectors for this origin: the last plan built, while the origin stays within
         ``STATIC_REACH`` of the origin it was built for (and the cutoff is the same), else a new one; None when the
         static geoms have no usable bounds or the origin lies within the bounds of a static solid (every ray is
-        cast)."""
+        cast). ``ahead`` (3,): where a new plan is centred instead of at the origin (it must lie within reach)."""
         if len(self._solid_ids) == 0 or self._static_unbounded:
             return None
         o = np.asarray(origin, dtype=np.float64)
-        if self._plan_key is not None:
-            o0, c0 = self._plan_key
-            if c0 == cutoff and float(np.sum((o - o0) ** 2)) <= self.STATIC_REACH**2 * (1 - 1e-9):
-                return self._plan_cache
-        self._plan_key, self._plan_cache = (o.copy(), float(cutoff)), self._build_plan(o, cutoff)
+        if self._covers(o, cutoff):
+            return self._plan_cache
+        centre = o if ahead is None else np.asarray(ahead, dtype=np.float64)
+        self._plan_key, self._plan_cache = (centre.copy(), float(cutoff)), self._build_plan(centre, cutoff)
         return self._plan_cache
+
+    def _covers(self, origins: np.ndarray, cutoff: float, centre: np.ndarray | None = None) -> bool:
+        """Whether every origin (3,) or (K, 3) lies within ``STATIC_REACH`` of ``centre`` (default: the cached
+        plan's), for the cached plan's cutoff."""
+        if centre is None:
+            if self._plan_key is None or self._plan_key[1] != cutoff:
+                return False
+            centre = self._plan_key[0]
+        d2 = np.sum((np.reshape(origins, (-1, 3)) - centre) ** 2, axis=1)
+        return bool(np.all(d2 <= self.STATIC_REACH**2 * (1 - 1e-9)))
+
+    def _plans(self, origins: np.ndarray, cutoff: float) -> list:
+        """One plan per origin of a sweep's slices. Where the cached plan does not serve them all, one new plan is
+        centred ahead of their motion (as far as up to three times their spread beyond their mean while it serves them
+        all), so that it lasts for the sweeps that follow; else each origin takes ``_plan``'s."""
+        if (
+            len(origins) > 1
+            and not self._covers(origins, cutoff)
+            and len(self._solid_ids)
+            and not self._static_unbounded
+        ):
+            mean, spread = origins.mean(axis=0), origins[-1] - origins[0]
+            for centre in (mean + 3.0 * spread, mean + 2.0 * spread, mean + spread, mean):
+                if self._covers(origins, cutoff, centre):
+                    return [self._plan(origins[0], cutoff, ahead=centre)] * len(origins)
+        return [self._plan(o, cutoff) for o in origins]
 
     def _pieces(self, ids: np.ndarray, piece: float):
         """(ids, boxes) for ``_rects``: each box of the static model cut into pieces of at most ``piece`` m along its
@@ -621,7 +646,7 @@ class SplitCaster:
         full-model geom id (R,), normal (R, 3)."""
         n = len(dirs)
         dist, sgeom, normal = np.empty(n), np.empty(n, dtype=np.int32), np.zeros((n, 3))
-        plans = [self._plan(o, cutoff) if n >= self.STATIC_GRID_MIN_RAYS else None for o in origins]
+        plans = self._plans(origins, cutoff) if n >= self.STATIC_GRID_MIN_RAYS else [None] * len(origins)
         k = 0
         while k < len(origins):  # runs of slices served by one plan (one, or two where it was rebuilt mid-sweep)
             j = k + 1
