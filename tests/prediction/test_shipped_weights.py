@@ -27,6 +27,8 @@ def test_ethucy_weights_beat_constant_velocity(shared_data, split):
 
 
 def test_sim_weights_beat_constant_velocity_per_class(tmp_path):
+    """The goal of `simval bench prediction-sim` (minADE_5 at least 25 % below constant velocity for every class) on a
+    short held-out sequence. Measured with the shipped sim.pt: pedestrians 0.68, cars 0.28, cyclists 0.33 of CV."""
     from simval.datasets.trajectories import SPLIT_SEED_BASE, load_samples, record_tracks
     from simval.paths import SCENARIOS_DIR
 
@@ -41,7 +43,7 @@ def test_sim_weights_beat_constant_velocity_per_class(tmp_path):
         assert sel.sum() >= 20, cls
         ours = summarize(trajs[sel], scores[sel], samples.fut[sel], 5)
         base = summarize(cv[sel], np.ones((int(sel.sum()), 1)), samples.fut[sel], 1)
-        assert ours["minADE"] < base["minADE"], (cls.name, ours, base)
+        assert ours["minADE"] <= 0.75 * base["minADE"], (cls.name, ours, base)
 
 
 @pytest.mark.parametrize("weights", ["zara1.pt", "sim.pt"])
