@@ -182,11 +182,16 @@ class RTMCT(nn.Module):
             nbr = turn_neighbors(nbr, frame[1], self.cfg.sentinel)
         obs_part, ref_part = self._encode_self_parts(obs, cls, frame)  # (B, 1, d), (C, n, d)
         x = ref_part.index_select(0, cls).add_(obs_part)  # (B, n, d) the mode tokens, as encode_self
+        # the first layer's projections from the same split: (reference part W^T)[cls] + obs part W^T = x W^T,
+        # C n rows through the matmul instead of B n
+        w_in = self.decoder.layers[0].self_attn.in_proj_weight.t()  # (d, 3 d)
+        proj = (ref_part @ w_in).index_select(0, cls).add_(obs_part @ w_in)  # (B, n, 3 d)
         memory = self.encode_neighbors(nbr, nbr_cls)  # (B, 1 + K, d)
         attend = torch.cat([nbr_mask.new_ones(B, 1), nbr_mask], dim=1)  # (B, 1 + K) True = attend
         for layer in self.decoder.layers:
             # residual adds in place on the fresh sub-layer outputs: fewer large allocations
-            x = layer.norm1(_self_attention(layer.self_attn, x).add_(x))
+            x = layer.norm1(_self_attention(layer.self_attn, x, proj).add_(x))
+            proj = None
             x = layer.norm2(_cross_attention(layer.multihead_attn, x, memory, attend).add_(x))
             x = layer.norm3(layer.linear2(layer.linear1(x).relu_()).add_(x))
         if self.decoder.norm is not None:
@@ -272,17 +277,20 @@ def turn_neighbors(nbr: torch.Tensor, rot: torch.Tensor, sentinel: float) -> tor
 MASKED_SCORE = -1e9  # attention score bias of a masked neighbour slot in the folded cross-attention
 
 
-def _self_attention(mha: nn.MultiheadAttention, x: torch.Tensor) -> torch.Tensor:
+def _self_attention(mha: nn.MultiheadAttention, x: torch.Tensor, proj: torch.Tensor | None = None) -> torch.Tensor:
     """``mha(x, x, x)`` with ``scaled_dot_product_attention``: x (B, n, d) -> (B, n, d).
 
     The projection biases are moved where they cost least: the key bias adds q . b_k to all scores of a query, which
     the softmax cancels; the value bias passes through the attention unchanged (its rows sum to 1), so it joins the
-    output bias as Wo b_v; only the query bias is added (same result up to float rounding).
+    output bias as Wo b_v; only the query bias is added (same result up to float rounding). ``proj``: x's query, key
+    and value projections without bias (B, n, 3 d) when the caller has them (the first layer, from the split encoder).
     """
     B, n, d = x.shape
     H = mha.num_heads
     b_q, _, b_v = mha.in_proj_bias.chunk(3)
-    qkv = (x.reshape(B * n, d) @ mha.in_proj_weight.t()).reshape(B, n, 3, H, d // H)  # no bias: no bias copy
+    if proj is None:
+        proj = x.reshape(B * n, d) @ mha.in_proj_weight.t()  # no bias: no bias copy
+    qkv = proj.reshape(B, n, 3, H, d // H)
     q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, H, n, d / H) each
     q = q + b_q.reshape(H, 1, d // H)
     out = F.scaled_dot_product_attention(q, k, v)  # (B, H, n, d / H)
@@ -313,11 +321,13 @@ def _cross_attention(mha: nn.MultiheadAttention, x: torch.Tensor, memory: torch.
     hd = d // H
     scale = hd**-0.5
     w_q, b_q = mha.in_proj_weight[:d].reshape(H, hd, d), mha.in_proj_bias[:d].reshape(H, hd)
-    k, v = F.linear(memory, mha.in_proj_weight[d:], mha.in_proj_bias[d:]).reshape(B, L, 2, H, hd).unbind(2)
-    keys = torch.einsum("hei,blhe->bhli", w_q * scale, k).reshape(B, H * L, d)  # (B, H L, d) keys in token space
-    bias = torch.einsum("he,blhe->bhl", b_q * scale, k)  # (B, H, L) the query bias' part of the scores
+    kv = F.linear(memory, mha.in_proj_weight[d:], mha.in_proj_bias[d:]).reshape(B, L, 2, H, hd)
+    k, v = kv.transpose(1, 3).unbind(2)  # (B, H, L, hd) each
+    # matmuls broadcast over the heads (as einsums: keys "hei,bhle->bhli", values "ohe,bhle->bhlo")
+    keys = (k @ (w_q * scale)).reshape(B, H * L, d)  # (B, H L, d) keys in token space
+    bias = (k @ (b_q * scale)[:, :, None]).reshape(B, H, L)  # the query bias' part of the scores
     bias = bias.masked_fill(~attend[:, None, :], MASKED_SCORE).reshape(B, H * L, 1)
-    values = torch.einsum("ohe,blhe->bhlo", mha.out_proj.weight.reshape(d, H, hd), v).reshape(B, H * L, d)
+    values = (v @ mha.out_proj.weight.reshape(d, H, hd).permute(1, 2, 0)).reshape(B, H * L, d)  # (B, H L, d)
     scores = torch.baddbmm(bias, keys, x.transpose(1, 2)).reshape(B, H, L, n)  # (B, H, L, n)
     # the null token is never masked: the max is a real score
     p = (scores - scores.amax(dim=2, keepdim=True)).clamp_min_(-80.0).exp_()
