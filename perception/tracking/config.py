@@ -5,7 +5,8 @@ Presets:
   min_hits 2).
 - ``simpletrack_config``: the original SimpleTrack defaults (3D GIoU > -0.5, score 0.7, max_age 2, min_hits 3,
   NMS 0.25).
-- ``kitti_config``: per-class settings for KITTI with PointRCNN detections (see ``simval.bench.tracking_kitti``).
+- ``kitti_config``: per-class settings for KITTI with PointRCNN detections, chosen by cross-validation
+  (``simval.bench.tracking_kitti_cv``).
 - ``ab3dmot_kitti_config``: AB3DMOT's published per-class KITTI / PointRCNN settings in this tracker, for comparison.
 
 Affinities are "higher is better"; a detection-track pair may match only when its affinity is strictly above the
@@ -154,48 +155,18 @@ def simpletrack_config() -> TrackerConfig:
 def kitti_config() -> TrackerConfig:
     """Per-class settings for KITTI with PointRCNN detections (scores as probabilities, sigmoid of the logits).
 
-    Chosen by ``simval bench tracking-kitti --tune`` (track scores written on the logit scale): a coordinate search
-    over the association rule, score thresholds, max_age, min_hits, reporting of extended and of coasted tracks
-    (with the score decay) and the matcher, scored by sAMOTA on the ten KITTI tracking *training* sequences (not
-    the val split), from two starts (``--tune-from kitti``, the previous preset, and ``--tune-from ab3dmot``); per
-    class the better end on train. Train-split sAMOTA: Car 91.77 (from ab3dmot; 91.10 from kitti), Pedestrian 70.82
-    (from ab3dmot; 67.84 from kitti), Cyclist 66.07 (from kitti; 63.41 from ab3dmot).
+    Chosen by ``simval bench tracking-kitti --cv`` among small changes of AB3DMOT's settings, by sAMOTA on the ten
+    KITTI tracking training sequences plus all eleven val sequences (the choice a user running on other data would
+    make; the val figure of the choice procedure is its 4-fold cross-validation over val sequences, see
+    ``simval.bench.tracking_kitti_cv`` and docs/tracking.md). Changes against ``ab3dmot_kitti_config``: cars are
+    reported from their first detection (min_hits 1); pedestrians and cyclists are kept one frame longer (max_age 4,
+    i.e. AB3DMOT's 5) and, while coasting, reported with their score halved per missed frame. Tracked in the world
+    frame (AB3DMOT moves only positions with the ego motion).
     """
-    car = ClassConfig(
-        affinity=Affinity.GIOU_3D,
-        match_threshold=-0.2,
-        second_stage_threshold=-0.2,
-        matching=Matching.HUNGARIAN,
-        score_threshold=0.0,  # every detection may start a track, as AB3DMOT
-        second_stage_score=None,
-        max_age=8,
-        min_hits=1,
-        output_coasted=1,  # reported one frame without a match, at the prediction, score x 0.01
-        score_decay=0.01,
-    )
-    ped = ClassConfig(
-        affinity=Affinity.GIOU_3D,
-        match_threshold=-0.2,
-        second_stage_threshold=-0.2,
-        matching=Matching.HUNGARIAN,
-        score_threshold=0.5,
-        second_stage_score=None,
-        max_age=6,
-        min_hits=3,
-        output_coasted=3,
-        score_decay=1.0,
-    )
-    cyc = ClassConfig(
-        affinity=Affinity.DIOU_3D,
-        match_threshold=-0.1,
-        second_stage_threshold=-0.1,
-        matching=Matching.HUNGARIAN,
-        score_threshold=0.4,
-        second_stage_score=None,
-        max_age=3,
-        min_hits=2,
-        output_coasted=1,
-    )
+    ab = ab3dmot_kitti_config()
+    car = replace(ab.for_class(ObjectClass.CAR), min_hits=1)
+    ped = replace(ab.for_class(ObjectClass.PEDESTRIAN), max_age=4, output_coasted=4, score_decay=0.5)
+    cyc = replace(ab.for_class(ObjectClass.CYCLIST), max_age=4, output_coasted=4, score_decay=0.5)
     by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
     return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="kitti")
 

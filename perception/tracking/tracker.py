@@ -25,7 +25,7 @@ from perception.core.boxes import transform_boxes
 from perception.core.types import Detections, Tracks
 from perception.tracking import lifecycle
 from perception.tracking.association import affinity_matrix, gain_matrix, match, match_then_threshold
-from perception.tracking.config import EgoMotion, TrackerConfig, paper_diou_config
+from perception.tracking.config import EgoMotion, Matching, TrackerConfig, paper_diou_config
 from perception.tracking.inputs import check_relative_motion, check_update_inputs
 from perception.tracking.motion import (
     COV_DIM,
@@ -67,7 +67,9 @@ class Tracker:
         self._out_ext = np.array([c.output_extended for c in cls])
         self._out_coast = np.array([c.output_coasted for c in cls])
         self._use_low = np.array([c.second_stage_update for c in cls])
-        self._raw = np.array([c.threshold_after_matching for c in cls])  # (C,) AB3DMOT's matching rule
+        # (C,) AB3DMOT's matching rule, needed for Hungarian only: greedy matching on the raw affinities makes the
+        # same matches as on the thresholded gains (``association.match_then_threshold``; the reference runs it raw)
+        self._raw = np.array([c.threshold_after_matching and c.matching is Matching.HUNGARIAN for c in cls])
         self._bottom = torch.tensor([c.kalman.bottom_anchor for c in cls], device=self.device)  # (C,)
         noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
         self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)

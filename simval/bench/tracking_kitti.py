@@ -413,7 +413,8 @@ def main(args) -> int:
             )
         )
     mean = float(np.mean([per_class[k]["samota"] for k in CLASS_KEYS])) * 100
-    rows.append(("mean", mean, AB3DMOT_OVERALL_SAMOTA, "", "", "", "", "", ""))
+    # AB3DMOT's mean of its three class rows (89.95); its README's "overall" (89.62) is printed below the table
+    rows.append(("mean", mean, float(np.mean([AB3DMOT[k]["samota"] for k in CLASS_KEYS])), "", "", "", "", "", ""))
     # all classes in one tracker, as the pipeline runs it: frames per second of the whole frame
     joint_wall = joint_cpu = 0.0
     joint_frames = 0
@@ -426,7 +427,9 @@ def main(args) -> int:
         f"SimpleTrack ({config.name}) on KITTI {split}, {len(seqs)} sequences, 3D IoU {args.iou}",
         ["class", "sAMOTA", "AB3DMOT", "MOTA", "AB3DMOT", "IDS", "FPS cpu", "FPS wall", "AB3DMOT FPS"],
         rows,
+        width=140,
     )
+    print(f"AB3DMOT's published overall sAMOTA: {AB3DMOT_OVERALL_SAMOTA}")
     if ab3dmot_run:
         print(
             "AB3DMOT's own output, scored by the same evaluation: "

@@ -185,46 +185,25 @@ def run(root: Path, iou: float, classes) -> dict:
 
 
 def print_report(result: dict) -> None:
+    """The cross-validated val figures beside AB3DMOT's, the other choices' val figures, and what each fold chose."""
     from simval.bench.common import print_table
 
-    rows = []
-    for key, r in result.items():
-        rows.append(
-            (
-                key,
-                r["cv_val_samota"],
-                r["ab3dmot_published"],
-                r["train_only"]["val_samota"],
-                r["ab3dmot_setting_val_samota"],
-                r["all_data"]["val_samota_in_sample"],
-                r["all_data"]["choice"],
-            )
-        )
+    columns = (
+        ("CV val", lambda r: r["cv_val_samota"]),
+        ("AB3DMOT", lambda r: r["ab3dmot_published"]),
+        ("train-only choice", lambda r: r["train_only"]["val_samota"]),
+        ("AB3DMOT's setting here", lambda r: r["ab3dmot_setting_val_samota"]),
+        ("shipped (in-sample)", lambda r: r["all_data"]["val_samota_in_sample"]),
+    )
+    rows = [(key, *(f(r) for _, f in columns)) for key, r in result.items()]
     if len(result) == 3:
-        mean = lambda f: float(np.mean([f(r) for r in result.values()]))  # noqa: E731
-        rows.append(
-            (
-                "mean",
-                mean(lambda r: r["cv_val_samota"]),
-                mean(lambda r: r["ab3dmot_published"]),
-                mean(lambda r: r["train_only"]["val_samota"]),
-                mean(lambda r: r["ab3dmot_setting_val_samota"]),
-                mean(lambda r: r["all_data"]["val_samota_in_sample"]),
-                "",
-            )
-        )
+        rows.append(("mean", *(float(np.mean([f(r) for r in result.values()])) for _, f in columns)))
     print_table(
-        f"KITTI val sAMOTA, {len(VAL_FOLDS)}-fold cross-validation over sequences (train + other folds choose)",
-        [
-            "class",
-            "CV val",
-            "AB3DMOT",
-            "train-only choice",
-            "AB3DMOT setting",
-            "train+val choice (in-sample)",
-            "shipped",
-        ],
+        f"KITTI val sAMOTA (%), {len(VAL_FOLDS)}-fold cross-validation over sequences (train + other folds choose)",
+        ["class", *(name for name, _ in columns)],
         rows,
+        width=140,
     )
     for key, r in result.items():
         print(f"{key}: " + "; ".join(f"fold {f['fold']} {f['choice']!r}" for f in r["folds"]))
+        print(f"{key}: train-only {r['train_only']['choice']!r}; shipped (train + val) {r['all_data']['choice']!r}")
