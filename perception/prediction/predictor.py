@@ -57,7 +57,14 @@ def load_model(path: Path, device: torch.device | str = "cpu") -> RTMCT:
 
 
 class Predictor:
-    def __init__(self, model: RTMCT, top_k: int | None = None, device: torch.device | str = "cpu", fast: bool = True):
+    def __init__(
+        self,
+        model: RTMCT,
+        top_k: int | None = None,
+        device: torch.device | str = "cpu",
+        fast: bool = True,
+        threads: int | None = 1,
+    ):
         self.model = model.to(device).eval()
         self.cfg: RTMCTConfig = model.cfg
         self.top_k = top_k  # modes returned per agent (None: all 49), highest score first
@@ -66,10 +73,18 @@ class Predictor:
         # RTMCT.forward_reference on cfg.max_neighbors slots (same predictions, kept for tests and benchmarks)
         self.fast = fast
         self._slot_of = {int(c): i for i, c in enumerate(self.cfg.classes)}  # ObjectClass value -> class slot
+        # torch intra-op threads during a prediction (the process's setting is restored after it): a frame's ops are
+        # too small to split, and on the 2-core machine one thread was faster than two at 10, 50 and 100 agents
+        # (`simval bench predictor`: 5.3 vs 5.7 ms at 50 agents, quiet machine). None: the process's setting.
+        if threads is not None and threads < 1:
+            raise ValueError(f"threads must be >= 1 or None, got {threads}")
+        self.threads = threads
 
     @classmethod
-    def from_file(cls, path: Path, top_k: int | None = None, device: torch.device | str = "cpu") -> Predictor:
-        return cls(load_model(path, device), top_k=top_k, device=device)
+    def from_file(
+        cls, path: Path, top_k: int | None = None, device: torch.device | str = "cpu", threads: int | None = 1
+    ) -> Predictor:
+        return cls(load_model(path, device), top_k=top_k, device=device, threads=threads)
 
     def predict(
         self,
@@ -115,6 +130,22 @@ class Predictor:
                 raise ValueError("robot_history: infinite value")
             robot_cls = np.array([cfg.robot_slot])
         b = build_agent_batch(cfg, hist, slots, robot, robot_cls, compact=self.fast)
+        before = torch.get_num_threads()
+        if self.threads is not None and self.threads != before:
+            torch.set_num_threads(self.threads)
+        try:
+            trajs, scores = self._forward(b, k)
+        finally:
+            if torch.get_num_threads() != before:
+                torch.set_num_threads(before)
+        scores = scores.double().cpu().numpy()
+        scores = scores / scores.sum(axis=1, keepdims=True)
+        world = to_world(trajs.double().cpu().numpy(), b.origin, b.angle)
+        return Predictions(track_ids=ids, labels=labels, trajs=world, scores=scores, dt=cfg.dt)
+
+    def _forward(self, b, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The model on an ``AgentBatch``: the k best modes, highest first: trajs (M, k, T, 2), scores (M, k)."""
+        cfg = self.cfg
         with torch.inference_mode():
             t = lambda a: torch.as_tensor(a, device=self.device)  # noqa: E731
             inputs = (t(b.obs), t(b.cls), t(b.nbr), t(b.nbr_cls), t(b.nbr_mask))
@@ -124,10 +155,7 @@ class Predictor:
                 trajs, scores = self.model.forward_reference(*inputs)
                 scores, order = scores.topk(k, dim=1)  # (M, k), highest first
                 trajs = torch.gather(trajs, 1, order[:, :, None, None].expand(-1, -1, cfg.pred_len, 2))
-        scores = scores.double().cpu().numpy()
-        scores = scores / scores.sum(axis=1, keepdims=True)
-        world = to_world(trajs.double().cpu().numpy(), b.origin, b.angle)
-        return Predictions(track_ids=ids, labels=labels, trajs=world, scores=scores, dt=cfg.dt)
+        return trajs, scores
 
     def _check(self, hist: np.ndarray, ids: np.ndarray) -> None:
         if np.isinf(hist).any():

@@ -11,6 +11,7 @@ import numpy as np
 NAME = "predictor"
 HELP = "RTMCT prediction latency per frame for 10/50/100 agents"
 GOAL_MS = 5.0  # at 50 agents
+PIPELINE = "shipped, as the pipeline calls it"  # Predictor defaults (1 torch thread during the call)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -66,12 +67,18 @@ def main(args) -> int:
     # the shipped model on the fast path, the same on the readable reference path (forward_reference on
     # cfg.max_neighbors slots: the baseline of the speed-up), and untrained models of other widths: the previous
     # simulator width (d_model 64, 4 heads, FFN 128) and the paper's (d_model 128, FFN 256)
-    variants = {"shipped": Predictor(model, top_k=5), "shipped, reference path": Predictor(model, top_k=5, fast=False)}
+    # threads=None: each at the thread count set by the loop below; "as the pipeline calls it" is the Predictor's
+    # default (one thread during the call, whatever the process's setting)
+    variants = {
+        "shipped": Predictor(model, top_k=5, threads=None),
+        "shipped, reference path": Predictor(model, top_k=5, fast=False, threads=None),
+        PIPELINE: Predictor(model, top_k=5),
+    }
     for d, h, f in ((64, 4, 128), (128, 4, 256)):
         if (cfg.d_model, cfg.num_heads, cfg.ffn_dim) != (d, h, f):
             torch.manual_seed(0)
             other = RTMCT(replace(cfg, d_model=d, num_heads=h, ffn_dim=f))
-            variants[f"d_model {d} / {h} heads / FFN {f}"] = Predictor(other, top_k=5)
+            variants[f"d_model {d} / {h} heads / FFN {f}"] = Predictor(other, top_k=5, threads=None)
     rows, out = [], {}
     robot_cls = np.array([cfg.robot_slot])
     for threads in args.threads:
@@ -144,13 +151,13 @@ def main(args) -> int:
             )
     goal = {}
     for threads in args.threads:
-        ms = out[str(threads)]["shipped"].get(50, {}).get("total_ms")
+        ms = out[str(threads)][PIPELINE].get(50, {}).get("total_ms")
         if ms is not None:
             goal[str(threads)] = ms
-            where = "the pipeline's thread count" if threads == pipeline_threads else "not the pipeline's thread count"
+            where = "the pipeline's process setting" if threads == pipeline_threads else "another process setting"
             print(
-                f"50 agents, {threads} thread(s) ({where}): {ms:.2f} ms (goal <= {GOAL_MS} ms): "
-                f"{'met' if ms <= GOAL_MS else 'NOT met'}"
+                f"50 agents as the pipeline calls it (Predictor: 1 thread during the call), process at {threads} "
+                f"thread(s) ({where}): {ms:.2f} ms (goal <= {GOAL_MS} ms): {'met' if ms <= GOAL_MS else 'NOT met'}"
             )
     write_json(
         args.json,
@@ -165,7 +172,7 @@ def main(args) -> int:
             "results_by_threads": out,
             "speedup_vs_reference_path": speedup,
             "goal_ms": GOAL_MS,
-            "total_ms_at_50_agents": goal,
+            "pipeline_total_ms_at_50_agents": goal,  # by the process thread setting
         },
     )
     return 0

@@ -95,3 +95,21 @@ def test_stack_histories_array_equals_list():
     np.testing.assert_array_equal(stack_histories(long, 16), stack_histories(list(long), 16))
     with pytest.raises(ValueError, match=r"histories: expected an \(M, T, 2\) array"):
         stack_histories(np.zeros((2, 5, 3)), 16)
+
+
+def test_prediction_thread_count_is_restored(predictor):
+    """The predictor runs its forward pass at its own torch thread count and restores the process's setting."""
+    before = torch.get_num_threads()
+    hist = np.cumsum(np.full((3, CODA.obs_len, 2), 0.1), axis=1)
+    try:
+        torch.set_num_threads(2)
+        one = Predictor(predictor.model, top_k=5)  # default: 1 thread during the call
+        assert one.threads == 1
+        a = one.predict(hist, [0, 0, 0])
+        assert torch.get_num_threads() == 2
+        b = Predictor(predictor.model, top_k=5, threads=None).predict(hist, [0, 0, 0])
+        np.testing.assert_allclose(a.trajs, b.trajs, atol=1e-5)
+    finally:
+        torch.set_num_threads(before)
+    with pytest.raises(ValueError, match="threads"):
+        Predictor(predictor.model, threads=0)
