@@ -71,6 +71,7 @@ class Tracker:
         # same matches as on the thresholded gains (``association.match_then_threshold``; the reference runs it raw)
         self._raw = np.array([c.threshold_after_matching and c.matching is Matching.HUNGARIAN for c in cls])
         self._bottom = torch.tensor([c.kalman.bottom_anchor for c in cls], device=self.device)  # (C,)
+        self._any_bottom = any(c.kalman.bottom_anchor for c in cls)
         noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
         self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)
         self.reset()
@@ -150,7 +151,7 @@ class Tracker:
                 x = torch.cat([x[:, :3] @ rel[:3, :3].T + rel[:3, 3], x[:, 3:]], dim=1)
 
         # stage 1: confident detections against every track; stage 2: the others against the tracks left unmatched
-        pred = from_filter(x[:, :7], self._bottom[self.labels_t])  # (T, 7) predicted boxes
+        pred = self._boxes(x[:, :7], self.labels_t)  # (T, 7) predicted boxes
         gain = gain_matrix(det_boxes, det_labels, pred, self.labels_t, self._affinities, self._tensor(thr))
         gain = gain.cpu().numpy()  # (K, T)
         r1, r2 = np.flatnonzero(is_first), np.flatnonzero(~is_first)
@@ -171,7 +172,7 @@ class Tracker:
         if upd.size:
             upd_t, t2_t = self._index(upd), self._index(t2)
             low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
-            det_z = to_filter(det_boxes, self._bottom[det_labels])  # (K, 7) detections as measurements
+            det_z = self._measurements(det_boxes, det_labels)  # (K, 7) detections as measurements
             z2 = torch.where(low, det_z[self._index(d2)], x[t2_t, :7])
             z = torch.cat([det_z[self._index(d1)], z2])  # (U, 7)
             x_u, cov_u = kf_update(x[upd_t], cov[upd_t], z, self._r[self.labels_t[upd_t]])
@@ -191,7 +192,7 @@ class Tracker:
         n_born = born.size
         alive_t, born_t = self._index(alive), self._index(born)
         born_labels_t = det_labels[born_t]
-        bx, bcov = kf_init(to_filter(det_boxes[born_t], self._bottom[born_labels_t]), self._cov0[born_labels_t])
+        bx, bcov = kf_init(self._measurements(det_boxes[born_t], born_labels_t), self._cov0[born_labels_t])
         self.x = torch.cat([x[alive_t], bx])
         self.cov = torch.cat([cov[alive_t], bcov])
         self.labels_t = torch.cat([self.labels_t[alive_t], det_labels[born_t]])
@@ -218,7 +219,7 @@ class Tracker:
         self.last_sources = self.sources[out_idx]
         out_t = self._index(out_idx)
         state = self.x[out_t]
-        out_boxes = from_filter(state[:, :7], self._bottom[self.labels_t[out_t]]).cpu().numpy()
+        out_boxes = self._boxes(state[:, :7], self.labels_t[out_t]).cpu().numpy()
         velocities = state[:, 7:10].cpu().numpy()
         if not in_world:  # reported in the world frame all the same
             out_boxes, velocities = transform_boxes(out_boxes, pose), velocities @ pose[:3, :3].T
@@ -229,6 +230,14 @@ class Tracker:
             scores=self.scores[out_idx],
             velocities=velocities,
         )
+
+    def _boxes(self, x7: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """Filter states (K, 7) of tracks of ``labels`` (K,) -> boxes (K, 7) (``KalmanConfig.bottom_anchor``)."""
+        return from_filter(x7, self._bottom[labels]) if self._any_bottom else x7
+
+    def _measurements(self, boxes: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """Boxes (K, 7) of ``labels`` (K,) -> the filter's measured components (K, 7)."""
+        return to_filter(boxes, self._bottom[labels]) if self._any_bottom else boxes
 
     def _match(self, gain, det_rows, trk_cols, det_labels, thr, det_boxes, pred) -> tuple[np.ndarray, np.ndarray]:
         """Matches among detections ``det_rows`` and tracks ``trk_cols`` (indices into the gain matrix (K, T)).
