@@ -178,8 +178,11 @@ def ab3dmot_kitti_config() -> TrackerConfig:
     Pedestrian 3D GIoU > -0.4, greedy, min_hits 1, max_age 4; Cyclist centre distance < 2 m, Hungarian, min_hits 3,
     max_age 4. Every detection is used (no score threshold, one stage), a track keeps the score of its last
     detection and is reported while it is kept. AB3DMOT removes a track once ``time_since_update >= max_age``, so
-    its max_age N is ``max_age = N - 1`` here, with ``output_coasted = max_age``. These settings were chosen by
-    AB3DMOT's authors, not by our train-split search; they are a baseline, not ``kitti_config``.
+    its max_age N is ``max_age = N - 1`` here, with ``output_coasted = max_age``. Its implementation's rules too:
+    assignment on the raw affinities then the threshold, its Kalman noise on the bottom-face centre, positions-only
+    ego compensation. Given camera-frame boxes and AB3DMOT's ego-motion estimate, this preset reproduces AB3DMOT's
+    KITTI val output box for box (``simval bench tracking-kitti --config ab3dmot --ab3dmot-ego``). These settings
+    were chosen by AB3DMOT's authors; they are a baseline, and the start of ``kitti_config``'s search.
     """
     # AB3DMOT's filter: P0 10 (velocities 10 x 1000 per frame^2: 1e6 (m/s)^2 at 10 Hz), Q 1 (velocities 0.01 per
     # frame^2: 1 (m/s)^2), R 1, on the bottom-face centre of KITTI's camera boxes
