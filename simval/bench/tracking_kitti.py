@@ -47,6 +47,9 @@ def add_arguments(parser) -> None:
         help="tracker preset (default kitti; ab3dmot: AB3DMOT's own KITTI settings in this tracker)",
     )
     parser.add_argument("--iou", type=float, default=0.25, help="3D IoU threshold of the evaluation (default 0.25)")
+    parser.add_argument(
+        "--cv-leave-one-out", action="store_true", help="with --cv: one val sequence per fold (a check of the split)"
+    )
     parser.add_argument("--cv-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes of --cv")
     parser.add_argument(
         "--scores",
@@ -377,9 +380,10 @@ def main(args) -> int:
     if args.cv:
         from simval.bench import tracking_kitti_cv as cv
 
-        result = cv.run(root, args.iou, tuple(args.cv_classes))
-        cv.print_report(result)
-        write_json(args.json, {"iou": args.iou, "folds": cv.VAL_FOLDS, "classes": result, "machine": machine_info()})
+        result = cv.run(root, args.iou, tuple(args.cv_classes), args.cv_leave_one_out)
+        folds = [f["held_out"] for f in next(iter(result.values()))["folds"]]
+        cv.print_report(result, len(folds))
+        write_json(args.json, {"iou": args.iou, "folds": folds, "classes": result, "machine": machine_info()})
         return 0
     split = args.split
     logit = args.scores == "logit"

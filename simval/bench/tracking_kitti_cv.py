@@ -84,13 +84,13 @@ def candidates(key: str) -> list[Candidate]:
     return out
 
 
-def _cache_path(key: str, cand: Candidate, seq_name: str) -> Path:
+def _cache_path(cache_dir: Path, key: str, cand: Candidate, seq_name: str) -> Path:
     # the run options of ``tracked_outputs`` are part of the key
     digest = hashlib.sha1((repr(cand.config) + RUN_OPTIONS).encode()).hexdigest()[:16]
-    return CACHE_DIR / key / digest / f"{seq_name}.pkl"
+    return cache_dir / key / digest / f"{seq_name}.pkl"
 
 
-def tracked_outputs(seqs, key: str, cands: list[Candidate]) -> dict:
+def tracked_outputs(seqs, key: str, cands: list[Candidate], cache_dir: Path = CACHE_DIR) -> dict:
     """{(candidate name, sequence name): MotSequence} for every pair, tracking where the cache has no output."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -105,7 +105,7 @@ def tracked_outputs(seqs, key: str, cands: list[Candidate]) -> dict:
         for cand in cands:
             config = TrackerConfig().with_class(_class_of(key), cand.config)
             for seq in seqs:
-                path = _cache_path(key, cand, seq.name)
+                path = _cache_path(cache_dir, key, cand, seq.name)
                 if path.is_file():
                     labels = pickle.loads(path.read_bytes())
                 else:
@@ -133,20 +133,30 @@ def _best(mot: dict, cands: list[Candidate], names: list[str], iou: float) -> tu
     return name, scores[name], scores
 
 
-def cross_validate(train, val, key: str, iou: float) -> dict:
-    """The cross-validated val figure of one class, the per-fold choices, and the train-only and all-data choices."""
-    cands = candidates(key)
-    mot = tracked_outputs([*train, *val], key, cands)
+def cross_validate(
+    train,
+    val,
+    key: str,
+    iou: float,
+    folds: tuple[tuple[str, ...], ...] = VAL_FOLDS,
+    cands: list[Candidate] | None = None,
+    cache_dir: Path = CACHE_DIR,
+) -> dict:
+    """The cross-validated val figure of one class, the per-fold choices, and the train-only and all-data choices.
+    ``folds``: the partition of the val sequences (``VAL_FOLDS``, or one sequence per fold); ``cands`` default
+    ``candidates(key)``."""
+    cands = candidates(key) if cands is None else cands
+    mot = tracked_outputs([*train, *val], key, cands, cache_dir)
     train_names, val_names = [s.name for s in train], [s.name for s in val]
-    if sorted(n for fold in VAL_FOLDS for n in fold) != sorted(val_names):
-        raise ValueError(f"VAL_FOLDS {VAL_FOLDS} do not partition the val sequences {val_names}")
-    held_out, folds = {}, []
-    for k, fold in enumerate(VAL_FOLDS):
+    if sorted(n for fold in folds for n in fold) != sorted(val_names):
+        raise ValueError(f"folds {folds} do not partition the val sequences {val_names}")
+    held_out, per_fold = {}, []
+    for k, fold in enumerate(folds):
         selection = train_names + [n for n in val_names if n not in fold]
         name, score, _ = _best(mot, cands, selection, iou)
         held_out.update(dict.fromkeys(fold, name))
         fold_score = _samota(mot, dict.fromkeys(fold, name), list(fold), iou)
-        folds.append(
+        per_fold.append(
             {
                 "fold": k,
                 "held_out": list(fold),
@@ -162,29 +172,31 @@ def cross_validate(train, val, key: str, iou: float) -> dict:
     val_of = {c.name: _samota(mot, dict.fromkeys(val_names, c.name), val_names, iou) for c in cands}
     return {
         "candidates": [c.name for c in cands],
-        "folds": folds,
+        "folds": per_fold,
         "cv_val_samota": cv,
         "train_only": {"choice": train_choice, "train_samota": train_score, "val_samota": val_of[train_choice]},
         "all_data": {"choice": all_choice, "train_val_samota": all_score, "val_samota_in_sample": val_of[all_choice]},
-        "ab3dmot_setting_val_samota": val_of["ab3dmot"],
+        "ab3dmot_setting_val_samota": val_of.get("ab3dmot"),
         "val_samota_per_candidate_diagnostic": val_of,
         "train_val_samota_per_candidate": all_scores,
     }
 
 
-def run(root: Path, iou: float, classes) -> dict:
+def run(root: Path, iou: float, classes, leave_one_out: bool = False) -> dict:
+    """``leave_one_out``: one val sequence per fold instead of ``VAL_FOLDS`` (a check of the fold split)."""
     from simval.bench.tracking_kitti import AB3DMOT, load_sequence, split_sequences
 
     train = [load_sequence(root, n, nf) for n, nf in split_sequences(root, "train")]
     val = [load_sequence(root, n, nf) for n, nf in split_sequences(root, "val")]
+    folds = tuple((s.name,) for s in val) if leave_one_out else VAL_FOLDS
     out = {}
     for key in classes:
-        out[key] = cross_validate(train, val, key, iou)
+        out[key] = cross_validate(train, val, key, iou, folds)
         out[key]["ab3dmot_published"] = AB3DMOT[key]["samota"]
     return out
 
 
-def print_report(result: dict) -> None:
+def print_report(result: dict, num_folds: int = len(VAL_FOLDS)) -> None:
     """The cross-validated val figures beside AB3DMOT's, the other choices' val figures, and what each fold chose."""
     from simval.bench.common import print_table
 
@@ -199,7 +211,7 @@ def print_report(result: dict) -> None:
     if len(result) == 3:
         rows.append(("mean", *(float(np.mean([f(r) for r in result.values()])) for _, f in columns)))
     print_table(
-        f"KITTI val sAMOTA (%), {len(VAL_FOLDS)}-fold cross-validation over sequences (train + other folds choose)",
+        f"KITTI val sAMOTA (%), {num_folds}-fold cross-validation over sequences (train + other folds choose)",
         ["class", *(name for name, _ in columns)],
         rows,
         width=140,

@@ -134,3 +134,27 @@ def test_ab3dmot_ego_estimate_needs_the_camera_frame(kitti_root):
     seq = tk.load_sequence(kitti_root, "0012", 78)
     with pytest.raises(ValueError, match="ab3dmot_ego: .* camera frame"):
         tk.track_sequence(seq, ab3dmot_kitti_config(), (tk._class_of("car"),), ab3dmot_ego=True)
+
+
+def test_cross_validation_scores_each_val_sequence_with_a_choice_made_without_it(kitti_root, tmp_path):
+    """Two short val sequences as two folds, one train sequence, three candidates: each fold's choice is the best on
+    train + the other fold, the CV figure scores the held-out outputs together, and a second run reads the cache."""
+    from simval.bench import tracking_kitti_cv as cv
+
+    train = [tk.load_sequence(kitti_root, "0017", 145)]
+    val = [tk.load_sequence(kitti_root, "0012", 78), tk.load_sequence(kitti_root, "0014", 106)]
+    cands = cv.candidates("car")[:3]
+    folds = (("0012",), ("0014",))
+    r = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path)
+    assert len(list(tmp_path.rglob("*.pkl"))) == len(cands) * 3
+    mot = cv.tracked_outputs([*train, *val], "car", cands, tmp_path)
+    for f, (held,) in zip(r["folds"], folds, strict=True):
+        other = [n for (n,) in folds if n != held]
+        scores = {
+            c.name: cv._samota(mot, dict.fromkeys(["0017", *other], c.name), ["0017", *other], 0.25) for c in cands
+        }
+        assert scores[f["choice"]] == max(scores.values())
+    choice = {held: f["choice"] for f, (held,) in zip(r["folds"], folds, strict=True)}
+    assert r["cv_val_samota"] == pytest.approx(cv._samota(mot, choice, ["0012", "0014"], 0.25))
+    again = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path)
+    assert again["cv_val_samota"] == r["cv_val_samota"]
