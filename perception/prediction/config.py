@@ -193,7 +193,7 @@ ETH_UCY = RTMCTConfig(
 # cyclists) a cyclist at 4.2 m/s lay beyond every reference and was predicted ~1 m off. The references are anchored to
 # each agent's own speed and heading (``anchor``; the class scales then only scale the speed input), floored at
 # 0.3 / 1 / 1 m/s: with the fixed class scales pedestrians were predicted only 12 % better than constant velocity
-# (centimetre errors, docs/prediction.md). A quarter of the paper's width with one head (d_model 32, FFN 64): the
+# (centimetre errors, docs/prediction.md). Under a fifth of the paper's width with one head (d_model 24, FFN 48): the
 # paper's 4.3 ms was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x 49 modes is ~1.6 GFLOP per
 # frame (see `simval bench predictor`). Agents here move centimetres per frame, so the reciprocal inputs are clipped
 # and the SmoothL1 turns linear at 2 cm (0.1 m: pedestrians 25.7 % below constant velocity on validation instead of
@@ -207,9 +207,9 @@ SIM = RTMCTConfig(
     radii=(2.0, 5.0, 3.0),
     robot_radius=2.0,
     speed_scale=(0.1, 0.4, 0.3),
-    d_model=32,
+    d_model=24,
     num_heads=1,
-    ffn_dim=64,
+    ffn_dim=48,
     reciprocal_max=10.0,
     smooth_l1_beta=0.02,
     anchor=True,

@@ -28,7 +28,7 @@ def test_ethucy_weights_beat_constant_velocity(shared_data, split):
 
 def test_sim_weights_beat_constant_velocity_per_class(tmp_path):
     """The goal of `simval bench prediction-sim` (minADE_5 at least 25 % below constant velocity for every class) on a
-    short held-out sequence. Measured with the shipped sim.pt: pedestrians 0.68, cars 0.28, cyclists 0.33 of CV."""
+    short held-out sequence. Measured with the shipped sim.pt: pedestrians 0.71, cars 0.30, cyclists 0.32 of CV."""
     from simval.datasets.trajectories import SPLIT_SEED_BASE, load_samples, record_tracks
     from simval.paths import SCENARIOS_DIR
 
