@@ -196,8 +196,8 @@ ETH_UCY = RTMCTConfig(
 # (centimetre errors, docs/prediction.md). Under a fifth of the paper's width with one head (d_model 24, FFN 48): the
 # paper's 4.3 ms was measured on a GPU; on the CPU the d_model-128 decoder over 50 agents x 49 modes is ~1.6 GFLOP per
 # frame (see `simval bench predictor`). Agents here move centimetres per frame, so the reciprocal inputs are clipped
-# and the SmoothL1 turns linear at 2 cm (0.1 m: pedestrians 25.7 % below constant velocity on validation instead of
-# 27.4 %).
+# and the SmoothL1 turns linear at 2 cm (with 0.1 m, d_model 32 / 2 heads: pedestrians 25.7 % below constant velocity
+# on validation instead of 27.4 %).
 SIM = RTMCTConfig(
     name="sim",
     obs_len=8,
