@@ -160,12 +160,13 @@ def _polygon_intersection_area(ca: torch.Tensor, cb: torch.Tensor) -> torch.Tens
     return torch.where(count >= 3, area.clamp_min(0.0), torch.zeros_like(area))
 
 
-def _inside_parts_of_edges(ca: torch.Tensor, cb: torch.Tensor, count_shared: bool) -> torch.Tensor:
+def _inside_parts_of_edges(ca: torch.Tensor, cb: torch.Tensor, count_shared: torch.Tensor) -> torch.Tensor:
     """Shoelace terms of the parts of quad A's edges that lie inside convex quad B. (K, 4, 2), (K, 4, 2) -> (K,).
 
     Each edge ``p + t d`` (t in [0, 1]) is clipped against B's four half-planes ``cross(e_k, q - b_k) >= 0``
-    (Cyrus-Beck). An edge lying on the line of one of B's edges is kept only when ``count_shared`` and both run the
-    same way, so a boundary shared by A and B is counted once and boxes touching from outside add nothing.
+    (Cyrus-Beck). An edge lying on the line of one of B's edges is kept only when ``count_shared`` (K,) is set for
+    its pair and both run the same way, so a boundary shared by A and B is counted once and boxes touching from
+    outside add nothing.
     """
     d = torch.roll(ca, -1, dims=1) - ca  # (K, 4, 2) A's edge vectors
     e = torch.roll(cb, -1, dims=1) - cb  # (K, 4, 2) B's edge vectors
@@ -176,10 +177,7 @@ def _inside_parts_of_edges(ca: torch.Tensor, cb: torch.Tensor, count_shared: boo
     t = -num / torch.where(den == 0, 1.0, den)
     t_enter = torch.where(den > 0, t, -1.0).amax(-1).clamp_min(0.0)  # (K, 4a)
     t_exit = torch.where(den < 0, t, 2.0).amin(-1).clamp_max(1.0)
-    if count_shared:
-        shared_ok = (ex * d[:, :, None, 0] + ey * d[:, :, None, 1]) > 0
-    else:
-        shared_ok = torch.zeros_like(num, dtype=torch.bool)
+    shared_ok = ((ex * d[:, :, None, 0] + ey * d[:, :, None, 1]) > 0) & count_shared[:, None, None]
     parallel_out = (den == 0) & ((num < 0) | ((num == 0) & ~shared_ok))
     keep = (t_exit > t_enter) & ~parallel_out.any(-1)
     q0 = ca + t_enter[..., None] * d
@@ -198,7 +196,11 @@ def quad_intersection_area(corners_a: torch.Tensor, corners_b: torch.Tensor) -> 
     """
     origin = corners_a.mean(dim=1, keepdim=True)  # a local origin limits cancellation in the shoelace terms
     ca, cb = corners_a - origin, corners_b - origin
-    twice = _inside_parts_of_edges(ca, cb, count_shared=True) + _inside_parts_of_edges(cb, ca, count_shared=False)
+    k = ca.shape[0]
+    # A's edges inside B (shared boundaries counted here) and B's inside A, as one batch of 2K quad pairs
+    count_shared = torch.arange(2 * k, device=ca.device) < k
+    parts = _inside_parts_of_edges(torch.cat([ca, cb]), torch.cat([cb, ca]), count_shared)  # (2K,)
+    twice = parts[:k] + parts[k:]
     return (0.5 * twice).clamp_min(0.0)
 
 

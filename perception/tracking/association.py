@@ -10,8 +10,8 @@ it is what lets the fast path below skip most pairs without changing any decisio
 Fast path (``gain_matrix``): affinities are computed only where they can exceed the threshold.
 - IoU: only pairs whose BEV centre distance is below the sum of their half-diagonals can overlap; the rest have
   IoU 0, which never passes a threshold >= 0 (``ClassConfig`` enforces it).
-- DIoU: ``IoU - d^2 / c^2``; the distance term is cheap and computed for every pair, the IoU only for pairs that can
-  overlap: the matrix is exact everywhere.
+- DIoU: ``IoU - d^2 / c^2``; both terms only for pairs whose centre distance is below a reach that follows from the
+  threshold (``_diou_gains``: far pairs have ``d^2 / c^2`` too close to 1 to pass), the others have gain 0: exact.
 - GIoU: for boxes disjoint in BEV, ``GIoU = union / enclosing - 1``. Each box holds a disc of radius min(l, w) / 2 at
   its centre, so the hull of the two boxes holds the trapezoid spanned by the two discs' diameters across the centre
   line, of area ``d * (r_a + r_b)``. Hence ``GIoU_bev <= (A_a + A_b) / (d (r_a + r_b)) - 1`` and, with the enclosing
@@ -23,6 +23,7 @@ Fast path (``gain_matrix``): affinities are computed only where they can exceed 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -67,6 +68,49 @@ def _giou_upper_bound(a: torch.Tensor, b: torch.Tensor, d2_bev: torch.Tensor, th
     return (area[:, None] + (b[:, 3] * b[:, 4])[None, :]) / trapezoid.clamp_min(1e-12) - 1.0
 
 
+def _diou_bound_factor(thresholds: torch.Tensor) -> torch.Tensor:
+    """(N,) thresholds t -> (N,) factor f such that a pair of boxes whose centres are farther apart than
+    ``f (rho_a + rho_b)`` (rho: norm of a box's axis-aligned half extent) has DIoU <= t (see ``_diou_gains``)."""
+    s = (-thresholds).clamp(0.0, 1.0).sqrt()  # (N,)
+    f = torch.where(s < 1.0, 2.0 * s / (1.0 - s).clamp_min(1e-12), math.inf)
+    return f.clamp_min(1.0) * (1.0 + 1e-6)  # a margin against rounding: the bound only admits more pairs
+
+
+def _diou_gains(
+    a: torch.Tensor,
+    b: torch.Tensor,
+    region: torch.Tensor,
+    geometry: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor],
+    thresholds: torch.Tensor,
+) -> torch.Tensor:
+    """DIoU gains of the pairs of ``region`` (N, M), exact, computing both terms only for pairs that can pass.
+
+    A pair can have positive 3D overlap only if its centre distance is below the sum of the boxes' 3D half-diagonals,
+    which are at most rho = |axis-aligned half extent|. Otherwise DIoU = -d^2 / c^2 with c the enclosing box's
+    diagonal: per axis the enclosing span is at most |d_k| + 2 max(e_a,k, e_b,k), so c <= d + 2 (rho_a + rho_b) and
+    -d^2 / c^2 > t (t in (-1, 0)) needs d < f (rho_a + rho_b) with f = 2 sqrt(-t) / (1 - sqrt(-t)) (f >= 1 covers the
+    overlapping pairs; t <= -1 admits every pair, d < c always). Outside the bound the gain is 0, as computed in full.
+    """
+    n, m = a.shape[0], b.shape[0]
+    corners, lo, hi = geometry[0], geometry[1], geometry[2]
+    rho = (hi - lo).norm(dim=1) * 0.5  # (N + M,)
+    dist = torch.cdist(a[:, :3], b[:, :3], compute_mode="donot_use_mm_for_euclid_dist")  # (N, M)
+    reach = _diou_bound_factor(thresholds)[:, None] * (rho[:n, None] + rho[None, n:])  # (N, M)
+    i, j = (region & (dist <= reach)).nonzero(as_tuple=True)  # (K,) candidate pairs
+    jn = j + n
+    ai, bj = a.index_select(0, i), b.index_select(0, j)  # (K, 7)
+    d = ai[:, :3] - bj[:, :3]  # (K, 3)
+    lo_i, hi_i = lo.index_select(0, i), hi.index_select(0, i)  # (K, 3)
+    lo_j, hi_j = lo.index_select(0, jn), hi.index_select(0, jn)
+    span = torch.maximum(hi_i, hi_j) - torch.minimum(lo_i, lo_j)  # (K, 3)
+    distance_term = -(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2) / (span**2).sum(-1).clamp_min(1e-9)
+    inter = quad_intersection_area(corners.index_select(0, i), corners.index_select(0, jn))  # (K,)
+    inter = inter * (torch.minimum(hi_i[:, 2], hi_j[:, 2]) - torch.maximum(lo_i[:, 2], lo_j[:, 2])).clamp_min(0.0)
+    iou = inter / (ai[:, 3:6].prod(-1) + bj[:, 3:6].prod(-1) - inter).clamp_min(1e-9)
+    gains = (distance_term + iou - thresholds.index_select(0, i)).clamp_min(0.0)
+    return a.new_zeros((n, m)).index_put_((i, j), gains)
+
+
 def gain_matrix(
     det_boxes: torch.Tensor,
     det_labels: torch.Tensor,
@@ -85,29 +129,32 @@ def gain_matrix(
     if n == 0 or m == 0:
         return det_boxes.new_zeros((n, m))
     a, b = det_boxes, trk_boxes
-    corners, lo, hi, half_diag = _box_geometry(torch.cat([a, b]))  # det rows first, then tracks
+    geometry = _box_geometry(torch.cat([a, b]))  # det rows first, then tracks
+    corners, lo, hi, half_diag = geometry
     same = det_labels[:, None] == trk_labels[None, :]  # (N, M)
+    metrics = dict.fromkeys(affinities)
+
+    def region_of(metric: Affinity) -> torch.Tensor:  # (N, M) same-class pairs of the classes using ``metric``
+        if len(metrics) == 1:
+            return same
+        use = torch.tensor([am is metric for am in affinities], device=a.device)[trk_labels]  # (M,)
+        return same & use[None, :]
+
+    diou = _diou_gains(a, b, region_of(Affinity.DIOU_3D), geometry, thresholds) if Affinity.DIOU_3D in metrics else None
+    others = [metric for metric in metrics if metric is not Affinity.DIOU_3D]
+    if not others:
+        return diou
     d = a[:, None, :3] - b[None, :, :3]  # (N, M, 3)
     d2_bev = d[..., 0] ** 2 + d[..., 1] ** 2
     may_overlap = same & (d2_bev <= (half_diag[:n, None] + half_diag[None, n:]) ** 2)
-    metrics = dict.fromkeys(affinities)
     aff = None
-    for metric in metrics:  # distinct metrics, in class order
-        if len(metrics) == 1:
-            region = same
-        else:
-            use = torch.tensor([am is metric for am in affinities], device=a.device)[trk_labels]  # (M,)
-            region = same & use[None, :]
+    for metric in others:  # distinct metrics, in class order
+        region = region_of(metric)
         if metric is Affinity.CENTRE_DISTANCE:
             values = -(d2_bev + d[..., 2] ** 2).sqrt()
             aff = values if aff is None else torch.where(region, values, aff)
             continue
-        if metric is Affinity.DIOU_3D:
-            span = torch.maximum(hi[:n, None], hi[None, n:]) - torch.minimum(lo[:n, None], lo[None, n:])  # (N, M, 3)
-            values = -(d2_bev + d[..., 2] ** 2) / (span**2).sum(-1).clamp_min(1e-9)
-            aff = values if aff is None else torch.where(region, values, aff)
-            compute = may_overlap if len(metrics) == 1 else may_overlap & region
-        elif metric in (Affinity.GIOU_BEV, Affinity.GIOU_3D):
+        if metric in (Affinity.GIOU_BEV, Affinity.GIOU_3D):
             bound = _giou_upper_bound(a, b, d2_bev, three_d=metric is Affinity.GIOU_3D)
             compute = region & (may_overlap | (bound > thresholds[:, None]))
         else:  # IoU: pairs that cannot overlap have IoU 0 <= threshold
@@ -124,15 +171,15 @@ def gain_matrix(
                 dz = (torch.minimum(hi[i, 2], hi[n + j, 2]) - torch.maximum(lo[i, 2], lo[n + j, 2])).clamp_min(0.0)
                 inter = inter * dz
                 values = inter / (ai[:, 3:6].prod(-1) + bj[:, 3:6].prod(-1) - inter).clamp_min(1e-9)
-            if metric is Affinity.DIOU_3D:
-                values = aff[i, j] + values
         if aff is None:
             aff = torch.full((n, m), float("-inf"), dtype=a.dtype, device=a.device)
-        elif metric is not Affinity.DIOU_3D:
+        else:
             aff = torch.where(region, float("-inf"), aff)  # this metric's pairs: -inf unless computed below
         aff = aff.index_put((i, j), values)
-    aff = torch.where(same, aff, float("-inf"))
-    return (aff - thresholds[:, None]).clamp_min(0.0)
+    # pairs outside every non-DIoU region (other classes, DIoU classes) get no gain here
+    keep = same if diou is None else same & ~region_of(Affinity.DIOU_3D)
+    gain = (torch.where(keep, aff, float("-inf")) - thresholds[:, None]).clamp_min(0.0)
+    return gain if diou is None else gain + diou
 
 
 _FULL_MATRIX = {

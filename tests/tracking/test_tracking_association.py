@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from perception.core.iou import giou_pairs, pairwise_giou_3d, pairwise_giou_bev
+from perception.core.iou import giou_pairs, iou_3d, pairwise_giou_3d, pairwise_giou_bev
 from perception.tracking.association import gain_matrix, gain_matrix_full, greedy, hungarian, match
 from perception.tracking.config import Affinity, Matching
 from perception.tracking.nms import nms_keep, reference_nms_keep
@@ -34,6 +34,7 @@ def jitter(rng, boxes, scale):
     [
         ((Affinity.DIOU_3D,) * 3, (-0.2, -0.2, -0.2)),
         ((Affinity.DIOU_3D,) * 3, (-0.6, 0.1, -0.9)),
+        ((Affinity.DIOU_3D,) * 3, (-1.0, -1.5, -0.05)),
         ((Affinity.GIOU_3D,) * 3, (-0.5, -0.5, -0.5)),
         ((Affinity.GIOU_BEV, Affinity.GIOU_3D, Affinity.GIOU_BEV), (-0.8, -0.3, -0.95)),
         ((Affinity.IOU_BEV, Affinity.IOU_3D, Affinity.IOU_BEV), (0.0, 0.1, 0.01)),
@@ -66,6 +67,31 @@ def test_giou_bound_is_tight_enough_to_matter():
     g = gain_matrix(a, lab, b, lab, (Affinity.GIOU_3D,) * 3, thr[lab])
     assert g.item() > 0.3
     torch.testing.assert_close(g, gain_matrix_full(a, lab, b, lab, (Affinity.GIOU_3D,) * 3, thr[lab]))
+
+
+def test_diou_distance_bound_keeps_every_passing_pair():
+    # a car against copies of itself moved out along many directions and turned: disjoint pairs that still pass
+    # (side by side, DIoU about -0.13) and pairs just beyond the reach of the bound; sparse == full at every threshold
+    rng = np.random.default_rng(3)
+    car = torch.tensor([[0.0, 0.0, 0.0, 4.5, 1.8, 1.5, 0.3]], dtype=torch.float64)
+    angle = rng.uniform(-np.pi, np.pi, 400)
+    radius = rng.uniform(0.0, 14.0, 400)
+    trk = car.repeat(400, 1)
+    trk[:, 0] = torch.as_tensor(radius * np.cos(angle))
+    trk[:, 1] = torch.as_tensor(radius * np.sin(angle))
+    trk[:, 2] = torch.as_tensor(rng.normal(0.0, 0.5, 400))
+    trk[:, 3:6] *= torch.as_tensor(rng.uniform(0.6, 1.4, (400, 3)))
+    trk[:, 6] = torch.as_tensor(rng.uniform(-np.pi, np.pi, 400))
+    lab = torch.ones(1, dtype=torch.long)
+    trk_lab = torch.ones(400, dtype=torch.long)
+    for t in (-0.95, -0.5, -0.2, -0.05, 0.0, 0.3):
+        thr = torch.tensor([t], dtype=torch.float64)
+        fast = gain_matrix(car, lab, trk, trk_lab, (Affinity.DIOU_3D,) * 3, thr)
+        full = gain_matrix_full(car, lab, trk, trk_lab, (Affinity.DIOU_3D,) * 3, thr)
+        torch.testing.assert_close(fast, full, atol=1e-9, rtol=0)
+        if t == -0.2:
+            disjoint = iou_3d(car, trk)[0] == 0
+            assert (fast[0, disjoint] > 0).sum() > 5  # the distance term alone lets them pass
 
 
 def test_giou_pairs_equal_pairwise_diagonal():
