@@ -10,6 +10,14 @@ from perception.core.boxes import check_boxes, transform_boxes
 from perception.core.classes import NUM_CLASSES
 from perception.core.types import Detections
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW_TOL = 1e-8 + 1e-5 * _LAST_ROW  # numpy.allclose's default tolerances, without its per-call overhead
+
+
+def _homogeneous_row(m: np.ndarray) -> bool:
+    """Whether the last row of the finite (4, 4) ``m`` is [0, 0, 0, 1] (as ``np.allclose`` with its defaults)."""
+    return bool((np.abs(m[3] - _LAST_ROW) <= _LAST_ROW_TOL).all())
+
 
 def check_update_inputs(
     detections: Detections, ego_pose, timestamp: float, last_timestamp: float | None, to_world: bool = True
@@ -40,7 +48,7 @@ def check_update_inputs(
     pose = np.asarray(ego_pose, dtype=np.float64)
     if pose.shape != (4, 4):
         raise ValueError(f"ego_pose: expected a (4, 4) world-from-ego matrix, got shape {pose.shape}")
-    if not np.all(np.isfinite(pose)) or not np.allclose(pose[3], [0, 0, 0, 1]):
+    if not np.all(np.isfinite(pose)) or not _homogeneous_row(pose):
         raise ValueError(f"ego_pose: not a finite homogeneous transform: {pose.tolist()}")
     if not math.isfinite(timestamp):
         raise ValueError(f"timestamp: not finite: {timestamp}")
@@ -54,6 +62,6 @@ def check_relative_motion(motion) -> np.ndarray:
     m = np.asarray(motion, dtype=np.float64)
     if m.shape != (4, 4):
         raise ValueError(f"relative_motion: expected a (4, 4) this-frame-from-previous transform, got shape {m.shape}")
-    if not np.all(np.isfinite(m)) or not np.allclose(m[3], [0, 0, 0, 1]):
+    if not np.all(np.isfinite(m)) or not _homogeneous_row(m):
         raise ValueError(f"relative_motion: not a finite homogeneous transform: {m.tolist()}")
     return m

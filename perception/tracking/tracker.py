@@ -74,6 +74,11 @@ class Tracker:
         self._any_bottom = any(c.kalman.bottom_anchor for c in cls)
         noise = noise_tables([c.kalman for c in cls], dtype=dtype, device=self.device)
         self._cov0, self._q, self._r = noise["cov0"], noise["q"], noise["r"]  # (C, 13), (C, 13), (C, 7)
+        # one noise setting for every class (the presets but AB3DMOT's): the tables' first rows broadcast over the
+        # tracks, without a per-track gather
+        self._same_noise = all(bool((v == v[:1]).all()) for v in noise.values())
+        self._any_low = bool(self._use_low.any())
+        self._any_raw = bool(self._raw.any())
         self.reset()
 
     def reset(self) -> None:
@@ -109,6 +114,11 @@ class Tracker:
     def _index(self, idx: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(idx, dtype=torch.long, device=self.device)
 
+    def _noise(self, table: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        """Per-class noise ``table`` (C, D) -> rows of tracks of ``labels`` (K,): (K, D), or (1, D) to broadcast when
+        every class has the same."""
+        return table[:1] if self._same_noise else table.index_select(0, labels)
+
     def update(self, detections: Detections, ego_pose, timestamp: float, relative_motion=None) -> Tracks:
         """One frame: detections in the ego frame, ``ego_pose`` (4, 4) world-from-ego, ``timestamp`` (s) -> Tracks
         in the world frame. ``relative_motion`` (4, 4), used with ``EgoMotion.POSITIONS`` only: this-frame-from-
@@ -143,7 +153,7 @@ class Tracker:
         n_trk = len(self.labels)
         track_scores = self.scores
         if n_trk:
-            x, cov = kf_predict(x, cov, self._q[self.labels_t], dt)
+            x, cov = kf_predict(x, cov, self._noise(self._q, self.labels_t), dt)
             track_scores = track_scores * self._decay[self.labels]
             if not in_world and last_pose is not None:  # AB3DMOT: positions into this frame, nothing else
                 rel = np.linalg.solve(pose, last_pose) if relative_motion is None else relative_motion
@@ -170,12 +180,16 @@ class Tracker:
         # low-score box is not trusted) or, where the class says so, with the low-score box
         upd = np.concatenate([t1, t2])
         if upd.size:
-            upd_t, t2_t = self._index(upd), self._index(t2)
-            low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
+            upd_t = self._index(upd)
+            x_upd = x.index_select(0, upd_t)  # (U, 10) stage-1 matches, then stage-2 ones
             det_z = self._measurements(det_boxes, det_labels)  # (K, 7) detections as measurements
-            z2 = torch.where(low, det_z[self._index(d2)], x[t2_t, :7])
-            z = torch.cat([det_z[self._index(d1)], z2])  # (U, 7)
-            x_u, cov_u = kf_update(x[upd_t], cov[upd_t], z, self._r[self.labels_t[upd_t]])
+            z2 = x_upd[t1.size :, :7]  # (U2, 7) the stage-2 matches' own predictions
+            if self._any_low and t2.size:
+                low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
+                z2 = torch.where(low, det_z.index_select(0, self._index(d2)), z2)
+            z = torch.cat([det_z.index_select(0, self._index(d1)), z2])  # (U, 7)
+            r = self._r[:1] if self._same_noise else self._r.index_select(0, self.labels_t.index_select(0, upd_t))
+            x_u, cov_u = kf_update(x_upd, cov.index_select(0, upd_t), z, r)
             x = x.index_copy(0, upd_t, x_u)
             cov = cov.index_copy(0, upd_t, cov_u)
             track_scores = track_scores.copy()
@@ -190,12 +204,18 @@ class Tracker:
         unmatched[d1] = False
         born = np.flatnonzero(unmatched)  # indices into rows
         n_born = born.size
-        alive_t, born_t = self._index(alive), self._index(born)
-        born_labels_t = det_labels[born_t]
-        bx, bcov = kf_init(self._measurements(det_boxes[born_t], born_labels_t), self._cov0[born_labels_t])
-        self.x = torch.cat([x[alive_t], bx])
-        self.cov = torch.cat([cov[alive_t], bcov])
-        self.labels_t = torch.cat([self.labels_t[alive_t], det_labels[born_t]])
+        if alive.size < n_trk:
+            alive_t = self._index(alive)
+            x, cov, labels_t = x.index_select(0, alive_t), cov.index_select(0, alive_t), self.labels_t[alive_t]
+        else:
+            labels_t = self.labels_t
+        if n_born:
+            born_t = self._index(born)
+            born_labels_t = det_labels.index_select(0, born_t)
+            cov0 = self._noise(self._cov0, born_labels_t).expand(n_born, -1)  # (B, 13)
+            bx, bcov = kf_init(self._measurements(det_boxes.index_select(0, born_t), born_labels_t), cov0)
+            x, cov, labels_t = torch.cat([x, bx]), torch.cat([cov, bcov]), torch.cat([labels_t, born_labels_t])
+        self.x, self.cov, self.labels_t = x, cov, labels_t
         born_labels = labels[rows[born]]
         self.labels = np.concatenate([self.labels[alive], born_labels])
         self.ids = np.concatenate([self.ids[alive], np.arange(n_born) + self.next_id])
@@ -218,9 +238,11 @@ class Tracker:
         out_idx = np.flatnonzero(out)
         self.last_sources = self.sources[out_idx]
         out_t = self._index(out_idx)
-        state = self.x[out_t]
-        out_boxes = self._boxes(state[:, :7], self.labels_t[out_t]).cpu().numpy()
-        velocities = state[:, 7:10].cpu().numpy()
+        state = self.x.index_select(0, out_t)  # (R, 10)
+        if self._any_bottom:
+            state = torch.cat([self._boxes(state[:, :7], self.labels_t.index_select(0, out_t)), state[:, 7:]], dim=1)
+        state = state.cpu().numpy()  # the frame's one copy to the host of the output
+        out_boxes, velocities = state[:, :7], state[:, 7:10]
         if not in_world:  # reported in the world frame all the same
             out_boxes, velocities = transform_boxes(out_boxes, pose), velocities @ pose[:3, :3].T
         return Tracks(
@@ -245,8 +267,11 @@ class Tracker:
         Classes with ``threshold_after_matching`` are matched on the raw affinities of their pairs (AB3DMOT's rule,
         ``association.match_then_threshold``); the others on the thresholded gains. -> (det index, track index).
         """
-        raw_cols = self._raw[self.labels[trk_cols]]  # (M,)
         sub = gain[np.ix_(det_rows, trk_cols)]
+        if not self._any_raw:
+            d, t = match(sub, self.labels[trk_cols], self._matchings)
+            return det_rows[d], trk_cols[t]
+        raw_cols = self._raw[self.labels[trk_cols]]  # (M,)
         if raw_cols.any():
             sub = np.where(raw_cols[None, :], 0.0, sub)
         d, t = match(sub, self.labels[trk_cols], self._matchings)

@@ -345,6 +345,12 @@ def test_bad_input_is_rejected_clearly(tracker_cls):
     bad_pose[0, 3] = np.nan
     with pytest.raises(ValueError, match="ego_pose: not a finite"):
         tracker.update(good, bad_pose, 0.0)
+    skewed = np.eye(4)
+    skewed[3, 0] = 1e-3  # last row not [0, 0, 0, 1]; within allclose's tolerance it is accepted
+    with pytest.raises(ValueError, match="ego_pose: not a finite homogeneous"):
+        tracker.update(good, skewed, 0.0)
+    skewed[3, :] = [1e-9, 0.0, 0.0, 1.0 + 5e-6]
+    assert len(Tracker().update(good, skewed, 0.0)) == 1
     tracker.update(good, np.eye(4), 1.0)
     with pytest.raises(ValueError, match="timestamp: 1.0 s does not follow"):
         tracker.update(good, np.eye(4), 1.0)
