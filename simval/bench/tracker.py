@@ -101,7 +101,7 @@ def main(args) -> int:
             "tracks_reported": float(np.mean([len(o) for o in fast_out[args.warmup :]])),
         }
         if cuda:
-            gpu_s, _ = time_updates(
+            gpu_s, _, _ = time_updates(
                 Tracker(cfg, device="cuda", dtype=torch.float32),
                 frames,
                 args.warmup,
