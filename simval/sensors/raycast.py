@@ -44,6 +44,17 @@ def _groups(items: np.ndarray, keys: np.ndarray):
         yield int(k), grouped[starts[k] : starts[k] + counts[k]]
 
 
+def _split_wrapped(a_lo, a_hi, e0, e1, A: int):
+    """Column ranges [a_lo, a_hi] of A azimuth columns (may reach below 0 or above A - 1: the box wraps around +-pi)
+    as ranges inside [0, A - 1], a wrapping box becoming two: (lo_a, hi_a, lo_e, hi_e, src), src the index of each
+    range's box (all boxes first, then the second ranges of those reaching below 0, then of those above A - 1)."""
+    low, high = a_lo < 0, a_hi > A - 1
+    src = np.concatenate([np.arange(len(a_lo)), np.flatnonzero(low), np.flatnonzero(high)])
+    lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
+    hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
+    return lo_a, hi_a, e0[src], e1[src], src
+
+
 def _local(mat: np.ndarray, v, k: int) -> np.ndarray:
     """(R,) component k of ``mat' v`` for the rays v = (vx, vy, vz) (three (R,) arrays), summed as ``ray_map`` does
     (mat[0, k] vx + mat[1, k] vy + mat[2, k] vz, left to right). Zero coefficients are skipped (they add signed zeros
@@ -378,13 +389,8 @@ class SplitCaster:
         if bounds is None:
             return None
         a_lo, a_hi, e0, e1 = bounds
-        # boxes that wrap around +-pi become two column ranges
-        low, high = a_lo < 0, a_hi > A - 1
-        lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
-        hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
-        lo_e = np.concatenate([e0, e0[low], e0[high]])
-        hi_e = np.concatenate([e1, e1[low], e1[high]])
-        rect_ids = np.concatenate([ids, ids[low], ids[high]])
+        lo_a, hi_a, lo_e, hi_e, src = _split_wrapped(a_lo, a_hi, e0, e1, A)
+        rect_ids = ids[src]
         # clip to the rays' window
         lo_a, hi_a = np.maximum(lo_a, c0) - c0, np.minimum(hi_a, c1) - c0
         lo_e, hi_e = np.maximum(lo_e, r0) - r0, np.minimum(hi_e, r1) - r0
@@ -777,13 +783,8 @@ class SplitCaster:
         xmat = np.stack([f.geom_xmat[ids] for f in frames])[ps, pg].reshape(-1, 3, 3)
         corners = np.matmul(local, xmat.transpose(0, 2, 1)) + v[ps, pg][:, None]  # (P, 8, 3)
         a_lo, a_hi, e0, e1 = self._corner_bounds(corners, ref[ps], straddle_full=True)
-        low, high = a_lo < 0, a_hi > A - 1
-        lo_a = np.concatenate([np.maximum(a_lo, 0), a_lo[low] + A, np.zeros(high.sum(), np.int64)])
-        hi_a = np.concatenate([np.minimum(a_hi, A - 1), np.full(low.sum(), A - 1), a_hi[high] - A])
-        lo_e = np.concatenate([e0, e0[low], e0[high]])
-        hi_e = np.concatenate([e1, e1[low], e1[high]])
-        rect_s = np.concatenate([ps, ps[low], ps[high]])
-        rect_ids = ids[np.concatenate([pg, pg[low], pg[high]])]
+        lo_a, hi_a, lo_e, hi_e, src = _split_wrapped(a_lo, a_hi, e0, e1, A)
+        rect_s, rect_ids = ps[src], ids[pg[src]]
         # clip to each slice's window
         lo_a, hi_a = np.maximum(lo_a, c0[rect_s]) - c0[rect_s], np.minimum(hi_a, c1[rect_s]) - c0[rect_s]
         lo_e, hi_e = np.maximum(lo_e, r0[rect_s]) - r0[rect_s], np.minimum(hi_e, r1[rect_s]) - r0[rect_s]
