@@ -132,10 +132,12 @@ def evaluate_kitti_tracking(
     seqmap: Path | list[tuple[str, int]],
     iou_threshold: float = 0.25,
     classes: tuple[str, ...] = KITTI_MOT_CLASSES,
+    stable_means: bool = False,
 ) -> KittiTrackingReport:
     """AB3DMOT's KITTI 3D MOT evaluation of ``result_dir/{seq}.txt`` against ``gt_dir/{seq}.txt``.
 
-    ``seqmap``: a sequence-map file, or [(sequence name, number of frames)].
+    ``seqmap``: a sequence-map file, or [(sequence name, number of frames)]. ``stable_means``: per-track means
+    computed once instead of re-averaged every pass (``evaluate_amota``).
     """
     seqs = read_seqmap(seqmap) if isinstance(seqmap, (str, Path)) else list(seqmap)
     gts, trks = {}, {}
@@ -148,7 +150,7 @@ def evaluate_kitti_tracking(
     per_class = {}
     for cls in classes:
         sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
-        per_class[cls] = evaluate_amota(sequences, iou_threshold=iou_threshold, mode="3d")
+        per_class[cls] = evaluate_amota(sequences, iou_threshold=iou_threshold, mode="3d", stable_means=stable_means)
     return KittiTrackingReport(per_class)
 
 

@@ -17,6 +17,9 @@ Three evaluations, each following the reference implementation the field compare
   because its published tables depend on them: a prediction matched in any earlier pass is never ignored again
   (the flag lives on the loaded object across passes), and each pass re-averages the already averaged scores in
   floating point. Ignored true positives count in TP, MOTP and recall but not in the ground-truth total of MOTA.
+  The re-averaging can drop a whole track at the threshold taken from its own mean (a rounding step), which moves
+  sAMOTA by points where few long tracks cover the first recall steps (KITTI cyclists); ``stable_means=True``
+  computes each mean once, the rest unchanged.
 
 Distances / similarities are passed in per frame, so these functions score 2D image boxes, BEV or 3D boxes alike;
 ``frames_from_boxes`` builds them from box arrays with the rotated IoU of ``perception.core.iou``.
@@ -519,6 +522,9 @@ class _PreparedSequence:
         groups = np.split(seq.trk_score[by_track], np.cumsum(counts)[:-1]) if len(counts) else []
         self.track_scores = [g.tolist() for g in groups]
         self.track_len = counts.tolist()
+        # the per-track means of the written scores, as the reference's first pass computes them
+        pairs = zip(self.track_scores, self.track_len, strict=True)
+        self.first_means = np.array([sum(sc) / float(n) for sc, n in pairs])
         order = np.lexsort((seq.gt_frame, seq.gt_id))
         self.traj_order = order
         _, first = np.unique(seq.gt_id[order], return_index=True)
@@ -526,16 +532,25 @@ class _PreparedSequence:
         self.valid = np.zeros(n_t, bool)  # the reference's sticky 'valid' flag
 
 
-def _score_pass(preps: list[_PreparedSequence], threshold: float, recall_target: float, collect_scores: bool):
+def _score_pass(
+    preps: list[_PreparedSequence],
+    threshold: float,
+    recall_target: float,
+    collect_scores: bool,
+    stable_means: bool = False,
+):
     tp = fp = fn = n_gt = ids = frag = mt = pt = ml = 0
     n_traj = n_traj_ignored = 0
     total_iou = 0.0
     matched_scores: list[float] = []
     for p in preps:
         s = p.seq
-        # per-track mean score (re-averaged every pass, as the reference mutates its objects)
-        means = np.array([sum(sc) / float(n) for sc, n in zip(p.track_scores, p.track_len, strict=True)])
-        p.track_scores = [[m] * n for m, n in zip(means.tolist(), p.track_len, strict=True)]
+        if stable_means:
+            means = p.first_means
+        else:
+            # per-track mean score (re-averaged every pass, as the reference mutates its objects)
+            means = np.array([sum(sc) / float(n) for sc, n in zip(p.track_scores, p.track_len, strict=True)])
+            p.track_scores = [[m] * n for m, n in zip(means.tolist(), p.track_len, strict=True)]
         kept_track = ~(means < threshold)
         kept = kept_track[p.trk_track]
         trk_score = means[p.trk_track]
@@ -662,21 +677,33 @@ def amota_thresholds(scores: Sequence[float], num_gt: int, num_sample_points: in
 
 
 def evaluate_amota(
-    sequences: Sequence[MotSequence], iou_threshold: float = 0.25, mode: str = "3d", num_sample_points: int = 41
+    sequences: Sequence[MotSequence],
+    iou_threshold: float = 0.25,
+    mode: str = "3d",
+    num_sample_points: int = 41,
+    stable_means: bool = False,
 ) -> AmotaResult:
-    """sAMOTA, AMOTA, AMOTP and the best-MOTA pass over ``sequences`` (one class), as AB3DMOT's evaluate.py."""
+    """sAMOTA, AMOTA, AMOTP and the best-MOTA pass over ``sequences`` (one class), as AB3DMOT's evaluate.py.
+
+    ``stable_means``: False (default) is the reference's rule, on which its published tables depend: every pass
+    re-averages the already averaged scores, so a track's mean can drift by a rounding step below the threshold that
+    was taken from that very mean, and the whole track then drops out of the passes at its own threshold (a long
+    track covering the first recall steps takes 2.5 sAMOTA points per step with it). True: each track's mean is
+    computed once from the written scores and every pass compares that same number with the thresholds, so a
+    track is always kept at a threshold equal to its mean; everything else is the reference's.
+    """
     preps = [_PreparedSequence(s, iou_threshold, mode) for s in sequences]
-    full, scores = _score_pass(preps, -10000.0, 1.0, collect_scores=True)
+    full, scores = _score_pass(preps, -10000.0, 1.0, collect_scores=True, stable_means=stable_means)
     num_gt = full.tp + full.fn
     thresholds, recalls = amota_thresholds(scores, num_gt, num_sample_points) if num_gt else ([], [])
     curve = []
     best_mota, best_threshold = 0.0, -10000.0
     for thr, rec in zip(thresholds, recalls, strict=True):
-        stats, _ = _score_pass(preps, thr, rec, collect_scores=False)
+        stats, _ = _score_pass(preps, thr, rec, collect_scores=False, stable_means=stable_means)
         curve.append(stats)
         if stats.mota > best_mota:
             best_mota, best_threshold = stats.mota, thr
-    best, _ = _score_pass(preps, best_threshold, 1.0, collect_scores=False)
+    best, _ = _score_pass(preps, best_threshold, 1.0, collect_scores=False, stable_means=stable_means)
     n = num_sample_points - 1.0
     return AmotaResult(
         samota=sum(c.smota for c in curve) / n,

@@ -107,8 +107,7 @@ def test_amota_thresholds_rule():
     assert len(thr) == 39 and rec[0] == pytest.approx(1 / 40) and thr[0] == pytest.approx(np.linspace(1, 0.01, 40)[1])
 
 
-def _sequence(trk_score, trk_offset=0.0):
-    n = 10
+def _sequence(trk_score, trk_offset=0.0, n=10):
     box = np.array([[5.0, 0, 0, 4, 2, 1.5, 0]])
     gt = np.repeat(box, n, 0)
     trk = gt.copy()
@@ -136,6 +135,32 @@ def test_amota_perfect_and_shifted():
     assert len(r.curve) == 9 and r.samota == pytest.approx(9 / 40)
     far = evaluate_amota([_sequence(1.0, trk_offset=10.0)], iou_threshold=0.25)
     assert far.best.fn == 10 and far.samota == 0.0
+
+
+def _drifting_score(n: int) -> float:
+    """A score whose n-box track mean, averaged again as the reference does every pass, falls a rounding step
+    below the first mean."""
+    for k in range(1, 5000):
+        s = 1.0 + k / 997.0
+        m1 = sum([s] * n) / float(n)
+        if sum([m1] * n) / float(n) < m1:
+            return s
+    raise AssertionError(f"no drifting score for n = {n}")
+
+
+def test_amota_reference_drift_and_stable_means():
+    # one long, perfect track: every threshold is its own mean. The reference re-averages the means every pass; when
+    # that moves the mean a rounding step down, the track drops out at its own threshold and takes the recall with it
+    seq = _sequence(_drifting_score(120), n=120)
+    ref, stable = evaluate_amota([seq]), evaluate_amota([seq], stable_means=True)
+    assert len(ref.curve) == len(stable.curve) > 30 and len({c.threshold for c in stable.curve}) == 1
+    assert ref.curve[0].recall == 0.0 and ref.curve[0].smota == 0.0 and ref.samota < stable.samota
+    # computed once, the mean is compared with itself: kept at every threshold
+    assert all(c.recall == 1.0 and c.smota == pytest.approx(1.0) for c in stable.curve)
+    assert stable.samota == pytest.approx(len(stable.curve) / 40) and stable.best.fn == 0
+    # no rounding in the sums (64 boxes of 0.75): both rules give the same passes
+    exact = _sequence(0.75, n=64)
+    assert evaluate_amota([exact]).curve == evaluate_amota([exact], stable_means=True).curve
 
 
 def test_amota_without_tracks_or_truth():
