@@ -155,18 +155,22 @@ def simpletrack_config() -> TrackerConfig:
 def kitti_config() -> TrackerConfig:
     """Per-class settings for KITTI with PointRCNN detections (scores as probabilities, sigmoid of the logits).
 
-    Chosen by ``simval bench tracking-kitti --cv`` among small changes of AB3DMOT's settings, by sAMOTA on the ten
-    KITTI tracking training sequences plus all eleven val sequences (the choice a user running on other data would
-    make; the val figure of the choice procedure is its 4-fold cross-validation over val sequences, see
-    ``simval.bench.tracking_kitti_cv`` and docs/tracking.md). Changes against ``ab3dmot_kitti_config``: cars are
-    reported from their first detection (min_hits 1); pedestrians and cyclists are kept one frame longer (max_age 4,
-    i.e. AB3DMOT's 5) and, while coasting, reported with their score halved per missed frame. Tracked in the world
-    frame (AB3DMOT moves only positions with the ego motion).
+    Chosen by ``simval bench tracking-kitti --cv`` among small changes of AB3DMOT's settings, by sAMOTA (per-track
+    means computed once, see ``simval.metrics.tracking.evaluate_amota``) on the ten KITTI tracking training sequences
+    plus all eleven val sequences (the choice a user running on other data would make; the val figure of the choice
+    procedure is its 4-fold cross-validation over val sequences, see ``simval.bench.tracking_kitti_cv`` and
+    docs/tracking.md). Changes against ``ab3dmot_kitti_config``: cars use SimpleTrack's two stages (detections of
+    score >= 0.5 start, confirm and update tracks, the others only extend tracks left unmatched) and are reported
+    from their first detection (min_hits 1); pedestrians are kept one frame longer (max_age 4, i.e. AB3DMOT's 5);
+    pedestrians and cyclists, while coasting, are reported with their score halved per missed frame. Tracked in the
+    world frame (AB3DMOT moves only positions with the ego motion).
     """
     ab = ab3dmot_kitti_config()
-    car = replace(ab.for_class(ObjectClass.CAR), min_hits=1)
+    car_ab = ab.for_class(ObjectClass.CAR)
+    two_stage = {"score_threshold": 0.5, "second_stage_score": 0.0, "second_stage_threshold": car_ab.match_threshold}
+    car = replace(car_ab, min_hits=1, **two_stage)
     ped = replace(ab.for_class(ObjectClass.PEDESTRIAN), max_age=4, output_coasted=4, score_decay=0.5)
-    cyc = replace(ab.for_class(ObjectClass.CYCLIST), max_age=4, output_coasted=4, score_decay=0.5)
+    cyc = replace(ab.for_class(ObjectClass.CYCLIST), score_decay=0.5)
     by_class = {ObjectClass.PEDESTRIAN: ped, ObjectClass.CAR: car, ObjectClass.CYCLIST: cyc}
     return TrackerConfig(classes=tuple(by_class[c] for c in ObjectClass), name="kitti")
 

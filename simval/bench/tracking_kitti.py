@@ -52,6 +52,13 @@ def add_arguments(parser) -> None:
     )
     parser.add_argument("--cv-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes of --cv")
     parser.add_argument(
+        "--cv-bootstrap",
+        type=int,
+        default=200,
+        metavar="N",
+        help="with --cv: draws of the paired bootstrap over sequences against AB3DMOT's output (default 200; 0 none)",
+    )
+    parser.add_argument(
         "--scores",
         choices=("logit", "probability"),
         default="logit",
@@ -345,9 +352,10 @@ def run_options(config_name: str, ab3dmot_ego: bool = False) -> dict:
 
 def evaluate_class(
     seqs: list[KittiSequence], config, key: str, iou: float, logit_scores: bool = True, **options
-) -> tuple[object, tuple[float, float], int]:
+) -> tuple[object, object, tuple[float, float], int]:
     """Track one class over ``seqs`` (``track_sequence`` ``options``) and score it.
-    -> (AmotaResult, (wall, CPU) update seconds, frames)."""
+    -> (AmotaResult with the reference's re-averaged means, the same with means computed once, (wall, CPU) update
+    seconds, frames)."""
     from simval.metrics.kitti_eval import kitti_mot_sequence
     from simval.metrics.tracking import evaluate_amota
 
@@ -357,7 +365,8 @@ def evaluate_class(
         wall, cpu = wall + w, cpu + c
         frames += min(seq.num_frames, len(seq.poses))
         mot.append(kitti_mot_sequence(seq.gt, out, key, seq.num_frames))
-    return evaluate_amota(mot, iou_threshold=iou, mode="3d"), (wall, cpu), frames
+    ref = evaluate_amota(mot, iou_threshold=iou, mode="3d")
+    return ref, evaluate_amota(mot, iou_threshold=iou, mode="3d", stable_means=True), (wall, cpu), frames
 
 
 def _preset(name: str):
@@ -380,7 +389,7 @@ def main(args) -> int:
     if args.cv:
         from simval.bench import tracking_kitti_cv as cv
 
-        result = cv.run(root, args.iou, tuple(args.cv_classes), args.cv_leave_one_out)
+        result = cv.run(root, args.iou, tuple(args.cv_classes), args.cv_leave_one_out, args.cv_bootstrap)
         folds = [f["held_out"] for f in next(iter(result.values()))["folds"]]
         cv.print_report(result, len(folds))
         write_json(args.json, {"iou": args.iou, "folds": folds, "classes": result, "machine": machine_info()})
@@ -390,13 +399,14 @@ def main(args) -> int:
     seqs = [load_sequence(root, n, nf) for n, nf in split_sequences(root, split)]
     config = _preset(args.config)
     options = run_options(args.config, args.ab3dmot_ego)
-    ab3dmot_run = _ab3dmot_output_scores(root, args.iou) if split == "val" else None
+    ab3dmot_run = ab3dmot_output_scores(root, args.iou) if split == "val" else None
     rows, per_class = [], {}
     for key in CLASS_KEYS:
-        res, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit, **options)
+        res, stable, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit, **options)
         ref = AB3DMOT[key]
         per_class[key] = {
             **res.as_dict(),
+            "samota_stable_means": stable.samota,
             "fps_wall": frames / wall,
             "fps_cpu": frames / cpu,
             "frames": frames,
@@ -408,6 +418,8 @@ def main(args) -> int:
                 key,
                 res.samota * 100,
                 ref["samota"],
+                stable.samota * 100,
+                ab3dmot_run[key]["samota_stable"] * 100 if ab3dmot_run else "",
                 res.best.mota * 100,
                 ref["mota"],
                 res.best.id_switches,
@@ -417,8 +429,13 @@ def main(args) -> int:
             )
         )
     mean = float(np.mean([per_class[k]["samota"] for k in CLASS_KEYS])) * 100
+    mean_stable = float(np.mean([per_class[k]["samota_stable_means"] for k in CLASS_KEYS])) * 100
+    ab3dmot_mean = float(np.mean([AB3DMOT[k]["samota"] for k in CLASS_KEYS]))
+    ab3dmot_out_mean = ""
+    if ab3dmot_run:
+        ab3dmot_out_mean = float(np.mean([ab3dmot_run[k]["samota_stable"] for k in CLASS_KEYS])) * 100
     # AB3DMOT's mean of its three class rows (89.95); its README's "overall" (89.62) is printed below the table
-    rows.append(("mean", mean, float(np.mean([AB3DMOT[k]["samota"] for k in CLASS_KEYS])), "", "", "", "", "", ""))
+    rows.append(("mean", mean, ab3dmot_mean, mean_stable, ab3dmot_out_mean, "", "", "", "", "", ""))
     # all classes in one tracker, as the pipeline runs it: frames per second of the whole frame
     joint_wall = joint_cpu = 0.0
     joint_frames = 0
@@ -426,17 +443,34 @@ def main(args) -> int:
         _, w, c = track_sequence(seq, config, tuple(_class_of(k) for k in CLASS_KEYS), **options)
         joint_wall, joint_cpu = joint_wall + w, joint_cpu + c
         joint_frames += min(seq.num_frames, len(seq.poses))
-    rows.append(("all classes", "", "", "", "", "", joint_frames / joint_cpu, joint_frames / joint_wall, ""))
+    rows.append(("all classes", "", "", "", "", "", "", "", joint_frames / joint_cpu, joint_frames / joint_wall, ""))
     print_table(
         f"SimpleTrack ({config.name}) on KITTI {split}, {len(seqs)} sequences, 3D IoU {args.iou}",
-        ["class", "sAMOTA", "AB3DMOT", "MOTA", "AB3DMOT", "IDS", "FPS cpu", "FPS wall", "AB3DMOT FPS"],
+        [
+            "class",
+            "sAMOTA",
+            "AB3DMOT",
+            "sAMOTA (means once)",
+            "AB3DMOT output (means once)",
+            "MOTA",
+            "AB3DMOT",
+            "IDS",
+            "FPS cpu",
+            "FPS wall",
+            "AB3DMOT FPS",
+        ],
         rows,
-        width=140,
+        width=160,
     )
-    print(f"AB3DMOT's published overall sAMOTA: {AB3DMOT_OVERALL_SAMOTA}")
+    print(
+        f"sAMOTA: AB3DMOT's evaluation as published (per-track means re-averaged every pass); AB3DMOT: its published "
+        f"rows (overall {AB3DMOT_OVERALL_SAMOTA}). 'means once': the same evaluation with each track's mean computed "
+        "once, beside AB3DMOT's released val output scored so (docs/tracking.md: the re-averaging moves KITTI "
+        "cyclist sAMOTA by points)."
+    )
     if ab3dmot_run:
         print(
-            "AB3DMOT's own output, scored by the same evaluation: "
+            "AB3DMOT's own output, scored by the same evaluation (reference rule): "
             + ", ".join(f"{k} {v['samota'] * 100:.2f}" for k, v in ab3dmot_run.items())
         )
     payload = {
@@ -446,6 +480,7 @@ def main(args) -> int:
         "iou": args.iou,
         "per_class": per_class,
         "mean_samota": mean,
+        "mean_samota_stable_means": mean_stable,
         "all_classes_fps_cpu": joint_frames / joint_cpu,
         "all_classes_fps_wall": joint_frames / joint_wall,
         "machine": machine_info(),
@@ -454,12 +489,17 @@ def main(args) -> int:
     return 0
 
 
-def _ab3dmot_output_scores(root: Path, iou: float) -> dict | None:
-    """AB3DMOT's released val output scored by the same evaluation (the baseline of this run), if present."""
+def ab3dmot_output_scores(root: Path, iou: float) -> dict | None:
+    """AB3DMOT's released val output scored by the same evaluation (the baseline of this run), if present: sAMOTA
+    under the reference's rule and with per-track means computed once, MOTA."""
     from simval.metrics.kitti_eval import evaluate_kitti_tracking
 
     out_dir = root / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
     if not out_dir.is_dir():
         return None
-    report = evaluate_kitti_tracking(root / "label_02", out_dir, root / "evaluate_tracking.seqmap.val", iou)
-    return {k: {"samota": r.samota, "mota": r.best.mota} for k, r in report.per_class.items()}
+    args = (root / "label_02", out_dir, root / "evaluate_tracking.seqmap.val", iou)
+    report, stable = evaluate_kitti_tracking(*args), evaluate_kitti_tracking(*args, stable_means=True)
+    return {
+        k: {"samota": r.samota, "samota_stable": stable.per_class[k].samota, "mota": r.best.mota}
+        for k, r in report.per_class.items()
+    }

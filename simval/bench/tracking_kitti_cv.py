@@ -9,6 +9,11 @@ is scored with a setting that saw it. Beside it: the choice on train alone (scor
 all of val, which is what ``kitti_config`` ships (a user running on other data would run that one); its val figure
 is in-sample and printed as such.
 
+Choices are made by sAMOTA with per-track means computed once (``evaluate_amota(stable_means=True)``). The reference
+evaluation re-averages the means every pass, and a rounding step then decides whether a long track survives the
+thresholds taken from its own mean: on KITTI val cyclists that alone moves a setting's sAMOTA by up to 20 points
+(docs/tracking.md), so choosing by it would choose by rounding. Every figure is reported under both rules.
+
 Tracker outputs are cached per (class, setting, sequence) under ``runs/cache/tracking_kitti_cv`` (pickles named by a
 hash of the setting), so an interrupted search resumes and a second run only re-evaluates.
 """
@@ -119,15 +124,18 @@ def tracked_outputs(seqs, key: str, cands: list[Candidate], cache_dir: Path = CA
     return out
 
 
-def _samota(mot: dict, choice: dict[str, str], names: list[str], iou: float) -> float:
-    """sAMOTA (%) of the sequences ``names``, each tracked with the candidate ``choice[name]``."""
+def _samota(mot: dict, choice: dict[str, str], names: list[str], iou: float, stable_means: bool = True) -> float:
+    """sAMOTA (%) of the sequences ``names``, each tracked with the candidate ``choice[name]``; ``stable_means``:
+    per-track means computed once (the selection rule) or re-averaged every pass (the reference's)."""
     from simval.metrics.tracking import evaluate_amota
 
-    return evaluate_amota([mot[choice[n], n] for n in names], iou_threshold=iou, mode="3d").samota * 100
+    seqs = [mot[choice[n], n] for n in names]
+    return evaluate_amota(seqs, iou_threshold=iou, mode="3d", stable_means=stable_means).samota * 100
 
 
 def _best(mot: dict, cands: list[Candidate], names: list[str], iou: float) -> tuple[str, float, dict[str, float]]:
-    """The candidate of best sAMOTA over ``names`` (ties: the earlier in the list, AB3DMOT's own first)."""
+    """The candidate of best sAMOTA (means computed once) over ``names`` (ties: the earlier in the list, AB3DMOT's
+    own first)."""
     scores = {c.name: _samota(mot, dict.fromkeys(names, c.name), names, iou) for c in cands}
     name = max(scores, key=lambda k: (scores[k], -[c.name for c in cands].index(k)))
     return name, scores[name], scores
@@ -141,10 +149,16 @@ def cross_validate(
     folds: tuple[tuple[str, ...], ...] = VAL_FOLDS,
     cands: list[Candidate] | None = None,
     cache_dir: Path = CACHE_DIR,
+    baseline: dict | None = None,
+    resamples: int = 0,
+    seed: int = 0,
 ) -> dict:
     """The cross-validated val figure of one class, the per-fold choices, and the train-only and all-data choices.
     ``folds``: the partition of the val sequences (``VAL_FOLDS``, or one sequence per fold); ``cands`` default
-    ``candidates(key)``."""
+    ``candidates(key)``. Figures named ``*_samota`` use per-track means computed once (the rule choices are made
+    by), ``*_samota_reference`` the same outputs under the reference's re-averaging. ``baseline``: {val sequence
+    name: MotSequence} of another tracker (AB3DMOT's released output), compared with the held-out outputs by
+    ``paired_bootstrap`` with ``resamples`` draws."""
     cands = candidates(key) if cands is None else cands
     mot = tracked_outputs([*train, *val], key, cands, cache_dir)
     train_names, val_names = [s.name for s in train], [s.name for s in val]
@@ -166,56 +180,134 @@ def cross_validate(
             }
         )
         print(f"{key} fold {k} {'/'.join(fold)}: {name!r} (train + other folds {score:.2f}, held out {fold_score:.2f})")
-    cv = _samota(mot, held_out, val_names, iou)
     train_choice, train_score, _ = _best(mot, cands, train_names, iou)
     all_choice, all_score, all_scores = _best(mot, cands, train_names + val_names, iou)
     val_of = {c.name: _samota(mot, dict.fromkeys(val_names, c.name), val_names, iou) for c in cands}
+    val_ref = {c.name: _samota(mot, dict.fromkeys(val_names, c.name), val_names, iou, False) for c in cands}
+    bootstrap = None
+    if baseline is not None and resamples > 0:
+        ours = [mot[held_out[n], n] for n in val_names]
+        bootstrap = paired_bootstrap(ours, [baseline[n] for n in val_names], iou, resamples, seed)
     return {
         "candidates": [c.name for c in cands],
         "folds": per_fold,
-        "cv_val_samota": cv,
-        "train_only": {"choice": train_choice, "train_samota": train_score, "val_samota": val_of[train_choice]},
-        "all_data": {"choice": all_choice, "train_val_samota": all_score, "val_samota_in_sample": val_of[all_choice]},
+        "held_out_choice": held_out,
+        "bootstrap_vs_baseline": bootstrap,
+        "cv_val_samota": _samota(mot, held_out, val_names, iou),
+        "cv_val_samota_reference": _samota(mot, held_out, val_names, iou, False),
+        "train_only": {
+            "choice": train_choice,
+            "train_samota": train_score,
+            "val_samota": val_of[train_choice],
+            "val_samota_reference": val_ref[train_choice],
+        },
+        "all_data": {
+            "choice": all_choice,
+            "train_val_samota": all_score,
+            "val_samota_in_sample": val_of[all_choice],
+            "val_samota_in_sample_reference": val_ref[all_choice],
+        },
         "ab3dmot_setting_val_samota": val_of.get("ab3dmot"),
+        "ab3dmot_setting_val_samota_reference": val_ref.get("ab3dmot"),
         "val_samota_per_candidate_diagnostic": val_of,
+        "val_samota_reference_per_candidate_diagnostic": val_ref,
         "train_val_samota_per_candidate": all_scores,
     }
 
 
-def run(root: Path, iou: float, classes, leave_one_out: bool = False) -> dict:
-    """``leave_one_out``: one val sequence per fold instead of ``VAL_FOLDS`` (a check of the fold split)."""
-    from simval.bench.tracking_kitti import AB3DMOT, load_sequence, split_sequences
+def paired_bootstrap(ours: list, theirs: list, iou: float, resamples: int, seed: int = 0) -> dict:
+    """sAMOTA difference (%, means computed once), ``ours`` minus ``theirs`` (MotSequences of the same sequences),
+    over ``resamples`` draws of the sequences with replacement, the same draw for both: how much the comparison
+    depends on which sequences happen to be in the split. -> percentiles 5 / 50 / 95 and the share of draws below 0."""
+    from simval.metrics.tracking import evaluate_amota
+
+    if len(ours) != len(theirs) or not ours:
+        raise ValueError(f"paired_bootstrap: {len(ours)} and {len(theirs)} sequences (need the same, at least one)")
+    rng = np.random.default_rng(seed)
+    diffs = []
+    for _ in range(resamples):
+        idx = rng.integers(0, len(ours), len(ours))
+        a = evaluate_amota([ours[i] for i in idx], iou_threshold=iou, mode="3d", stable_means=True).samota
+        b = evaluate_amota([theirs[i] for i in idx], iou_threshold=iou, mode="3d", stable_means=True).samota
+        diffs.append(100.0 * (a - b))
+    d = np.asarray(diffs)
+    p05, p50, p95 = np.percentile(d, [5, 50, 95])
+    return {
+        "resamples": resamples,
+        "seed": seed,
+        "p05": float(p05),
+        "median": float(p50),
+        "p95": float(p95),
+        "share_below_zero": float(np.mean(d < 0)),
+    }
+
+
+def run(root: Path, iou: float, classes, leave_one_out: bool = False, resamples: int = 200, seed: int = 0) -> dict:
+    """``leave_one_out``: one val sequence per fold instead of ``VAL_FOLDS`` (a check of the fold split);
+    ``resamples``: draws of the paired bootstrap against AB3DMOT's released output (0: none)."""
+    from perception.data.kitti_format import read_tracking_labels
+    from simval.bench.tracking_kitti import AB3DMOT, ab3dmot_output_scores, load_sequence, split_sequences
+    from simval.metrics.kitti_eval import kitti_mot_sequence
 
     train = [load_sequence(root, n, nf) for n, nf in split_sequences(root, "train")]
     val = [load_sequence(root, n, nf) for n, nf in split_sequences(root, "val")]
     folds = tuple((s.name,) for s in val) if leave_one_out else VAL_FOLDS
+    released = ab3dmot_output_scores(root, iou)
+    released_dir = root / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
     out = {}
     for key in classes:
-        out[key] = cross_validate(train, val, key, iou, folds)
+        baseline = None
+        if released is not None:
+            files = {s.name: read_tracking_labels(released_dir / f"{s.name}.txt") for s in val}
+            baseline = {s.name: kitti_mot_sequence(s.gt, files[s.name], key, s.num_frames) for s in val}
+        out[key] = cross_validate(train, val, key, iou, folds, baseline=baseline, resamples=resamples, seed=seed)
         out[key]["ab3dmot_published"] = AB3DMOT[key]["samota"]
+        out[key]["ab3dmot_output_samota"] = None if released is None else released[key]["samota_stable"] * 100
     return out
 
 
 def print_report(result: dict, num_folds: int = len(VAL_FOLDS)) -> None:
-    """The cross-validated val figures beside AB3DMOT's, the other choices' val figures, and what each fold chose."""
+    """The cross-validated val figures beside AB3DMOT's under both averaging rules, the other choices' val figures,
+    and what each fold chose."""
     from simval.bench.common import print_table
 
-    columns = (
-        ("CV val", lambda r: r["cv_val_samota"]),
-        ("AB3DMOT", lambda r: r["ab3dmot_published"]),
-        ("train-only choice", lambda r: r["train_only"]["val_samota"]),
-        ("AB3DMOT's setting here", lambda r: r["ab3dmot_setting_val_samota"]),
-        ("shipped (in-sample)", lambda r: r["all_data"]["val_samota_in_sample"]),
+    def ab3dmot_once(r):
+        return float("nan") if r["ab3dmot_output_samota"] is None else r["ab3dmot_output_samota"]
+
+    rules = (
+        ("per-track means computed once", "", "AB3DMOT's output", ab3dmot_once),
+        ("the reference's re-averaged means", "_reference", "AB3DMOT", lambda r: r["ab3dmot_published"]),
     )
-    rows = [(key, *(f(r) for _, f in columns)) for key, r in result.items()]
-    if len(result) == 3:
-        rows.append(("mean", *(float(np.mean([f(r) for r in result.values()])) for _, f in columns)))
-    print_table(
-        f"KITTI val sAMOTA (%), {num_folds}-fold cross-validation over sequences (train + other folds choose)",
-        ["class", *(name for name, _ in columns)],
-        rows,
-        width=140,
+    for title, sfx, ab3dmot_name, ab3dmot in rules:
+        columns = (
+            ("CV val", lambda r, s=sfx: r["cv_val_samota" + s]),
+            (ab3dmot_name, ab3dmot),
+            ("train-only choice", lambda r, s=sfx: r["train_only"]["val_samota" + s]),
+            ("AB3DMOT's setting here", lambda r, s=sfx: r["ab3dmot_setting_val_samota" + s]),
+            ("shipped (in-sample)", lambda r, s=sfx: r["all_data"]["val_samota_in_sample" + s]),
+        )
+        rows = [(key, *(f(r) for _, f in columns)) for key, r in result.items()]
+        if len(result) == 3:
+            rows.append(("mean", *(float(np.mean([f(r) for r in result.values()])) for _, f in columns)))
+        print_table(
+            f"KITTI val sAMOTA (%), {title} ({num_folds}-fold cross-validation over sequences: train + the other "
+            "folds choose, by means computed once)",
+            ["class", *(name for name, _ in columns)],
+            rows,
+            width=140,
+        )
+    print(
+        "AB3DMOT's output: its released val tracks scored with means computed once; AB3DMOT: its published figures, "
+        "which its released tracks reproduce under the reference's rule"
     )
+    boot = {k: r["bootstrap_vs_baseline"] for k, r in result.items() if r.get("bootstrap_vs_baseline")}
+    if boot:
+        n = next(iter(boot.values()))["resamples"]
+        print_table(
+            f"CV val minus AB3DMOT's output, sAMOTA (means once), {n} draws of the val sequences with replacement",
+            ["class", "5 %", "median", "95 %", "draws below 0"],
+            [(k, b["p05"], b["median"], b["p95"], f"{100 * b['share_below_zero']:.0f} %") for k, b in boot.items()],
+        )
     for key, r in result.items():
         print(f"{key}: " + "; ".join(f"fold {f['fold']} {f['choice']!r}" for f in r["folds"]))
         print(f"{key}: train-only {r['train_only']['choice']!r}; shipped (train + val) {r['all_data']['choice']!r}")

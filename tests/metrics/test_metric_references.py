@@ -74,6 +74,33 @@ def test_ab3dmot_every_logged_pass(ab3dmot):
         assert [f"{r.samota:.4f}", f"{r.amota:.4f}", f"{r.amotp:.4f}"] == averages
 
 
+def test_stable_means_ignore_rounding_steps_the_reference_rule_does_not(shared_data):
+    """AB3DMOT's released val cyclists with every score moved by about one rounding step: with per-track means computed
+    once sAMOTA stays the same; the reference's per-pass re-averaging moves it (docs/tracking.md)."""
+    from dataclasses import replace
+
+    from perception.data.kitti_format import read_seqmap, read_tracking_labels
+    from simval.metrics.kitti_eval import kitti_mot_sequence
+    from simval.metrics.tracking import evaluate_amota
+
+    kt = shared_data / "kitti_tracking"
+    out = kt / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
+    seqs = [
+        kitti_mot_sequence(
+            read_tracking_labels(kt / "label_02" / f"{n}.txt"), read_tracking_labels(out / f"{n}.txt"), "cyclist", nf
+        )
+        for n, nf in read_seqmap(kt / "evaluate_tracking.seqmap.val")
+    ]
+    stable, reference = [], []
+    for step in (0.0, 1.0, -1.0):
+        moved = [replace(s, trk_score=s.trk_score * (1.0 + step * 2.0**-52)) for s in seqs]
+        stable.append(evaluate_amota(moved, stable_means=True).samota)
+        reference.append(evaluate_amota(moved).samota)
+    assert reference[0] == pytest.approx(0.9378, abs=5e-5)  # the published row
+    assert stable[1] == stable[0] == stable[2] > reference[0]
+    assert max(abs(r - reference[0]) for r in reference[1:]) > 0.005
+
+
 def _tud_frames(folder):
     gt = read_motchallenge(folder / "gt.txt")
     dt = read_motchallenge(folder / "test.txt")

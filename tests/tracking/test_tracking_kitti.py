@@ -121,6 +121,21 @@ def test_cross_validation_candidates_are_distinct_and_start_from_ab3dmot():
         assert len({c.name for c in cands}) == len(cands)
 
 
+def test_kitti_config_ships_the_cross_validation_choice():
+    """The shipped preset is, per class, the candidate ``--cv`` chose on train + all of val (docs/tracking.md)."""
+    from perception.tracking import kitti_config
+    from simval.bench import tracking_kitti_cv as cv
+
+    chosen = {
+        "car": "two-stage, min_hits 1",
+        "pedestrian": "max_age 4, coasted score x0.5",
+        "cyclist": "coasted score x0.5",
+    }
+    for key, name in chosen.items():
+        by_name = {c.name: c.config for c in cv.candidates(key)}
+        assert kitti_config().for_class(tk._class_of(key)) == by_name[name]
+
+
 def test_run_options_reject_ab3dmots_ego_estimate_outside_its_preset():
     assert tk.run_options("ab3dmot", ab3dmot_ego=True)["camera_frame"]
     assert not tk.run_options("kitti")["camera_frame"] and tk.run_options("kitti")["detection_2d"]
@@ -158,3 +173,27 @@ def test_cross_validation_scores_each_val_sequence_with_a_choice_made_without_it
     assert r["cv_val_samota"] == pytest.approx(cv._samota(mot, choice, ["0012", "0014"], 0.25))
     again = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path)
     assert again["cv_val_samota"] == r["cv_val_samota"]
+
+
+def _one_track_sequence(n: int, offset: float = 0.0):
+    from simval.metrics.tracking import MotSequence
+
+    gt = np.repeat(np.array([[5.0, 0, 0, 4, 2, 1.5, 0]]), n, 0)
+    trk = gt + [offset, 0, 0, 0, 0, 0, 0]
+    frames = np.arange(n)
+    return MotSequence(n, frames, np.zeros(n, int), gt, np.zeros(n, bool), frames, np.ones(n, int), trk,
+                       np.full(n, 0.9), np.zeros(n, bool))  # fmt: skip
+
+
+def test_paired_bootstrap_compares_the_same_draws():
+    from simval.bench import tracking_kitti_cv as cv
+
+    good = [_one_track_sequence(n) for n in (40, 60, 80)]
+    missed = [_one_track_sequence(40, offset=10.0), *good[1:]]  # the first sequence never matched
+    same = cv.paired_bootstrap(good, good, 0.25, resamples=20, seed=1)
+    assert same["p05"] == same["median"] == same["p95"] == 0.0 and same["share_below_zero"] == 0.0
+    better = cv.paired_bootstrap(good, missed, 0.25, resamples=50, seed=1)
+    assert better["p95"] > better["p05"] >= 0.0 and better["median"] > 0.0 and better["share_below_zero"] == 0.0
+    assert cv.paired_bootstrap(good, missed, 0.25, resamples=50, seed=1) == better  # seeded
+    with pytest.raises(ValueError, match="paired_bootstrap: 3 and 2 sequences"):
+        cv.paired_bootstrap(good, good[:2], 0.25, resamples=5)
