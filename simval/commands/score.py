@@ -44,6 +44,12 @@ def add_parser(sub) -> None:
         "--track-iou", type=float, default=0.25, metavar="T", help="3D IoU threshold for tracking (default 0.25)"
     )
     p.add_argument("--seqmap", type=Path, default=None, help="KITTI sequence map (default: all truth sequences)")
+    p.add_argument(
+        "--stable-means",
+        action="store_true",
+        help="tracking: per-track mean scores computed once, not re-averaged every pass as AB3DMOT's evaluate.py "
+        "(whose rounding can drop a whole track at its own threshold; docs/metrics.md)",
+    )
     p.add_argument("--trajectories", type=Path, default=None, metavar="NPZ", help="trajectory predictions to score")
     p.set_defaults(func=main)
 
@@ -88,8 +94,11 @@ def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: 
     )
 
 
-def score_tracking(truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap: Path | None = None) -> dict:
-    """AB3DMOT report, CLEAR MOT / IDF1 and HOTA per class of KITTI tracking folders."""
+def score_tracking(
+    truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap: Path | None = None, stable_means: bool = False
+) -> dict:
+    """AB3DMOT report, CLEAR MOT / IDF1 and HOTA per class of KITTI tracking folders (``stable_means``: see
+    ``simval.metrics.tracking.evaluate_amota``)."""
     from perception.data.kitti_format import read_seqmap, read_tracking_labels
     from simval.metrics.kitti_eval import (
         KITTI_MOT_CLASSES,
@@ -109,7 +118,7 @@ def score_tracking(truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap:
     missing = [n for n, _ in seqs if n not in p_files]
     if missing:
         raise FileNotFoundError(f"{pred / (missing[0] + '.txt')}: tracker output for sequence {missing[0]} is missing")
-    report = evaluate_kitti_tracking(truth, pred, seqs, iou_threshold)
+    report = evaluate_kitti_tracking(truth, pred, seqs, iou_threshold, stable_means=stable_means)
     out = report.as_dict()
     gts = {n: read_tracking_labels(t_files[n]) for n, _ in seqs}
     trks = {n: read_tracking_labels(p_files[n]) for n, _ in seqs}
@@ -193,7 +202,7 @@ def main(args) -> int:
         _print_detection(result)
         payload |= {"kind": "detection", "detection": result.as_dict()}
     elif ncol in (17, 18):
-        out = score_tracking(args.truth, args.pred, args.track_iou, args.seqmap)
+        out = score_tracking(args.truth, args.pred, args.track_iou, args.seqmap, args.stable_means)
         _print_tracking(out, args.track_iou)
         payload |= {"kind": "tracking", "tracking": out}
     else:

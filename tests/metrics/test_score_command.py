@@ -93,3 +93,22 @@ def test_score_tracking_frames_beyond_the_sequence(tmp_path, shared_data, capsys
     assert (
         "0012.txt: tracker output frame 500 (object 1 of the class) is beyond the 78 frames" in capsys.readouterr().err
     )
+
+
+def test_score_tracking_stable_means_flag(tmp_path, shared_data):
+    """``--stable-means``: per-track means computed once, as ``evaluate_kitti_tracking(stable_means=True)``."""
+    from simval.metrics.kitti_eval import evaluate_kitti_tracking
+
+    kt = shared_data / "kitti_tracking"
+    released = kt / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
+    seqmap = tmp_path / "seqmap"
+    seqmap.write_text(next(x for x in (kt / "evaluate_tracking.seqmap.val").read_text().splitlines() if "0015" in x))
+    out = tmp_path / "t.json"
+    args = ["score", "--truth", str(kt / "label_02"), "--pred", str(released), "--seqmap", str(seqmap)]
+    assert main(args + ["--stable-means", "--json", str(out)]) == 0
+    got = json.loads(out.read_text())["tracking"]["per_class"]
+    expected = evaluate_kitti_tracking(kt / "label_02", released, seqmap, stable_means=True).per_class
+    reference = evaluate_kitti_tracking(kt / "label_02", released, seqmap).per_class
+    for cls in ("car", "pedestrian", "cyclist"):
+        assert got[cls]["samota"] == pytest.approx(expected[cls].samota, abs=1e-12)
+    assert any(expected[c].samota != reference[c].samota for c in ("car", "pedestrian", "cyclist"))
