@@ -3,13 +3,16 @@
 Runs the batched tracker over the KITTI sequences (``../shared/data/kitti_tracking``: PointRCNN detections, oxts
 poses, calibration), one tracker per class as AB3DMOT does, in the world frame of the oxts poses, writes nothing but
 scores the tracks with the AB3DMOT-compatible evaluation of ``simval.metrics.kitti_eval`` (sAMOTA / AMOTA / MOTA at
-3D IoU 0.25 by default). Frames per second count only ``Tracker.update`` (AB3DMOT's figures also exclude loading),
-on one thread.
+3D IoU 0.25 by default), under the reference's rule (per-track means re-averaged every pass, as AB3DMOT's published
+figures) and with per-track means computed once, beside AB3DMOT's released output scored the same way (the
+re-averaging can drop a whole track by a rounding step; docs/tracking.md). Frames per second count only
+``Tracker.update`` (AB3DMOT's figures also exclude loading), on one thread.
 
 PointRCNN scores are logits; the tracker receives ``sigmoid(logit)`` (monotone, so the evaluation's score sweep is
 unchanged) so that its score thresholds are probabilities; the written track scores go back to logits (``--scores``),
-as AB3DMOT's output, because the evaluation averages the scores of each track. Output 2D boxes (used by the
-evaluation's small-object and DontCare rules) are the image projection of the tracked 3D box, clipped to the image.
+as AB3DMOT's output, because the evaluation averages the scores of each track. Output 2D boxes and observation
+angles (the evaluation's small-object and DontCare rules use the boxes) are those of the detection that last updated
+each track, as AB3DMOT writes them (``track_sequence(detection_2d=False)`` projects the tracked 3D box instead).
 
 ``--split train`` runs on the ten KITTI tracking training sequences outside the val split; ``--cv`` chooses the
 per-class settings by cross-validation over val folds plus train (``simval.bench.tracking_kitti_cv``).
