@@ -11,7 +11,7 @@ is in-sample and printed as such.
 
 Choices are made by sAMOTA with per-track means computed once (``evaluate_amota(stable_means=True)``). The reference
 evaluation re-averages the means every pass, and a rounding step then decides whether a long track survives the
-thresholds taken from its own mean: on KITTI val cyclists that alone moves a setting's sAMOTA by up to 20 points
+thresholds taken from its own mean: on KITTI val cyclists that alone moves a setting's sAMOTA by up to 24 points
 (docs/tracking.md), so choosing by it would choose by rounding. Every figure is reported under both rules.
 
 Tracker outputs are cached per (class, setting, sequence) under ``runs/cache/tracking_kitti_cv`` (pickles named by a
@@ -254,11 +254,11 @@ def run(root: Path, iou: float, classes, leave_one_out: bool = False, resamples:
     folds = tuple((s.name,) for s in val) if leave_one_out else VAL_FOLDS
     released = ab3dmot_output_scores(root, iou)
     released_dir = root / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
+    files = {} if released is None else {s.name: read_tracking_labels(released_dir / f"{s.name}.txt") for s in val}
     out = {}
     for key in classes:
         baseline = None
         if released is not None:
-            files = {s.name: read_tracking_labels(released_dir / f"{s.name}.txt") for s in val}
             baseline = {s.name: kitti_mot_sequence(s.gt, files[s.name], key, s.num_frames) for s in val}
         out[key] = cross_validate(train, val, key, iou, folds, baseline=baseline, resamples=resamples, seed=seed)
         out[key]["ab3dmot_published"] = AB3DMOT[key]["samota"]
