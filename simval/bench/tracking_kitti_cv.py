@@ -245,6 +245,8 @@ def paired_bootstrap(ours: list, theirs: list, iou: float, resamples: int, seed:
 def run(root: Path, iou: float, classes, leave_one_out: bool = False, resamples: int = 200, seed: int = 0) -> dict:
     """``leave_one_out``: one val sequence per fold instead of ``VAL_FOLDS`` (a check of the fold split);
     ``resamples``: draws of the paired bootstrap against AB3DMOT's released output (0: none)."""
+    if resamples < 0:
+        raise ValueError(f"--cv-bootstrap: {resamples} draws (need 0 for none, or more)")
     from perception.data.kitti_format import read_tracking_labels
     from simval.bench.tracking_kitti import AB3DMOT, ab3dmot_output_scores, load_sequence, split_sequences
     from simval.metrics.kitti_eval import kitti_mot_sequence

@@ -1,4 +1,5 @@
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -197,3 +198,5 @@ def test_paired_bootstrap_compares_the_same_draws():
     assert cv.paired_bootstrap(good, missed, 0.25, resamples=50, seed=1) == better  # seeded
     with pytest.raises(ValueError, match="paired_bootstrap: 3 and 2 sequences"):
         cv.paired_bootstrap(good, good[:2], 0.25, resamples=5)
+    with pytest.raises(ValueError, match="--cv-bootstrap: -1 draws"):
+        cv.run(Path("nowhere"), 0.25, ("car",), resamples=-1)
