@@ -6,6 +6,7 @@ from perception.core.classes import ObjectClass
 from perception.prediction.config import CODA, ETH_UCY
 from perception.prediction.model import RTMCT
 from perception.prediction.predictor import Predictor, stack_histories
+from perception.prediction.preprocess import build_agent_batch
 
 
 @pytest.fixture(scope="module")
@@ -97,19 +98,43 @@ def test_stack_histories_array_equals_list():
         stack_histories(np.zeros((2, 5, 3)), 16)
 
 
-def test_prediction_thread_count_is_restored(predictor):
-    """The predictor runs its forward pass at its own torch thread count and restores the process's setting."""
+def test_prediction_thread_count_is_restored(predictor, monkeypatch):
+    """The predictor runs its forward pass at its own torch thread count and restores the process's setting.
+
+    The thread count seen inside the forward pass is recorded directly; outputs at 1 and 2 threads are compared on
+    every mode in the model's own order (no top-k), since near-tied mode scores of an untrained model may sort
+    differently when the reductions are split differently across threads (seen on AMD EPYC)."""
     before = torch.get_num_threads()
-    hist = np.cumsum(np.full((3, CODA.obs_len, 2), 0.1), axis=1)
+    rng = np.random.default_rng(3)
+    hist = _scene(rng, m=3)
+    seen: list[int] = []
     try:
         torch.set_num_threads(2)
         one = Predictor(predictor.model, top_k=5)  # default: 1 thread during the call
         assert one.threads == 1
-        a = one.predict(hist, [0, 0, 0])
+        inner = one._forward
+        monkeypatch.setattr(one, "_forward", lambda b, k: (seen.append(torch.get_num_threads()), inner(b, k))[1])
+        one.predict(hist, [0, 0, 0])
+        assert seen == [1]
         assert torch.get_num_threads() == 2
-        b = Predictor(predictor.model, top_k=5, threads=None).predict(hist, [0, 0, 0])
-        np.testing.assert_allclose(a.trajs, b.trajs, atol=1e-5)
+        free = Predictor(predictor.model, top_k=5, threads=None)
+        inner_free = free._forward
+        monkeypatch.setattr(free, "_forward", lambda b, k: (seen.append(torch.get_num_threads()), inner_free(b, k))[1])
+        free.predict(hist, [0, 0, 0])
+        assert seen == [1, 2]
+        # same numbers whatever the thread count, mode by mode (tolerance: float32 reductions split differently)
+        model = predictor.model.eval()
+        b = build_agent_batch(CODA, hist, np.zeros(3, dtype=np.int64), None, None, compact=False)
+        inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+        outs = []
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            with torch.inference_mode():
+                outs.append(model.forward_reference(*inputs))
+        for a, b in zip(outs[0], outs[1], strict=True):
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
     finally:
         torch.set_num_threads(before)
+    assert torch.get_num_threads() == before
     with pytest.raises(ValueError, match="threads"):
         Predictor(predictor.model, threads=0)
