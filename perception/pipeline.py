@@ -385,8 +385,7 @@ def load_predictor(path: Path, top_k: int = 5, device: str = "cpu"):
 def load_detector(path: Path, seed: int = 0, device: str = "cpu"):
     """UniMT (``wheelchair_cpu`` config) with the shipped weights, or with untrained weights when none are shipped.
     Returns (detector, note); the note says loudly when the weights are untrained."""
-    import torch
-
+    from perception.detection.checkpoint import read_weights
     from perception.detection.config import wheelchair_cpu
     from perception.detection.detector import Detector
 
@@ -396,10 +395,12 @@ def load_detector(path: Path, seed: int = 0, device: str = "cpu"):
             f"detector: UNTRAINED UniMT weights (none shipped at {path}); detection scores are meaningless "
             "until a trained model is shipped"
         )
-    blob = torch.load(path, map_location=device, weights_only=True)
-    state = blob["model"] if isinstance(blob, dict) and "model" in blob else blob
+    _, state, meta = read_weights(path, det.cfg)  # refuses weights of another config or class set
     det.model.load_state_dict(state)
-    return det, f"detector: UniMT weights {path}"
+    det.model.to(device)
+    mAP = meta.get("test", {}).get("bev_map")
+    figure = f", held-out BEV mAP_R40 {mAP:.1f}" if isinstance(mAP, float) else ""
+    return det, f"detector: UniMT weights {path} ({det.cfg.name}, step {meta.get('step', '?')}{figure})"
 
 
 def build_pipeline(

@@ -37,6 +37,18 @@ class ImageAugment:
 
 
 @dataclass(frozen=True)
+class GridMask:
+    """GridMask (Chen et al. 2020) as UniMT's released config uses it (p 0.7, ratio 0.5, mode 1, no rotation): with
+    probability ``prob`` an image loses one square of side ``(1 - ratio) d`` in every ``d x d`` cell of a grid with a
+    random period ``d`` in [2, min(H, W)) and a random offset. Dropped pixels take the normalisation mean, i.e. zero
+    after normalisation, as in the original (which masks the normalised tensor)."""
+
+    prob: float = 0.7
+    ratio: float = 0.5  # kept fraction of each period along each axis
+    fill_rgb: tuple[float, float, float] = (123.675, 116.28, 103.53)  # the image encoder's mean, RGB
+
+
+@dataclass(frozen=True)
 class GlobalTransform:
     """A drawn global transform: ``p' = matrix @ p``."""
 
@@ -128,6 +140,26 @@ def apply_image(frame: Frame, cfg: ImageAugment, rng: np.random.Generator) -> Fr
         images.append(out)
         cams.append(c)
     return replace(frame, images=images, cameras=cams)
+
+
+def grid_mask(image: np.ndarray, cfg: GridMask, rng: np.random.Generator) -> np.ndarray:
+    """One image (H, W, 3) with the GridMask drawn from ``rng`` (a copy; the input is untouched)."""
+    if rng.random() >= cfg.prob:
+        return image
+    h, w = image.shape[:2]
+    d = int(rng.integers(2, max(min(h, w), 3)))
+    side = max(int(round(d * (1.0 - cfg.ratio))), 1)
+    oy, ox = int(rng.integers(0, d)), int(rng.integers(0, d))
+    rows = ((np.arange(h) - oy) % d) < side  # (H,) inside a dropped band
+    cols = ((np.arange(w) - ox) % d) < side  # (W,)
+    out = image.copy()
+    out[rows[:, None] & cols[None, :]] = np.round(cfg.fill_rgb).astype(image.dtype)
+    return out
+
+
+def apply_grid_mask(frame: Frame, cfg: GridMask, rng: np.random.Generator) -> Frame:
+    """Every camera image of ``frame`` masked independently; calibration unchanged."""
+    return replace(frame, images=[grid_mask(img, cfg, rng) for img in frame.images])
 
 
 def project(points: np.ndarray, calib: CameraCalib) -> tuple[np.ndarray, np.ndarray]:

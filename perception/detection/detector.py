@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
-from perception.core.types import Detections, Frame, Truth
+from perception.core.types import Detections, Frame
+from perception.data.detection import DetectionBatch
 from perception.detection.box_coder import encode_boxes
-from perception.detection.config import UniMTConfig, wheelchair
+from perception.detection.config import PostConfig, UniMTConfig, wheelchair
 from perception.detection.denoising import make_denoising_queries
 from perception.detection.inputs import frames_to_inputs
 from perception.detection.losses import detection_losses
@@ -16,11 +15,21 @@ from perception.detection.matching import hungarian_match
 from perception.detection.postprocess import decode_detections
 from perception.detection.unimt import UniMT, build_unimt
 
+# Training batches: frames, targets and ignored (unobservable) objects; ``TrainBatch.from_truths(frames, truths)``
+# applies the observability rule of ``perception.data.detection.DetectionDataConfig`` to un-augmented truth.
+TrainBatch = DetectionBatch
 
-@dataclass
-class TrainBatch:
-    frames: list[Frame]
-    truths: list[Truth]  # boxes in the LiDAR frame of the same frames
+IGNORE_MARGIN = 0.3  # m: a query whose centre is within an ignored box's half-diagonal + this is not a negative
+
+
+def on_ignored(code: torch.Tensor, ignore: torch.Tensor, margin: float = IGNORE_MARGIN) -> torch.Tensor:
+    """(Q, 8) box codes, (K, 7) ignored boxes -> (Q,) bool: the query's BEV centre is within an ignored box's
+    half-diagonal + ``margin`` of its centre."""
+    if len(ignore) == 0:
+        return torch.zeros(len(code), dtype=torch.bool, device=code.device)
+    reach = 0.5 * torch.hypot(ignore[:, 3], ignore[:, 4]) + margin  # (K,)
+    d = torch.cdist(code[:, :2], ignore[:, :2])  # (Q, K)
+    return (d <= reach[None]).any(1)
 
 
 class Detector:
@@ -30,43 +39,56 @@ class Detector:
         self.model = (model or build_unimt(self.cfg, seed)).to(self.device)
 
     @torch.no_grad()
-    def detect(self, frames: list[Frame]) -> list[Detections]:
+    def detect(self, frames: list[Frame], post: PostConfig | None = None) -> list[Detections]:
+        """Detections per frame; ``post`` overrides the config's decoding (top-k, score threshold, NMS)."""
         self.model.eval()
         inputs = frames_to_inputs(frames, self.cfg, self.device)
         logits, code = self.model(inputs)[-1]
-        return [decode_detections(logits[i], code[i], self.cfg.classes, self.cfg.post) for i in range(len(frames))]
+        post = post or self.cfg.post
+        return [decode_detections(logits[i], code[i], self.cfg.classes, post) for i in range(len(frames))]
 
     def __call__(self, frame: Frame) -> Detections:
         return self.detect([frame])[0]
 
-    def _targets(self, truths: list[Truth]):
-        """Keep truth boxes of the model's classes with centres inside the range -> per-sample tensors."""
+    def _targets(self, batch: DetectionBatch):
+        """Targets of the model's classes with centres inside the range -> per-sample (boxes, class indices); the
+        ignored boxes of every sample (the model's classes only)."""
         r = self.cfg.voxel.point_range
-        boxes, labels = [], []
-        for t in truths:
-            b = torch.as_tensor(t.boxes, dtype=torch.float32, device=self.device).reshape(-1, 7)
-            lab = [self.cfg.classes.index(c) if c in self.cfg.classes else -1 for c in t.labels.tolist()]
+        boxes, labels, ignore = [], [], []
+        for k, (b, obj) in enumerate(zip(batch.boxes, batch.labels, strict=True)):
+            b = torch.as_tensor(b, dtype=torch.float32, device=self.device).reshape(-1, 7)
+            lab = [self.cfg.classes.index(c) if c in self.cfg.classes else -1 for c in torch.as_tensor(obj).tolist()]
             lab = torch.as_tensor(lab, dtype=torch.long, device=self.device)
             inside = (lab >= 0) & (b[:, 0] >= r[0]) & (b[:, 0] < r[3]) & (b[:, 1] >= r[1]) & (b[:, 1] < r[4])
             boxes.append(b[inside])
             labels.append(lab[inside])
-        return boxes, labels
+            ign = batch.ignore[k] if batch.ignore is not None else torch.zeros(0, 7)
+            ignore.append(torch.as_tensor(ign, dtype=torch.float32, device=self.device).reshape(-1, 7))
+        return boxes, labels, ignore
 
-    def forward_train(self, batch: TrainBatch, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Losses of every decoder layer (matched queries and denoising queries). ``loss`` is their sum."""
-        if len(batch.frames) != len(batch.truths):
-            raise ValueError(f"TrainBatch: {len(batch.frames)} frames but {len(batch.truths)} truths")
+    def forward_train(
+        self, batch: DetectionBatch, generator: torch.Generator | None = None, denoising: bool = True
+    ) -> dict[str, torch.Tensor]:
+        """Losses of every decoder layer (matched queries and denoising queries). ``loss`` is their sum.
+
+        Queries left unmatched whose centre lies on an ignored (unobservable) object are neither positives nor
+        negatives. ``denoising=False`` drops the denoising queries (the last part of training, as in the original).
+        """
+        if not (len(batch.frames) == len(batch.boxes) == len(batch.labels)):
+            raise ValueError(
+                f"TrainBatch: {len(batch.frames)} frames, {len(batch.boxes)} box sets, {len(batch.labels)} label sets"
+            )
         self.model.train()
         cfg = self.cfg
         inputs = frames_to_inputs(batch.frames, cfg, self.device)
-        gt_boxes, gt_labels = self._targets(batch.truths)
+        gt_boxes, gt_labels, ignore = self._targets(batch)
         gt_code = [encode_boxes(b) for b in gt_boxes]
         dc = cfg.decoder
         dn = make_denoising_queries(
             gt_boxes,
             gt_labels,
             gt_code,
-            dc.dn_groups,
+            dc.dn_groups if denoising else 0,
             dc.dn_noise,
             dc.dn_split,
             dc.num_queries,
@@ -85,6 +107,8 @@ class Detector:
             targets = torch.zeros_like(q_code)
             for i in range(len(gt_boxes)):
                 qi, gi = hungarian_match(q_logits[i], q_code[i], gt_labels[i], gt_code[i], cfg.loss)
+                if len(ignore[i]):
+                    labels[i, on_ignored(q_code[i].detach(), ignore[i])] = -1
                 labels[i, qi] = gt_labels[i][gi]
                 targets[i, qi] = gt_code[i][gi]
             cls, l1 = detection_losses(

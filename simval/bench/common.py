@@ -76,6 +76,18 @@ def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[obje
     Console(width=width).print(table)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), for every figure we report."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def machine_info() -> dict:
     """What the numbers were measured on, for the JSON output."""
     import os
@@ -83,6 +95,7 @@ def machine_info() -> dict:
     import torch
 
     return {
+        "cpu_model": cpu_model(),
         "python": platform.python_version(),
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from simval.bench import (
+    detection,
     detector,
     generate,
     metrics,
@@ -20,10 +21,12 @@ from simval.bench import (
     sim,
     tracker,
     tracking_kitti,
+    train_detector,
 )
 
 # Benchmarks in the order `simval bench --help` lists them. Add a module here to add a benchmark.
 BENCH_MODULES: tuple = (
+    detection,
     detector,
     generate,
     metrics,
@@ -34,6 +37,7 @@ BENCH_MODULES: tuple = (
     sensors,
     tracker,
     tracking_kitti,
+    train_detector,
     sim,
 )
 

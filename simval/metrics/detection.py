@@ -63,6 +63,7 @@ class RangeFilter:
     y_min: float = -np.inf  # m
     y_max: float = np.inf  # m
     max_distance: float = np.inf  # m, BEV distance from the sensor
+    min_distance: float = 0.0  # m, BEV distance from the sensor (distance bins)
 
     def inside(self, boxes: np.ndarray) -> np.ndarray:
         b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
@@ -73,6 +74,7 @@ class RangeFilter:
             & (y >= self.y_min)
             & (y <= self.y_max)
             & (np.hypot(x, y) <= self.max_distance)
+            & (np.hypot(x, y) >= self.min_distance)
         )
 
 

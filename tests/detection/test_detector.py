@@ -68,7 +68,7 @@ def test_forward_train_losses_and_gradients():
     cfg = tiny()
     frames, truths = _frames(2, cfg)
     det = Detector(cfg, seed=0)
-    losses = det.forward_train(TrainBatch(frames, truths), torch.Generator().manual_seed(0))
+    losses = det.forward_train(TrainBatch.from_truths(frames, truths), torch.Generator().manual_seed(0))
     n_layers = cfg.decoder.num_layers
     assert {f"layer{i}.{k}" for i in range(n_layers) for k in ("cls", "l1", "dn_cls", "dn_l1")} < set(losses)
     assert torch.isfinite(losses["loss"])
@@ -96,7 +96,7 @@ def test_ablation_variants_run(variant):
     frames, truths = _frames(1, cfg)
     det = Detector(cfg, seed=0)
     assert len(det(frames[0])) == cfg.post.top_k
-    loss = det.forward_train(TrainBatch(frames, truths))["loss"]
+    loss = det.forward_train(TrainBatch.from_truths(frames, truths))["loss"]
     assert torch.isfinite(loss)
     if variant.get("lidar_only"):
         assert det.model.image is None and det.model.mme is None
@@ -116,7 +116,7 @@ def test_tiny_model_overfits_a_few_synthetic_frames():
     frames, truths = _frames(2, cfg, seed=1, agents=2)
     det = Detector(cfg, seed=0)
     opt = torch.optim.AdamW(det.model.parameters(), lr=2e-3, weight_decay=0.0)
-    batch = TrainBatch(frames, truths)
+    batch = TrainBatch.from_truths(frames, truths)
     history = []
     for _ in range(30):
         opt.zero_grad()
@@ -142,7 +142,7 @@ def test_wheelchair_configs_forward_and_loss(factory):
     out = det(frame)
     assert out.boxes.shape == (len(out), 7) and np.isfinite(out.boxes).all()
     assert len(out) <= cfg.post.top_k
-    losses = det.forward_train(TrainBatch([frame], [truth]), torch.Generator().manual_seed(0))
+    losses = det.forward_train(TrainBatch.from_truths([frame], [truth]), torch.Generator().manual_seed(0))
     assert len([k for k in losses if k.endswith(".cls")]) == cfg.decoder.num_layers
     assert torch.isfinite(losses["loss"])
     losses["loss"].backward()
@@ -158,7 +158,7 @@ def test_frame_without_points_in_range_still_runs_on_the_camera():
     det = Detector(cfg, seed=0)
     out = det(frame)
     assert len(out) == cfg.post.top_k and np.isfinite(out.boxes).all()
-    assert torch.isfinite(det.forward_train(TrainBatch([frame], truths))["loss"])
+    assert torch.isfinite(det.forward_train(TrainBatch.from_truths([frame], truths))["loss"])
 
 
 def test_dataset_configs():

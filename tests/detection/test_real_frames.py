@@ -52,7 +52,7 @@ def test_kitti_frame_through_the_cpu_config(shared_data):
     assert inputs.images.shape == (1, 1, *cfg.image.image_hw, 3)
     out = det(frame)
     assert out.boxes.shape == (len(out), 7) and np.isfinite(out.boxes).all()
-    loss = det.forward_train(TrainBatch([frame], [truth]))["loss"]
+    loss = det.forward_train(TrainBatch.from_truths([frame], [truth]))["loss"]
     assert torch.isfinite(loss)
 
 

@@ -1,0 +1,129 @@
+"""``simval train detector``: UniMT training on generated native sequences (a thin CLI over
+``perception.detection.train``), validation mAP on a separate split, resumable checkpoints under ``--out``.
+
+    simval train detector --config wheelchair_cpu --data data/detection/train --val data/detection/val --out runs/unimt
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser(
+        "train",
+        help="train a model (detector)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    tsub = parser.add_subparsers(dest="model", metavar="MODEL")
+    p = tsub.add_parser(
+        "detector",
+        help="train UniMT on native sequences",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    from perception.detection.train import TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--config", default="wheelchair_cpu", help="UniMT config name (wheelchair_cpu, wheelchair, tiny)")
+    p.add_argument("--lidar-only", action="store_true", help="the LiDAR-only ablation of the config")
+    p.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        metavar="DIR",
+        help="training sequences: runs of `simval generate`, or folders of runs",
+    )
+    p.add_argument("--val", type=Path, nargs="+", default=None, metavar="DIR", help="validation sequences")
+    p.add_argument("--val-stride", type=int, default=2, metavar="K", help="validate on every K-th frame (default 2)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="checkpoints, logs and best.pt")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    p.add_argument("--steps", type=int, default=d.steps)
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--threads", type=int, default=d.threads, help="torch threads (default 1)")
+    p.add_argument("--eval-every", type=int, default=d.eval_every, metavar="STEPS")
+    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, metavar="STEPS")
+    p.add_argument("--no-grid-mask", action="store_true", help="train without GridMask")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still written)")
+    p.set_defaults(func=main)
+    parser.set_defaults(func=lambda args: parser.print_help() or 0)
+
+
+def main(args: argparse.Namespace) -> int:
+    import torch
+
+    from perception.data.augment import GridMask
+    from perception.data.detection import DetectionDataConfig, DetectionDataset
+    from perception.detection.config import CONFIGS, ablation
+    from perception.detection.detector import Detector
+    from perception.detection.train import TrainConfig, train
+    from simval.bench.common import cpu_model
+    from simval.datasets.generate import software_versions
+    from simval.detection_eval import make_evaluator, open_runs
+
+    if args.config not in CONFIGS:
+        raise ValueError(f"--config: unknown config {args.config!r} (known: {', '.join(CONFIGS)})")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: no CUDA device is available")
+    if args.val_stride < 1:
+        raise ValueError(f"--val-stride: must be >= 1, got {args.val_stride}")
+    cfg = CONFIGS[args.config]()
+    if args.lidar_only:
+        cfg = ablation(cfg, lidar_only=True)
+    tcfg = TrainConfig(
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        threads=args.threads,
+        eval_every=args.eval_every,
+        checkpoint_every=args.checkpoint_every,
+    ).validate()
+    train_seqs = open_runs(args.data)
+    val_seqs = open_runs(args.val) if args.val else []
+    data_cfg = DetectionDataConfig(
+        classes=tuple(int(c) for c in cfg.classes),
+        grid_mask=None if args.no_grid_mask or not cfg.use_camera else GridMask(),
+        with_images=cfg.use_camera,
+    )
+    train_set = DetectionDataset(train_seqs, data_cfg, seed=args.seed)
+    evaluate = make_evaluator(val_seqs, args.val_stride, cfg.classes, not cfg.use_camera) if val_seqs else None
+    detector = Detector(cfg, seed=args.seed, device=args.device)
+    meta = {
+        "config": cfg.name + ("+lidar_only" if args.lidar_only else ""),
+        "data": [str(p) for p in args.data],
+        "val": [str(p) for p in args.val or []],
+        "train_frames": len(train_set),
+        "train_sequences": len(train_seqs),
+        "val_frames": sum(len(s) for s in val_seqs) // args.val_stride,
+        "data_config": {
+            "min_points": data_cfg.min_points,
+            "min_visible": data_cfg.min_visible,
+            "grid_mask": data_cfg.grid_mask is not None,
+        },
+        "hardware": {"cpu": cpu_model(), "device": args.device, "threads": args.threads},
+        "software": software_versions(),
+    }
+    print(
+        f"train {meta['config']}: {len(train_set)} frames from {len(train_seqs)} sequences; "
+        f"validation {meta['val_frames']} frames; {tcfg.steps} steps x {tcfg.batch_size} frames -> {args.out}"
+    )
+    result = train(
+        detector, train_set, args.out, tcfg, evaluate, resume=args.resume, progress=not args.no_progress, meta=meta
+    )
+    (args.out / "summary.json").write_text(
+        json.dumps({**meta, "train_config": dataclasses.asdict(tcfg), "result": result}, indent=2, default=float) + "\n"
+    )
+    print(
+        f"done: {result['steps']} steps in {result['wall_s'] / 60:.1f} min; best {tcfg.select_metric} "
+        f"{result['best']['value']:.2f} at step {result['best']['step']}; weights {args.out / 'best.pt'}"
+    )
+    return 0

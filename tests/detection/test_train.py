@@ -1,0 +1,201 @@
+"""The detector's training path: schedule, parameter groups, observability rule, ignored objects, checkpoints
+(atomic, resumable, refused for another config), and learning proven on decoded boxes."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from perception.core.classes import ObjectClass
+from perception.core.types import Truth
+from perception.data.augment import GridMask, grid_mask
+from perception.data.detection import DetectionBatch, DetectionDataConfig, DetectionDataset, select_ignored
+from perception.detection.checkpoint import (
+    config_from_dict,
+    config_to_dict,
+    export_weights,
+    load_checkpoint,
+    read_weights,
+)
+from perception.detection.config import Fusion, ablation, tiny, wheelchair_cpu
+from perception.detection.detector import Detector, on_ignored
+from perception.detection.synthetic import synthetic_frame
+from perception.detection.train import CHECKPOINT, LOG, TrainConfig, lr_factor, param_groups, train
+from simval.metrics.detection import LOOSE_IOU, DetectionSet, evaluate_detection
+
+CLASSES = (ObjectClass.PEDESTRIAN, ObjectClass.CYCLIST)
+
+
+def _pairs(n, cfg, seed=0, agents=3):
+    rng = np.random.default_rng(seed)
+    return [
+        synthetic_frame(
+            rng, cfg.voxel.point_range, num_agents=agents, image_hw=(64, 96), classes=CLASSES, azimuth_step_deg=0.8
+        )
+        for _ in range(n)
+    ]
+
+
+def test_lr_schedule_is_the_cyclic_cosine():
+    cfg = TrainConfig(steps=300, warmup=0.2, peak_mult=6.0, final_mult=1e-3)
+    assert lr_factor(0, cfg) == pytest.approx(1.0)
+    assert lr_factor(60, cfg) == pytest.approx(6.0)  # peak at the end of the warm-up
+    assert lr_factor(300, cfg) == pytest.approx(1e-3)
+    f = [lr_factor(s, cfg) for s in range(301)]
+    assert all(b >= a - 1e-12 for a, b in zip(f[:60], f[1:61], strict=True))  # rises
+    assert all(b <= a + 1e-12 for a, b in zip(f[60:-1], f[61:], strict=True))  # then falls
+    assert lr_factor(180, cfg) == pytest.approx(1e-3 + (6 - 1e-3) / 2)  # cosine midpoint
+    with pytest.raises(ValueError, match="warmup"):
+        TrainConfig(warmup=1.0).validate()
+
+
+def test_param_groups_give_the_image_backbone_its_factor_and_no_decay_to_norms():
+    det = Detector(tiny(), seed=0)
+    groups = param_groups(det.model, TrainConfig(image_backbone_lr_mult=0.1))
+    by_name = {g["name"]: g for g in groups}
+    assert by_name["backbone"]["lr_mult"] == 0.1 and by_name["main"]["lr_mult"] == 1.0
+    assert by_name["main_no_decay"]["weight_decay"] == 0.0
+    ids = [id(p) for g in groups for p in g["params"]]
+    assert len(ids) == len(set(ids)) == sum(1 for p in det.model.parameters() if p.requires_grad)
+    backbone = {id(p) for n, p in det.model.named_parameters() if n.startswith("image.") and "fpn" not in n}
+    assert backbone == {id(p) for g in groups if g["name"].startswith("backbone") for p in g["params"]}
+
+
+def test_observability_rule_and_ignored_objects():
+    t = Truth(
+        boxes=np.tile([5.0, 0, 0, 0.6, 0.6, 1.7, 0], (4, 1)),
+        labels=np.array([0, 0, 0, 1]),
+        num_points=np.array([10, 0, 1, 0]),
+        visible=np.array([0.0, 0.5, 0.1, 0.0]),
+    )
+    cfg = DetectionDataConfig(min_points=3, min_visible=0.3, classes=(0, 2))
+    b = DetectionBatch.from_truths([None], [t], cfg)
+    assert b.labels[0].tolist() == [0, 0]  # 10 points; camera-visible 0.5
+    assert select_ignored(t, cfg).tolist() == [False, False, True, False]  # the car is not a kept class
+    assert len(b.ignore[0]) == 1
+
+
+def test_queries_on_ignored_objects_are_not_negatives():
+    code = torch.tensor([[5.0, 0.0, 0, 0, 0, 0, 0, 1], [5.5, 0.2, 0, 0, 0, 0, 0, 1], [9.0, 0.0, 0, 0, 0, 0, 0, 1]])
+    ignore = torch.tensor([[5.0, 0.0, 0.0, 0.6, 0.6, 1.7, 0.0]])
+    assert on_ignored(code, ignore).tolist() == [True, True, False]  # half-diagonal 0.42 m + 0.3 m
+    cfg = tiny()
+    ((frame, truth),) = _pairs(1, cfg, agents=3)
+    det = Detector(cfg, seed=0)
+    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    empty = DetectionBatch([frame], [torch.zeros(0, 7)], [torch.zeros(0, dtype=torch.long)], None)
+    # no target: every query is a negative, unless it lies on an ignored object
+    everywhere = torch.tensor([[x, y, 0.0, 30.0, 30.0, 2.0, 0.0] for x in (2.4, 7.2) for y in (-2.4, 2.4)])
+    plain = det.forward_train(empty, gen(), denoising=False)
+    ign = det.forward_train(dataclasses.replace(empty, ignore=[everywhere]), gen(), denoising=False)
+    assert plain["layer0.cls"] > 0 and ign["layer0.cls"] == 0
+    part = torch.as_tensor(truth.boxes[:1], dtype=torch.float32)  # one small ignored box: some negatives remain
+    some = det.forward_train(dataclasses.replace(empty, ignore=[part]), gen(), denoising=False)
+    assert 0 < some["layer0.cls"] <= plain["layer0.cls"]
+    assert "layer0.dn_cls" not in ign  # denoising off
+
+
+def test_grid_mask_drops_a_quarter_with_the_mean_colour():
+    img = np.full((64, 96, 3), 7, np.uint8)
+    out = grid_mask(img, GridMask(prob=1.0, ratio=0.5), np.random.default_rng(0))
+    dropped = (out != 7).all(-1)
+    assert 0.1 < dropped.mean() < 0.4 and (out[dropped] == [124, 116, 104]).all()
+    assert (img == 7).all()  # input untouched
+    assert (grid_mask(img, GridMask(prob=0.0), np.random.default_rng(0)) == img).all()
+
+
+def test_config_round_trip_and_refusal_of_another_config(tmp_path):
+    for cfg in (tiny(), wheelchair_cpu(), ablation(wheelchair_cpu(), lidar_only=True, fusion=Fusion.GLOBAL)):
+        assert config_from_dict(config_to_dict(cfg)) == cfg
+    det = Detector(tiny(), seed=0)
+    path = tmp_path / "w.pt"
+    export_weights(path, det.cfg, det.model, {"note": "x"})
+    cfg, state, meta = read_weights(path, tiny())
+    assert cfg == tiny() and meta == {"note": "x"}
+    assert read_weights(path, dataclasses.replace(tiny(), post=dataclasses.replace(tiny().post, top_k=3)))[0] == tiny()
+    with pytest.raises(ValueError, match=r"w\.pt: made for another UniMT config .*use_camera"):
+        read_weights(path, ablation(tiny(), lidar_only=True))
+    other = dataclasses.replace(tiny(), classes=(ObjectClass.PEDESTRIAN,))
+    with pytest.raises(ValueError, match="classes"):
+        read_weights(path, other)
+    for bad, what in ((b"", "empty"), (b"garbage" * 10, "not a readable torch file")):
+        (tmp_path / "bad.pt").write_bytes(bad)
+        with pytest.raises(ValueError, match=what):
+            read_weights(tmp_path / "bad.pt")
+    (tmp_path / "cut.pt").write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(ValueError, match=r"cut\.pt: not a readable torch file"):
+        read_weights(tmp_path / "cut.pt")
+
+
+def _tiny_run(tmp_path, name, steps, resume=False, stop_after=None):
+    cfg = tiny()
+    ds = DetectionDataset([_pairs(4, cfg, seed=1)], DetectionDataConfig(classes=(0, 2)), seed=5)
+    det = Detector(cfg, seed=3)
+    tcfg = TrainConfig(steps=steps, batch_size=2, checkpoint_every=2, log_every=1, eval_every=0, seed=3)
+    if stop_after is not None:  # an interrupted run: the same config, stopped after `stop_after` steps
+        calls = {"n": 0}
+        orig = det.forward_train
+
+        def limited(*a, **k):
+            calls["n"] += 1
+            if calls["n"] > stop_after:
+                raise KeyboardInterrupt
+            return orig(*a, **k)
+
+        det.forward_train = limited
+        with pytest.raises(KeyboardInterrupt):
+            train(det, ds, tmp_path / name, tcfg, progress=False)
+        return det
+    train(det, ds, tmp_path / name, tcfg, resume=resume, progress=False)
+    return det
+
+
+def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
+    full = _tiny_run(tmp_path, "full", steps=6)
+    _tiny_run(tmp_path, "resumed", steps=6, stop_after=5)  # checkpoint at step 4, step 5 lost
+    assert load_checkpoint(tmp_path / "resumed" / CHECKPOINT, tiny())["step"] == 4
+    with pytest.raises(ValueError, match="already there"):
+        _tiny_run(tmp_path, "resumed", steps=6)
+    with pytest.raises(ValueError, match="another TrainConfig .*steps"):
+        _tiny_run(tmp_path, "resumed", steps=8, resume=True)
+    resumed = _tiny_run(tmp_path, "resumed", steps=6, resume=True)
+    for (n, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, msg=n)
+    log = (tmp_path / "resumed" / LOG).read_text().splitlines()
+    assert log[0].startswith("step,epoch") and "lr" in log[0] and "layer0.cls" in log[0]
+
+
+def test_overfit_reaches_high_ap_on_decoded_boxes():
+    """Learning shown on decoded boxes, not a falling loss: 4 frames, 200 steps of the training loop, then BEV AP_R40
+    >= 90 per class at the loose IoU (0.25; the test-sized model's BEV cells are 0.6 m) on those frames. An
+    untrained model scores ~0 here; a model that only lowers its loss without placing boxes fails."""
+    torch.set_num_threads(1)
+    cfg = dataclasses.replace(tiny(), post=dataclasses.replace(tiny().post, score_threshold=0.05))
+    pairs = _pairs(4, cfg, seed=2, agents=3)
+    det = Detector(cfg, seed=0)
+    ds = DetectionDataset([pairs], DetectionDataConfig(classes=(0, 2), global_aug=None), seed=0)
+    tcfg = TrainConfig(
+        steps=200,
+        batch_size=2,
+        lr=2e-3,
+        peak_mult=1.0,
+        warmup=0.0,
+        final_mult=0.05,
+        eval_every=0,
+        dn_off=0.25,
+        checkpoint_every=10_000,
+        log_every=10_000,
+    )
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        train(det, ds, d, tcfg, progress=False)
+    dets = det.detect([f for f, _ in pairs])
+    res = evaluate_detection(DetectionSet.from_frames([t for _, t in pairs], dets), LOOSE_IOU, classes=CLASSES)
+    for c in ("Pedestrian", "Cyclist"):
+        curve = res.iou[c]["bev"]["hard"]
+        if curve.num_gt:
+            assert 100 * curve.ap40 >= 90, (c, curve.ap40)
+    assert math.isfinite(res.centre_map)
