@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 VARIANT=${1:?fusion or lidar}
 SEED=${2:-0}
-STEPS=${STEPS:-6000}
+STEPS=${STEPS:-5000}
 DATA=${DATA:-data/detection}
 OUT=runs/unimt/${VARIANT}_s${SEED}
 export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=${MUJOCO_GL:-egl}

@@ -146,6 +146,13 @@ class LossConfig:
     code_weights: tuple[float, ...] = (2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  # x y z log-l w h sin cos
     cost_cls: float = 2.0
     cost_l1: float = 0.25
+    # Heading regression (sin, cos) compared with the target and with the target turned by a half turn, the smaller
+    # taken, in the loss and in the matching cost. A box is the same box under yaw + pi, and a pedestrian or cyclist
+    # seen by 16 beams rarely shows which way it faces: against the one-sided target the (sin, cos) output is pulled
+    # to the average of both answers, near zero, and its decoded yaw is noise (mean |sin|, |cos| errors of 0.5-0.9
+    # measured on pedestrians and cyclists). The tracker corrects a flipped yaw (SimpleTrack's pi correction).
+    # False: the released loss.
+    heading_half_turn: bool = False
 
 
 @dataclass(frozen=True)
@@ -241,6 +248,7 @@ def wheelchair_cpu() -> UniMTConfig:
             drop_path=0.1,
         ),
         decoder=DecoderConfig(num_layers=3, num_queries=100, num_points=8, ffn_dim=256),
+        loss=LossConfig(heading_half_turn=True),
         post=PostConfig(top_k=50, score_threshold=0.1, circle_nms_radius=0.55),
     ).validate()
 

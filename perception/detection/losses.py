@@ -32,5 +32,9 @@ def detection_losses(
     cls = cfg.cls_weight * sigmoid_focal_loss(logits[keep], onehot, cfg.focal_alpha, cfg.focal_gamma) / num_pos
     pos = keep & (labels < c)
     w = boxes.new_tensor(cfg.code_weights)
-    l1 = cfg.l1_weight * ((boxes[pos] - target_code[pos]).abs() * w).sum() / num_pos
+    err = (boxes[pos] - target_code[pos]).abs() * w  # (P, 8)
+    if cfg.heading_half_turn:  # the heading against the target and against it turned by pi, the smaller
+        turned = ((boxes[pos, 6:] + target_code[pos, 6:]).abs() * w[6:]).sum(1)
+        err = torch.cat([err[:, :6].sum(1, keepdim=True), torch.minimum(err[:, 6:].sum(1), turned)[:, None]], 1)
+    l1 = cfg.l1_weight * err.sum() / num_pos
     return cls, l1

@@ -19,9 +19,15 @@ def focal_cost(logits: torch.Tensor, labels: torch.Tensor, cfg: LossConfig, eps:
 
 
 def l1_cost(pred: torch.Tensor, target: torch.Tensor, cfg: LossConfig) -> torch.Tensor:
-    """(Q, 8), (G, 8) -> (Q, G) code-weighted L1 distance."""
+    """(Q, 8), (G, 8) -> (Q, G) code-weighted L1 distance (heading also against the half-turned target when
+    ``cfg.heading_half_turn``, the smaller taken)."""
     w = pred.new_tensor(cfg.code_weights)
-    return torch.cdist(pred * w, target * w, p=1)
+    if not cfg.heading_half_turn:
+        return torch.cdist(pred * w, target * w, p=1)
+    rest = torch.cdist(pred[:, :6] * w[:6], target[:, :6] * w[:6], p=1)
+    head = torch.cdist(pred[:, 6:] * w[6:], target[:, 6:] * w[6:], p=1)
+    turned = torch.cdist(pred[:, 6:] * w[6:], -target[:, 6:] * w[6:], p=1)
+    return rest + torch.minimum(head, turned)
 
 
 @torch.no_grad()

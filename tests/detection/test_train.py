@@ -199,3 +199,29 @@ def test_overfit_reaches_high_ap_on_decoded_boxes():
         if curve.num_gt:
             assert 100 * curve.ap40 >= 90, (c, curve.ap40)
     assert math.isfinite(res.centre_map)
+
+
+def test_half_turn_heading_loss_and_cost():
+    """With ``heading_half_turn`` a box predicted with yaw + pi costs nothing more than the exact box; without it
+    (the released loss) it costs the full heading error. Loss and matching cost agree."""
+    from perception.detection.box_coder import encode_boxes
+    from perception.detection.config import LossConfig
+    from perception.detection.losses import detection_losses
+    from perception.detection.matching import l1_cost
+
+    gt = torch.tensor([[5.0, 1.0, 0.0, 0.8, 0.6, 1.7, 0.4]])
+    turned = gt.clone()
+    turned[0, 6] = 0.4 - math.pi
+    quarter = gt.clone()
+    quarter[0, 6] = 0.4 + math.pi / 2
+    code_gt, code_turned, code_quarter = encode_boxes(gt), encode_boxes(turned), encode_boxes(quarter)
+    logits = torch.zeros(1, 2)
+    labels = torch.tensor([0])
+    for half, turned_cost in ((True, 0.0), (False, 0.25 * 2 * (2 * math.sin(0.4) + 2 * math.cos(0.4)) / 2)):
+        cfg = LossConfig(heading_half_turn=half)
+        _, l1 = detection_losses(logits, code_turned, labels, code_gt, 1.0, cfg)
+        assert float(l1) == pytest.approx(turned_cost, abs=1e-5)
+        assert float(l1_cost(code_turned, code_gt, cfg)[0, 0]) * cfg.l1_weight == pytest.approx(turned_cost, abs=1e-5)
+        _, lq = detection_losses(logits, code_quarter, labels, code_gt, 1.0, cfg)
+        assert float(lq) > 0.1  # a quarter turn is an error either way
+    assert wheelchair_cpu().loss.heading_half_turn and not tiny().loss.heading_half_turn

@@ -1,0 +1,125 @@
+"""Ship the UniMT weights: the fusion run's best checkpoint (picked on the validation split) is scored on the held-out
+test split beside its LiDAR-only variants, then written to ``weights/unimt/wheelchair_cpu.pt`` (float16) with its
+card ``wheelchair_cpu.json`` (data, seeds, frame counts, commands, commit, steps, wall time, hardware, figures).
+
+    .venv/bin/python scripts/ship_unimt.py --fusion runs/unimt/fusion_s0 \
+        --lidar runs/unimt/lidar_s0 runs/unimt/lidar_s1 --test data/detection/test
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run_info(run: Path) -> dict:
+    summary = json.loads((run / "summary.json").read_text())
+    vals = [json.loads(line) for line in (run / "val.jsonl").read_text().splitlines() if line.strip()]
+    return {"run": str(run), "summary": summary, "val_history": vals}
+
+
+def _manifest(root: Path) -> list[dict]:
+    """Suite, seed, sequence and frame counts of every generated run under ``root``."""
+    out = []
+    for m in sorted(root.glob("*/manifest.json")):
+        d = json.loads(m.read_text())
+        n = d.get("num_sequences", len(d.get("sequences", [])))
+        out.append(
+            {
+                "run": str(m.parent.relative_to(ROOT)) if m.parent.is_relative_to(ROOT) else str(m.parent),
+                "suite": d.get("suite"),
+                "seed": d.get("seed"),
+                "sequences": n,
+                "frames": n * int(d.get("frames_per_sequence", 0)),
+            }
+        )
+    return out
+
+
+def main() -> int:
+    sys.path.insert(0, str(ROOT))
+    import numpy as np
+    import torch
+
+    from perception.detection.checkpoint import export_weights, read_weights
+    from perception.detection.detector import Detector
+    from simval.bench.common import cpu_model
+    from simval.bench.detection import evaluate_model
+    from simval.detection_eval import EvalFrames, detect_frames, open_runs
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--fusion", type=Path, nargs="+", required=True, help="fusion runs; the first is shipped")
+    p.add_argument("--lidar", type=Path, nargs="*", default=[], help="LiDAR-only runs of the same budget")
+    p.add_argument("--test", type=Path, default=ROOT / "data/detection/test")
+    p.add_argument("--out", type=Path, default=ROOT / "weights/unimt/wheelchair_cpu.pt")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    frames = EvalFrames(open_runs(args.test), 1)
+    table: dict[str, dict] = {}
+    for run in [*args.fusion, *args.lidar]:
+        cfg, state, meta = read_weights(run / "best.pt")
+        det = Detector(cfg)
+        det.model.load_state_dict(state)
+        truths, dets = detect_frames(det, frames, lidar_only=not cfg.use_camera)
+        res = evaluate_model(truths, dets, cfg.classes)
+        table[str(run)] = {k: v for k, v in res.items() if k != "result"} | {"step": meta.get("step")}
+        print(run, {k: round(v, 1) for k, v in res["overall"].items() if k.endswith("map") or k.endswith("bev_ap")})
+
+    def spread(runs):
+        m = [table[str(r)]["overall"]["bev_map"] for r in runs]
+        return {"bev_map": m, "mean": float(np.mean(m)) if m else None, "range": float(np.ptp(m)) if m else None}
+
+    shipped = args.fusion[0]
+    cfg, state, meta = read_weights(shipped / "best.pt")
+    det = Detector(cfg)
+    det.model.load_state_dict(state)
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    info = _run_info(shipped)
+    card = {
+        "model": "UniMT " + cfg.name,
+        "file": str(args.out.relative_to(ROOT)) if args.out.is_relative_to(ROOT) else str(args.out),
+        "commit": commit,
+        "produced_by": [
+            "scripts/make_detection_data.sh",
+            "scripts/train_unimt.sh fusion 0   # and: lidar 0, lidar 1 (the LiDAR-only comparison)",
+            "scripts/ship_unimt.py --fusion "
+            + " ".join(map(str, args.fusion))
+            + " --lidar "
+            + " ".join(map(str, args.lidar)),
+        ],
+        "data": {
+            "train": _manifest(ROOT / "data/detection/train"),
+            "val": _manifest(ROOT / "data/detection/val"),
+            "test": _manifest(args.test),
+        },
+        "training": {
+            "steps": info["summary"]["result"]["steps"],
+            "best_step": meta.get("step"),
+            "wall_s": info["summary"]["result"]["wall_s"],
+            "train_config": info["summary"]["train_config"],
+            "hardware": info["summary"]["hardware"],
+            "val_history": info["val_history"],
+        },
+        "test": table[str(shipped)]["overall"],
+        "test_detail": table[str(shipped)],
+        "comparison": {
+            "fusion": spread(args.fusion),
+            "lidar_only": spread(args.lidar),
+            "runs": {k: v["overall"] for k, v in table.items()},
+        },
+        "evaluated_on": {"cpu": cpu_model(), "frames": sum(1 for _ in frames.items())},
+    }
+    export_weights(args.out, cfg, det.model, {"step": meta.get("step"), "test": card["test"], "commit": commit})
+    args.out.with_suffix(".json").write_text(json.dumps(card, indent=2, default=float) + "\n")
+    size = args.out.stat().st_size / 2**20
+    print(f"wrote {args.out} ({size:.1f} MB) and {args.out.with_suffix('.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
