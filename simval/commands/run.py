@@ -8,9 +8,11 @@ Perception modes (``--perception``): ``oracle`` (default: truth boxes into the t
 yet, so it runs untrained weights and says so: its detection scores mean nothing until a trained model is shipped).
 Without shipped RTMCT weights the predictor is the constant-velocity baseline (the report's notes say which ran).
 
-``--fail-under METRIC=VALUE`` (repeatable) makes the exit status 1 when a gate fails, for CI. "At least" for scores
-(``det.mAP=70``: mAP >= 70 %), "at most" for counts, errors, times and latencies (``nav.collisions=0``,
-``pred.minADE5=0.5``, ``lat.perception_ms=100``); ``report.json`` lists every metric name.
+``--fail-under METRIC=VALUE`` (repeatable) makes the exit status 1 when a gate fails, for CI, in the metric's own
+direction: "at least" for scores, rates and frames per second (``det.mAP=70``: mAP >= 70 %, ``lat.loop_fps=10``),
+"at most" for counts, errors, times and latencies (``nav.collisions=0``, ``pred.minADE5=0.5``,
+``lat.perception_ms=100``). ``--gate 'METRIC>=VALUE'`` or ``'METRIC<=VALUE'`` states the comparator. An unknown metric
+is refused before the run (exit 2); ``report.json`` lists every metric a run measured.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ MODES = ("oracle", "noisy-oracle", "full")
 
 
 def add_parser(sub) -> None:
+    from simval.report.gates import metric_help
+
     p = sub.add_parser(
         "run",
         help="the closed loop on a scenario: perception, planner, scores, report and recording",
@@ -66,7 +70,15 @@ def add_parser(sub) -> None:
         action="append",
         default=[],
         metavar="METRIC=VALUE",
-        help="CI gate, e.g. det.mAP=70 or nav.collisions=0 (repeatable)",
+        help="CI gate in the metric's direction, e.g. det.mAP=70 or nav.collisions=0 (repeatable). Metrics: "
+        + metric_help().replace("%", "%%"),
+    )
+    p.add_argument(
+        "--gate",
+        action="append",
+        default=[],
+        metavar="'METRIC>=VALUE'",
+        help="CI gate with an explicit comparator, e.g. 'lat.loop_fps>=10' or 'nav.collisions<=0' (repeatable)",
     )
     p.set_defaults(func=main)
 
@@ -89,6 +101,7 @@ def run_and_report(
     camera_every: int = 10,
     gates: tuple[str, ...] = (),
     sensors: bool = True,
+    comparisons: tuple[str, ...] = (),
 ):
     """Run the closed loop, write the report into ``out``; return (summary dict, RunScores, failed gate messages)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -96,10 +109,10 @@ def run_and_report(
     from perception.core.classes import CLASS_NAMES
     from perception.pipeline import PerceptionMode, PipelineConfig
     from simval.loop import ClosedLoop, LoopConfig
-    from simval.report import check_gates, parse_gate, score_run, write_report
+    from simval.report import check_gates, parse_comparison, parse_gate, score_run, write_report
     from simval.world.preview import plot_bev
 
-    parsed = [parse_gate(g) for g in gates]  # bad gates fail before the run
+    parsed = [parse_gate(g) for g in gates] + [parse_comparison(g) for g in comparisons]  # bad gates: before the run
     if frames is not None and frames <= 0:
         raise ValueError(f"--frames: must be > 0, got {frames}")
     if camera_every < 0:
@@ -213,6 +226,7 @@ def main(args) -> int:
         camera_every=args.camera_every,
         gates=tuple(args.fail_under),
         sensors=not args.no_sensors,
+        comparisons=tuple(args.gate),
     )
     _print_tables(summary, scores)
     for note in json.loads((args.out / "report.json").read_text())["notes"]:

@@ -6,7 +6,7 @@ import pytest
 from perception.pipeline import PerceptionMode, PipelineConfig
 from simval.cli import main
 from simval.loop import ClosedLoop, LoopConfig
-from simval.report import check_gates, parse_gate, score_run
+from simval.report import check_gates, parse_comparison, parse_gate, score_run
 from simval.report.gates import at_most
 from simval.world import parse_scenario
 
@@ -55,16 +55,42 @@ def test_oracle_scores_are_perfect_and_noise_lowers_them(easy_run):
 
 
 def test_gates_have_a_direction_per_metric():
-    scores = {"det.mAP": 72.0, "nav.collisions": 1.0, "pred.minADE5": 0.4, "lat.track_ms": 3.0}
+    scores = {"det.mAP": 72.0, "nav.collisions": 1.0, "pred.minADE5": 0.4, "lat.track_ms": 3.0, "lat.loop_fps": 12.0}
     assert at_most("nav.collisions") and at_most("pred.minADE5") and at_most("lat.track_ms")
-    assert not at_most("det.mAP") and not at_most("nav.success")
+    assert at_most("pred.minADE5.Pedestrian") and at_most("trk.id_switches")
+    assert not at_most("det.mAP") and not at_most("nav.success") and not at_most("trk.MOTA")
+    assert not at_most("lat.loop_fps")  # frames per second: higher is better, although it is a latency figure
     assert check_gates([parse_gate("det.mAP=70"), parse_gate("pred.minADE5=0.5")], scores) == []
-    failed = check_gates([parse_gate("det.mAP=75"), parse_gate("nav.collisions=0")], scores)
-    assert failed == ["det.mAP = 72 fails the gate >= 75", "nav.collisions = 1 fails the gate <= 0"]
-    assert "no such metric" in check_gates([parse_gate("det.AP.Bus=1")], scores)[0]
-    for bad in ("det.mAP", "=3", "det.mAP=high", "det.mAP=inf"):
+    assert check_gates([parse_gate("lat.loop_fps=10"), parse_comparison("lat.loop_fps>=10")], scores) == []
+    failed = check_gates(
+        [parse_gate("det.mAP=75"), parse_gate("nav.collisions=0"), parse_gate("lat.loop_fps=15")], scores
+    )
+    assert failed == [
+        "det.mAP = 72 fails the gate det.mAP >= 75",
+        "nav.collisions = 1 fails the gate nav.collisions <= 0",
+        "lat.loop_fps = 12 fails the gate lat.loop_fps >= 15",
+    ]
+    # an explicit comparator overrides the direction
+    assert check_gates([parse_comparison("det.mAP<=71")], scores) == ["det.mAP = 72 fails the gate det.mAP <= 71"]
+    assert "was not measured" in check_gates([parse_gate("det.AP.Car=1")], {"det.mAP": 1.0})[0]
+    for bad in ("det.mAP", "=3", "det.mAP=high", "det.mAP=inf", "det.AP.Bus=1", "lat.loop_fps>=10"):
         with pytest.raises(ValueError, match="--fail-under"):
             parse_gate(bad)
+    for bad in ("det.mAP=3", "det.mAP>3", "det.nope>=3", "lat.loop_fps>=fast"):
+        with pytest.raises(ValueError, match="--gate"):
+            parse_comparison(bad)
+    with pytest.raises(ValueError, match="unknown metric 'nav.speed'"):
+        at_most("nav.speed")
+
+
+def test_unknown_gate_metric_is_refused_before_the_run(tmp_path, capsys):
+    from simval.cli import main
+
+    assert main(["run", "--fail-under", "det.mAPP=3", "--out", str(tmp_path / "o"), "--frames", "2"]) == 2
+    assert "unknown metric 'det.mAPP'" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    assert main(["run", "--gate", "lat.loop_fps=>10", "--out", str(tmp_path / "o"), "--frames", "2"]) == 2
+    assert "--gate" in capsys.readouterr().err
 
 
 def _easy_file(tmp_path, duration=3.0):
@@ -135,7 +161,7 @@ def test_failed_gate_returns_one_with_a_message(tmp_path, capsys):
     )
     assert rc == 1
     out = capsys.readouterr().out
-    assert "gate failed: nav.success = 0 fails the gate >= 1" in out
+    assert "gate failed: nav.success = 0 fails the gate nav.success >= 1" in out
     assert "det.mAP" not in out.split("gate failed")[-1]
     assert main(["run", _easy_file(tmp_path), "--frames", "3", "--fail-under", "det.mAP"]) == 2
     assert "expected METRIC=VALUE" in capsys.readouterr().err
