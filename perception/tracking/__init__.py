@@ -13,6 +13,8 @@ from perception.tracking.config import (
     ab3dmot_kitti_config,
     kitti_config,
     paper_diou_config,
+    per_frame_velocity_var,
+    released_simpletrack_kalman,
     simpletrack_config,
 )
 from perception.tracking.reference import ReferenceTracker
@@ -30,5 +32,7 @@ __all__ = [
     "ab3dmot_kitti_config",
     "kitti_config",
     "paper_diou_config",
+    "per_frame_velocity_var",
+    "released_simpletrack_kalman",
     "simpletrack_config",
 ]

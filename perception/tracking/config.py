@@ -2,12 +2,15 @@
 
 Presets:
 - ``paper_diou_config``: the paper's tracker (3D DIoU, Hungarian, two stages at scores 0.5 / 0.1, max_age 4,
-  min_hits 2).
+  min_hits 2, the released Kalman noise in (m/s)^2: ``released_simpletrack_kalman``).
 - ``simpletrack_config``: the original SimpleTrack defaults (3D GIoU > -0.5, score 0.7, max_age 2, min_hits 3,
   NMS 0.25).
 - ``kitti_config``: per-class settings for KITTI with PointRCNN detections, chosen by cross-validation
   (``simval.bench.tracking_kitti_cv``).
 - ``ab3dmot_kitti_config``: AB3DMOT's published per-class KITTI / PointRCNN settings in this tracker, for comparison.
+
+The released filters (SimpleTrack, the paper's GPU version, AB3DMOT) hold velocities in metres per frame; ours are in
+m/s, so their velocity variances are converted with ``per_frame_velocity_var`` (x 100 at 10 Hz).
 
 Affinities are "higher is better"; a detection-track pair may match only when its affinity is strictly above the
 class's threshold (centre distance enters as its negative, so ``match_threshold=-2.0`` means "closer than 2 m").
@@ -45,6 +48,24 @@ class EgoMotion(Enum):
     WORLD = "world"  # detections moved to the world frame with the ego pose; states, headings, velocities there
     POSITIONS = "positions"  # AB3DMOT: states in the current sensor frame; at each frame only the tracks' positions
     # are moved by the ego motion since the previous frame (headings and velocities are not rotated)
+
+
+FRAME_PERIOD = 0.1  # s: the 10 Hz LiDAR frames the released per-frame filters ran at (KITTI, the wheelchair)
+
+
+def per_frame_velocity_var(var: float, dt: float = FRAME_PERIOD) -> float:
+    """A velocity variance in per-frame units ((m/frame)^2) -> the same variance in (m/s)^2.
+
+    The released filters (SimpleTrack, the paper's GPU version, AB3DMOT) move the centre by ``v`` per prediction, so
+    their velocity is in m/frame; ours moves it by ``v * dt`` with ``v`` in m/s, i.e. ``v_s = v_frame / dt``, and a
+    variance is multiplied by ``(1 / dt)^2`` (100 at dt = 0.1 s: 1 (m/frame)^2 = 100 (m/s)^2). With that, and the
+    process noise added once per prediction in both, our filter at frame period ``dt`` is the released one exactly.
+    Positions, sizes and the yaw need no conversion.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt: the frame period must be > 0 s, got {dt}")
+    rate = 1.0 / dt  # frames per second (computed first: 1 / 0.1 is exactly 10, so 1e4 -> 1e6 and 0.01 -> 1 exactly)
+    return var * rate * rate
 
 
 @dataclass(frozen=True)
@@ -131,9 +152,26 @@ class TrackerConfig:
         return replace(self, classes=tuple(classes))
 
 
+def released_simpletrack_kalman() -> KalmanConfig:
+    """The Kalman noise of the paper's released SimpleTrack, in our units.
+
+    Released (per-frame units, velocities in m/frame): P0 identity with the velocity block x 1000, then all x 10
+    (10 for the measured components, 1e4 (m/frame)^2 for the velocities); Q identity (1 (m/frame)^2 for the
+    velocities); R identity. In (m/s)^2 at 10 Hz: initial velocity variance 1e6, process velocity variance 100.
+    """
+    return KalmanConfig(
+        init_var=10.0,
+        init_vel_var=per_frame_velocity_var(10.0 * 1000.0),
+        process_var=1.0,
+        process_vel_var=per_frame_velocity_var(1.0),
+        measurement_var=1.0,
+    )
+
+
 def paper_diou_config() -> TrackerConfig:
-    """The paper's tracker (released code's DIoU configuration), one setting for every class."""
-    return TrackerConfig(classes=(ClassConfig(),) * NUM_CLASSES, name="paper-diou")
+    """The paper's tracker (released code's DIoU configuration and Kalman noise), one setting for every class."""
+    cfg = ClassConfig(kalman=released_simpletrack_kalman())
+    return TrackerConfig(classes=(cfg,) * NUM_CLASSES, name="paper-diou")
 
 
 def simpletrack_config() -> TrackerConfig:
@@ -188,9 +226,13 @@ def ab3dmot_kitti_config() -> TrackerConfig:
     KITTI val output box for box (``simval bench tracking-kitti --config ab3dmot --ab3dmot-ego``). These settings
     were chosen by AB3DMOT's authors; they are a baseline, and the start of ``kitti_config``'s search.
     """
-    # AB3DMOT's filter: P0 10 (velocities 10 x 1000 per frame^2: 1e6 (m/s)^2 at 10 Hz), Q 1 (velocities 0.01 per
-    # frame^2: 1 (m/s)^2), R 1, on the bottom-face centre of KITTI's camera boxes
-    kalman = KalmanConfig(init_vel_var=1e6, bottom_anchor=True)
+    # AB3DMOT's filter: P0 10 (velocities 10 x 1000 (m/frame)^2: 1e6 (m/s)^2 at 10 Hz), Q 1 (velocities 0.01
+    # (m/frame)^2: 1 (m/s)^2), R 1, on the bottom-face centre of KITTI's camera boxes
+    kalman = KalmanConfig(
+        init_vel_var=per_frame_velocity_var(10.0 * 1000.0),
+        process_vel_var=per_frame_velocity_var(0.01),
+        bottom_anchor=True,
+    )
     common = {
         "score_threshold": 0.0,
         "second_stage_score": None,

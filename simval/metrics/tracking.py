@@ -283,11 +283,14 @@ class HotaResult:
         return float(self.loc_a.mean())
 
     def __add__(self, other: HotaResult) -> HotaResult:
-        """Combine sequences as TrackEval does: counts add, AssA and LocA are averaged weighted by TP."""
+        """Combine sequences as TrackEval does: counts add, AssA and LocA are averaged weighted by TP.
+
+        TrackEval's ``combine_sequences``: AssA divides by ``max(1, TP)``; LocA clamps numerator and denominator at
+        1e-10, so an alpha without true positives has LocA 1 (as a single sequence's), not 0.
+        """
         tp = self.tp + other.tp
-        w = np.maximum(1e-10, tp)
-        ass = (self.ass_a * self.tp + other.ass_a * other.tp) / w
-        loc = (self.loc_a * self.tp + other.loc_a * other.tp) / w
+        ass = (self.ass_a * self.tp + other.ass_a * other.tp) / np.maximum(1.0, tp)
+        loc = np.maximum(1e-10, self.loc_a * self.tp + other.loc_a * other.tp) / np.maximum(1e-10, tp)
         return HotaResult(tp, self.fn + other.fn, self.fp + other.fp, ass, loc)
 
     def as_dict(self) -> dict:

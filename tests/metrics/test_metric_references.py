@@ -137,15 +137,34 @@ TRACKEVAL_HOTA = {
 }
 
 
+def _tud_hota_frames(folder):
+    gt = read_motchallenge(folder / "gt.txt")
+    dt = read_motchallenge(folder / "test.txt")
+    full = []
+    for f in np.union1d(gt.frame, dt.frame):
+        g, h = gt.frame == f, dt.frame == f
+        full.append(FrameMatchInput(gt.track_id[g], dt.track_id[h], box_iou_2d(gt.xyxy[g], dt.xyxy[h])))
+    return full
+
+
 def test_hota_matches_trackeval_on_tud(shared_data):
     from simval.metrics.tracking import hota
 
     root = shared_data / "motmetrics_tud"
     for name, expected in TRACKEVAL_HOTA.items():
-        gt = read_motchallenge(root / name / "gt.txt")
-        dt = read_motchallenge(root / name / "test.txt")
-        full = []
-        for f in np.union1d(gt.frame, dt.frame):
-            g, h = gt.frame == f, dt.frame == f
-            full.append(FrameMatchInput(gt.track_id[g], dt.track_id[h], box_iou_2d(gt.xyxy[g], dt.xyxy[h])))
-        assert hota(full).as_dict() == pytest.approx(expected, abs=1e-9), name
+        assert hota(_tud_hota_frames(root / name)).as_dict() == pytest.approx(expected, abs=1e-9), name
+
+
+# TrackEval's combined LocA of the two TUD sequences (its ``combine_sequences``), given to 5 decimals. Some alphas
+# have no true positive in either sequence; TrackEval clamps the weighted LocA sum and TP there at 1e-10 (LocA 1).
+TRACKEVAL_TUD_COMBINED_LOCA = 0.73248
+
+
+def test_hota_sequences_combine_as_trackeval_on_tud(shared_data):
+    from simval.metrics.tracking import hota
+
+    root = shared_data / "motmetrics_tud"
+    campus, stadtmitte = (hota(_tud_hota_frames(root / name)) for name in TRACKEVAL_HOTA)
+    both = campus + stadtmitte
+    assert (both.tp == 0).any()  # the case the clamp is for
+    assert both.loca == pytest.approx(TRACKEVAL_TUD_COMBINED_LOCA, abs=5e-6)  # was 0.67985: 1/19 low

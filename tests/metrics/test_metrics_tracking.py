@@ -90,6 +90,17 @@ def test_hota_sequences_combine_by_tp():
     assert both.assa == pytest.approx(0.75) and both.deta == pytest.approx(1.0)
 
 
+def test_hota_combined_loca_is_one_where_no_sequence_has_a_true_positive():
+    """TrackEval clamps the TP-weighted LocA sum and TP at 1e-10 when combining: an alpha without any true positive
+    keeps LocA 1, as in one sequence, so combining two equal sequences changes nothing."""
+    one = hota(frames([([1], ["a"], [[0.5]])] * 3))  # matched for 10 of the 19 alphas only
+    both = one + one
+    np.testing.assert_allclose(both.loc_a, one.loc_a)
+    assert both.loca == pytest.approx((10 * 0.5 + 9 * 1.0) / 19)
+    nothing = hota(frames([([1], [], [])] * 2))  # no hypotheses at all: LocA 1 at every alpha
+    assert (nothing + nothing).loca == pytest.approx(1.0) and (one + nothing).loca == pytest.approx(one.loca)
+
+
 def test_frames_from_boxes_iou_gating():
     gt = np.array([[0, 0, 0, 4, 2, 1.5, 0.0], [10, 0, 0, 4, 2, 1.5, 0.0]])
     hyp = np.array([[0.2, 0, 0, 4, 2, 1.5, 0.0], [10, 2.5, 0, 4, 2, 1.5, 0.0]])

@@ -1,5 +1,13 @@
 """Byte stability of the LiDAR sweep on the campus scenario: the points and hit ids of a fixed seed are pinned, so a
-change of the sweep's arithmetic, draw order or dtypes (e.g. a faster measurement model) is caught."""
+change of the sweep's arithmetic, draw order or dtypes (e.g. a faster measurement model) is caught.
+
+The hash is the code's own output (checked on mujoco 4.1.0; pyproject.toml bounds mujoco below the next minor
+release), so it guards against change, not correctness: the geometry is guaranteed by the equality tests
+against MuJoCo's own ray casts, ``test_lidar.py::test_multiray_equals_loop_of_mj_ray`` (``mj_multiRay`` against a
+loop of ``mj_ray``), ``test_lidar.py::test_sweep_with_per_ray_reference_caster_is_identical``,
+``test_raycast.py::test_split_caster_equals_multiray`` and the other ``*_equal*multiray*`` tests there, and
+``test_rig.py::test_distorted_sweep_with_split_caster_equals_one_multiray_per_slice``. If a newer mujoco changes the
+hash while those pass, re-record it (and move the bound)."""
 
 import hashlib
 from dataclasses import replace
@@ -10,6 +18,8 @@ from simval.sensors.lidar import Lidar
 from simval.sensors.raycast import _groups
 from simval.sensors.rig import SensorRig, SensorRigConfig
 from simval.world import World, load_scenario
+
+MUJOCO_RECORDED = "4.1.0"  # the mujoco release the hash below is known to hold on
 
 # sha256 of points, geom ids, agent ids and rings of: two snapshot sweeps, then two motion-distorted sweeps of the
 # rig (default scenario, world seed 0 after 0.5 s, rng seed 7), recorded before the sweep was optimised
@@ -47,3 +57,19 @@ def test_groups_equal_unique_and_masks():
     assert [k for k, _ in got] == [k for k, _ in want]
     assert all(np.array_equal(g, w) for (_, g), (_, w) in zip(got, want, strict=True))
     assert list(_groups(items[:0], keys[:0])) == []
+
+
+def test_mujoco_is_bounded_around_the_release_the_hash_holds_on():
+    """An unbounded mujoco lets a new release change the pinned bytes of an unchanged checkout."""
+    import tomllib
+    from importlib.metadata import version
+    from pathlib import Path
+
+    from packaging.requirements import Requirement
+
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())
+    req = next(r for r in map(Requirement, pyproject["project"]["dependencies"]) if r.name == "mujoco")
+    assert any(s.operator == "<" for s in req.specifier), f"pyproject.toml: mujoco has no upper bound ({req})"
+    assert MUJOCO_RECORDED in req.specifier, req
+    installed = version("mujoco")
+    assert installed in req.specifier, f"mujoco {installed} installed, pyproject.toml asks for {req.specifier}"

@@ -18,6 +18,8 @@ from perception.tracking import (
     TrackerConfig,
     ab3dmot_kitti_config,
     paper_diou_config,
+    per_frame_velocity_var,
+    released_simpletrack_kalman,
     simpletrack_config,
 )
 from perception.tracking.association import match_then_threshold
@@ -205,6 +207,55 @@ def test_kalman_batched_equals_per_object():
         np.testing.assert_allclose(full_covariance(cov).numpy(), np.array([r.P for r in refs]), atol=1e-8)
     # the velocity converges towards the true 5 m/s in x and y (positions step 0.5 m per update)
     assert (x[:, 7:9].numpy() > 1.0).all()
+
+
+def test_per_frame_velocity_variance_becomes_metres_per_second():
+    """v [m/s] = v [m/frame] / dt, so a variance is multiplied by (1 / dt)^2: 100 at 10 Hz (not divided by it)."""
+    assert per_frame_velocity_var(1.0) == 100.0  # 1 (m/frame)^2 at dt = 0.1 s
+    assert per_frame_velocity_var(10.0 * 1000.0) == 1e6  # released P0 velocity block
+    assert per_frame_velocity_var(0.01) == 1.0  # AB3DMOT's Q velocity block
+    assert per_frame_velocity_var(1.0, dt=0.05) == pytest.approx(400.0)  # 20 Hz
+    with pytest.raises(ValueError, match="dt: the frame period must be > 0 s, got 0.0"):
+        per_frame_velocity_var(1.0, dt=0.0)
+
+
+def test_presets_hold_the_released_kalman_noise_in_metres_per_second():
+    """Released SimpleTrack (per frame): P0 10, velocities 10 x 1000; Q 1; R 1. AB3DMOT: same P0, Q velocities 0.01."""
+    released = KalmanConfig(init_var=10.0, init_vel_var=1e6, process_var=1.0, process_vel_var=100.0)
+    assert released_simpletrack_kalman() == released
+    assert released.init_vel_var == per_frame_velocity_var(1e4)
+    assert released.process_vel_var == per_frame_velocity_var(1.0)
+    for c in paper_diou_config().classes:
+        assert c.kalman == released
+    for c in ab3dmot_kitti_config().classes:
+        assert c.kalman == KalmanConfig(init_vel_var=1e6, process_vel_var=1.0, bottom_anchor=True)
+
+
+@pytest.mark.parametrize(("preset", "q_vel_per_frame"), [("paper", 1.0), ("ab3dmot", 0.01)])
+def test_preset_filters_equal_the_released_per_frame_filters(preset, q_vel_per_frame):
+    """The released filter (velocities in m/frame, F moves the centre by v, P0 10 with velocities 1e4, Q identity
+    or AB3DMOT's 0.01 for velocities, R identity) and ours at dt = 0.1 s with a preset's noise are the same filter:
+    states equal up to velocity x 10 (m/frame -> m/s), covariances up to the same scaling."""
+    cfg = (paper_diou_config() if preset == "paper" else ab3dmot_kitti_config()).for_class(1)
+    cfg = replace(cfg, kalman=replace(cfg.kalman, bottom_anchor=False))
+    box = np.array([2.0, -1.0, 0.3, 4.5, 1.8, 1.5, 0.2])
+    ours = ReferenceKalman(box, cfg)
+    x = np.concatenate([box, np.zeros(3)])  # the released filter, per-frame units
+    P = np.diag([10.0] * 7 + [1e4] * 3)
+    Q = np.diag([1.0] * 7 + [q_vel_per_frame] * 3)
+    F, H = np.eye(10), np.eye(7, 10)
+    F[0:3, 7:10] = np.eye(3)
+    scale = np.array([1.0] * 7 + [1.0 / DT] * 3)  # per-frame state -> ours
+    rng = np.random.default_rng(3)
+    for step in range(12):
+        x, P = F @ x, F @ P @ F.T + Q
+        ours.predict(DT)
+        z = box + np.array([0.6 * (step + 1), 0.1 * (step + 1), 0, 0, 0, 0, 0]) + rng.normal(0, 0.05, 7)
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + np.eye(7))
+        x, P = x + K @ (z - H @ x), (np.eye(10) - K @ H) @ P
+        ours.update(z)
+        np.testing.assert_allclose(ours.x, scale * x, rtol=1e-9, atol=1e-9, err_msg=f"step {step}")
+        np.testing.assert_allclose(ours.P, np.outer(scale, scale) * P, rtol=1e-9, atol=1e-9, err_msg=f"step {step}")
 
 
 def one_box(x=0.0, y=0.0, yaw=0.0, score=0.9, label=1):

@@ -38,7 +38,20 @@ def test_social_force_matches_the_reference(seed):
     assert np.abs(ref).max() > 1.0  # the scene has real interactions
     np.testing.assert_allclose(fast, ref, atol=1e-2)
     cut = social_force(CFG, pos, vel, src_pos, src_vel, cutoff=CFG.interaction_range)
-    np.testing.assert_allclose(cut, ref, atol=0.3)  # far walker pairs dropped: small, bounded difference
+    # far walker pairs dropped: the relative error of the crowd's force field (Frobenius norm over all walkers) is
+    # 0.020, 0.008, 0.008 on seeds 0, 1, 2; 0.03 bounds it with a 1.5x margin (a 9 m cutoff gives 0.024 on seed 0,
+    # an 8 m one 0.033 on seed 1). Not per walker: where a walker's forces nearly cancel, one dropped 0.15 m/s^2 far
+    # pair is 26 % of its total, so a per-walker bound that the right result meets admits such errors everywhere.
+    assert np.linalg.norm(cut - ref) / np.linalg.norm(ref) < 0.03
+    # the kept pairs exactly: the reference over each walker's neighbours within the cutoff plus every source
+    # (differences up to 1.2e-3 from the negligible-pair pruning; a 9 m cutoff differs by 0.05 or more)
+    within = []
+    for k in range(len(pos)):
+        near = np.hypot(*(pos - pos[k]).T) <= CFG.interaction_range
+        near[k] = False
+        others = np.concatenate([pos[near], src_pos]), np.concatenate([vel[near], src_vel])
+        within.append(social_force_reference(CFG, pos[[k]], vel[[k]], *others)[0])
+    np.testing.assert_allclose(cut, np.array(within), rtol=0, atol=5e-3)
 
 
 def test_social_force_repels_and_is_antisymmetric_for_a_still_pair():
