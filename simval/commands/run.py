@@ -83,6 +83,20 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
+def check_writable_dir(out: Path, flag: str) -> None:
+    """Create ``out`` and check it takes a file, before any work: a file in its place, a read-only or full disk is a
+    one-line error naming the folder (``ValueError``), not a traceback at the end of a run."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{flag} {out}: is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".simval-write-probe"
+        probe.write_bytes(b"x" * 4096)
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"{flag} {out}: cannot write there ({exc.strerror or exc})") from None
+
+
 def run_scenario(
     scenario, frames: int | None, out: Path, seed: int | None = None, progress: bool = True, **options
 ) -> dict:
@@ -124,7 +138,7 @@ def run_and_report(
         raise ValueError("--no-sensors: perception mode 'full' needs the sensors")
     cfg = LoopConfig(perception=PipelineConfig(mode=mode), frames=frames, camera_every=camera_every, sensors=sensors)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_writable_dir(out, "--out")
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),

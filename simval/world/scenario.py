@@ -431,9 +431,18 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def read_toml(path: Path, what: str) -> dict:
     """The TOML document of a ``what`` file (scenario, suite); a missing file or bad TOML names the file."""
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not a {what} file")
     if not path.is_file():
         raise FileNotFoundError(f"{what} file {path} not found")
+    raw = path.read_bytes()
+    if b"\x00" in raw:
+        raise ValueError(f"{path}: a binary file, not a {what} TOML file")
     try:
-        return tomllib.loads(path.read_text())
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None

@@ -118,3 +118,29 @@ def test_not_toml_and_missing_file(tmp_path):
     assert str(path) in str(err.value)
     with pytest.raises(FileNotFoundError, match="nowhere.toml"):
         load_scenario(tmp_path / "nowhere.toml")
+
+
+def test_binary_non_utf8_and_directory_scenarios_are_named(tmp_path):
+    cases = {
+        "bin.toml": (bytes(range(256)), "a binary file"),
+        "latin.toml": ('map = "caf\xe9"\n'.encode("latin-1"), r"not UTF-8 text \(byte 0xe9 at offset 10\)"),
+    }
+    for name, (data, msg) in cases.items():
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(ValueError, match=msg) as err:
+            load_scenario(tmp_path / name)
+        assert str(tmp_path / name) in str(err.value)
+    (tmp_path / "dir.toml").mkdir()
+    with pytest.raises(ValueError, match=r"dir\.toml: is a directory, not a scenario file"):
+        load_scenario(tmp_path / "dir.toml")
+
+
+def test_run_refuses_bad_output_folders_before_the_run(tmp_path, capsys):
+    from simval.cli import main
+
+    (tmp_path / "afile").write_text("x")
+    assert main(["run", "--no-sensors", "--frames", "2", "--out", str(tmp_path / "afile")]) == 2
+    assert "afile: is a file, not a folder" in capsys.readouterr().err
+    # a folder that cannot be created even by root (sysfs refuses new entries): the run is refused before it starts
+    assert main(["run", "--no-sensors", "--frames", "2", "--out", "/sys/simval-cannot-write/o"]) == 2
+    assert "cannot write there" in capsys.readouterr().err
