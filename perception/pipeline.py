@@ -370,12 +370,25 @@ def resample_reference(times, positions, want) -> np.ndarray:
     return out
 
 
-def load_predictor(path: Path, top_k: int = 5, device: str = "cpu"):
-    """The shipped RTMCT, or a constant-velocity predictor when no weights are shipped. Returns (predictor, note)."""
+def load_predictor(path: Path, top_k: int = 5, device: str = "cpu", classes=tuple(ObjectClass), dt: float = 0.1):
+    """The shipped RTMCT, or a constant-velocity predictor when no weights are shipped. Returns (predictor, note).
+
+    Weights must predict every class the tracker emits (``classes``) at the pipeline's frame period ``dt``: a
+    pedestrian-only ETH/UCY model in the simulator's pipeline is refused, naming the file and what is missing."""
     if path.is_file():
         from perception.prediction.predictor import Predictor
 
-        return Predictor.from_file(path, top_k=top_k, device=device), f"predictor: RTMCT weights {path}"
+        predictor = Predictor.from_file(path, top_k=top_k, device=device)
+        cfg = predictor.cfg
+        missing = [ObjectClass(c).name for c in classes if int(c) not in {int(k) for k in cfg.classes}]
+        if missing:
+            raise ValueError(
+                f"{path}: RTMCT config {cfg.name!r} does not predict {', '.join(missing)} "
+                f"(its classes: {', '.join(ObjectClass(int(c)).name for c in cfg.classes)})"
+            )
+        if abs(cfg.dt - dt) > 1e-9:
+            raise ValueError(f"{path}: RTMCT config {cfg.name!r} steps {cfg.dt} s; the pipeline runs at {dt} s")
+        return predictor, f"predictor: RTMCT weights {path}"
     return (
         ConstantVelocityPredictor(num_modes=top_k),
         f"predictor: no RTMCT weights at {path}; using the constant-velocity baseline ({top_k} heading modes)",

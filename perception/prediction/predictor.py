@@ -47,12 +47,20 @@ def load_model(path: Path, device: torch.device | str = "cpu") -> RTMCT:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"RTMCT weights not found: {path}")
-    blob = torch.load(path, map_location=device, weights_only=True)
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: empty file, not RTMCT weights")
+    try:
+        blob = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # truncated zip, garbage, a pickle of something else
+        raise ValueError(f"{path}: not a readable torch file ({type(exc).__name__}: {exc})") from None
     if not isinstance(blob, dict) or "config" not in blob or "model" not in blob:
         raise ValueError(f"{path}: not an RTMCT weight file (needs 'config' and 'model')")
     model = RTMCT(RTMCTConfig.from_dict(blob["config"]))
     state = {k: v.float() for k, v in blob["model"].items()}
-    model.load_state_dict(state)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: weights do not fit the config stored with them ({str(exc)[:200]})") from None
     return model.to(device).eval()
 
 

@@ -167,3 +167,34 @@ def test_bad_input_is_named():
         OracleNoise(miss_prob=1.5)
     with pytest.raises(ValueError, match="oracle="):
         Pipeline(PipelineConfig()).step(_frame(0.0, np.eye(4)))
+
+
+def test_weight_files_that_do_not_fit_are_refused_with_the_file_named(tmp_path):
+    """Empty, truncated, garbage and foreign weights: a one-line ValueError naming the file, never a traceback from
+    torch; RTMCT weights that do not predict every tracked class (the pedestrian-only ETH/UCY models) are refused."""
+    from perception.pipeline import load_detector, load_predictor
+    from simval.loop import RTMCT_WEIGHTS
+
+    eth = RTMCT_WEIGHTS.parent / "eth.pt"
+    with pytest.raises(ValueError, match=r"eth\.pt: RTMCT config 'eth_ucy' does not predict CAR, CYCLIST"):
+        load_predictor(eth)
+    good = RTMCT_WEIGHTS.read_bytes()
+    for name, data, msg in (
+        ("empty.pt", b"", "empty file"),
+        ("garbage.pt", b"\x00garbage" * 50, "not a readable torch file"),
+        ("cut.pt", good[: len(good) // 2], "not a readable torch file"),
+    ):
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(ValueError, match=msg) as err:
+            load_predictor(tmp_path / name)
+        assert name in str(err.value)
+        with pytest.raises(ValueError) as err:
+            load_detector(tmp_path / name)
+        assert name in str(err.value)
+    with pytest.raises(ValueError, match=r"rtmct\.pt: not a simval-unimt-checkpoint file"):
+        load_detector(_copy(RTMCT_WEIGHTS, tmp_path / "rtmct.pt"))
+
+
+def _copy(src, dst):
+    dst.write_bytes(src.read_bytes())
+    return dst
