@@ -9,11 +9,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from perception.core.types import Frame, Truth
 from perception.data.kitti_format import cam_to_lidar_boxes, read_calib, read_object_labels
+from perception.data.native import decode_image
 
 
 def load_kitti_object(root: Path | str, frame_id: str) -> tuple[Frame, Truth | None]:
@@ -27,7 +27,11 @@ def load_kitti_object(root: Path | str, frame_id: str) -> tuple[Frame, Truth | N
     points = np.zeros((len(pts), 5), np.float32)
     points[:, :4] = pts
     img_path = root / "image_2" / f"{frame_id}.png"
-    img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
+    if not img_path.is_file():
+        raise FileNotFoundError(f"{img_path}: missing")
+    img, warning = decode_image(np.fromfile(img_path, dtype=np.uint8))
+    if warning:
+        raise ValueError(f"{img_path}: corrupt image data ({warning})")
     if img is None:
         raise ValueError(f"{img_path}: cannot be read as an image")
     img = np.ascontiguousarray(img[:, :, ::-1])

@@ -107,13 +107,47 @@ def read_points(path: Path, num_points: int | None = None) -> np.ndarray:
     return pts
 
 
+# Messages libjpeg / libpng print while decoding data that is damaged but still decodes (a flipped byte in the
+# entropy-coded data gives "Corrupt JPEG data: premature end of data segment" and a grey smear, no error).
+_DECODE_WARNINGS = ("Corrupt JPEG", "Premature end", "libpng", "Invalid", "bad ", "JPEG datastream")
+
+
+def decode_image(buf: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """``cv2.imdecode`` (BGR) and the decoder warning it printed, if any. OpenCV's codecs print warnings on file
+    descriptor 2 and return an image anyway; they are captured here (in a temporary file, so a long message cannot
+    block) and returned, so that a reader can treat them as errors. Other text on descriptor 2 is passed through."""
+    import os
+    import sys
+    import tempfile
+
+    import cv2
+
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as tmp:
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        try:
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        text = tmp.read().decode(errors="replace").strip()
+    if text and not any(w in text for w in _DECODE_WARNINGS):
+        print(text, file=sys.stderr)
+        text = ""
+    return img, text.splitlines()[0] if text else ""
+
+
 def read_image(path: Path) -> np.ndarray:
     """(H, W, 3) uint8 RGB image of a PNG or JPEG file."""
     import cv2
 
     path = Path(path)
     buf = np.frombuffer(path.read_bytes(), dtype=np.uint8)
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if len(buf) else None
+    img, warning = decode_image(buf) if len(buf) else (None, "")
+    if warning:
+        raise ValueError(f"{path}: corrupt image data ({warning})")
     if img is None:
         raise ValueError(f"{path}: not a decodable PNG/JPEG image (corrupt or truncated)")
     if path.suffix == ".png" and not buf[-12:].tobytes().endswith(b"IEND\xaeB`\x82"):

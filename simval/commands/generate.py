@@ -29,6 +29,12 @@ def add_parser(sub) -> None:
         help="camera image encoding (jpeg q95 by default; png is lossless, ~10x larger, slower)",
     )
     p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="on resume, trust completed sequences without re-hashing their files (default: verify, regenerate "
+        "damaged ones)",
+    )
+    p.add_argument(
         "--kitti",
         type=Path,
         default=None,
@@ -51,6 +57,7 @@ def main(args) -> int:
         seed=args.seed,
         workers=args.workers,
         image_format=args.image_format,
+        verify=not args.no_verify,
     )
     manifest = generate(cfg)
     from perception.prediction.config import SIM, WHEELCHAIR

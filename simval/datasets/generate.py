@@ -17,6 +17,7 @@ import multiprocessing as mp
 import os
 import platform
 import shutil
+import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -185,6 +186,7 @@ class GenerateConfig:
     seed: int = 0
     workers: int = 1  # processes; 1 runs in this process
     image_format: str = "jpeg"  # "jpeg" (q95: 10x smaller and ~50x faster than PNG, measured) or "png" (lossless)
+    verify: bool = True  # on resume, re-hash completed sequences against their done.json; regenerate damaged ones
 
 
 def _run_record(cfg: GenerateConfig, suite: Suite, sequences: int, frames: int) -> dict:
@@ -216,16 +218,22 @@ def _check_resume(out: Path, record: dict) -> None:
         atomic_write(path, json_bytes(record))  # more (or fewer) sequences of the same run: extend it
 
 
-def _completed(out: Path, spec: SequenceSpec) -> dict | None:
-    """done.json of a finished sequence of this spec, else None."""
+def _completed(out: Path, spec: SequenceSpec, verify: bool = True) -> dict | None:
+    """done.json of a finished sequence of this spec, else None. With ``verify`` every file is re-hashed against
+    done.json; a damaged sequence (a missing, truncated or modified file) is reported, removed and so regenerated."""
     d = out / spec.name
     if not (d / fmt.DONE_FILE).is_file():
         return None
     try:
         if fmt.read_json(d / fmt.META_FILE).get("spec") != json.loads(json.dumps(spec.to_json())):
             return None
-        return fmt.read_json(d / fmt.DONE_FILE)
-    except ValueError:
+        done = fmt.read_json(d / fmt.DONE_FILE)
+        if verify:
+            fmt.NativeSequence(d).verify()
+        return done
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"generate: {d} is damaged and will be generated again: {exc}", file=sys.stderr)
+        shutil.rmtree(d)
         return None
 
 
@@ -247,7 +255,7 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
     results: dict[int, dict] = {}
     todo = []
     for spec in specs:
-        done = _completed(out, spec)
+        done = _completed(out, spec, cfg.verify)
         if done is None:
             todo.append(spec)
         else:

@@ -240,3 +240,29 @@ def test_killed_run_resumes_to_the_same_files(one_worker, tmp_path):
     assert [s["arrays"] for s in m["sequences"]] == [s["arrays"] for s in reference["sequences"]]
     assert [s["files"] for s in m["sequences"]] == [s["files"] for s in reference["sequences"]]
     assert not list(tmp_path.glob(".*partial"))
+
+
+def test_resume_regenerates_a_damaged_sequence_and_readers_reject_corrupt_images(one_worker, tmp_path, capsys):
+    import shutil
+
+    src, m1 = one_worker
+    for name in ("smoke_0000", "smoke_0001"):
+        shutil.copytree(src / name, tmp_path / name)
+    shutil.copy(src / "run.json", tmp_path / "run.json")
+    # a JPEG damaged in the middle: it still decodes (libjpeg only warns), so only a hash or a strict decode sees it
+    jpg = sorted((tmp_path / "smoke_0001" / "image_0").glob("*.jpg"))[0]
+    raw = bytearray(jpg.read_bytes())
+    raw[len(raw) // 2 : len(raw) // 2 + 40] = bytes(b ^ 0x5A for b in raw[len(raw) // 2 : len(raw) // 2 + 40])
+    jpg.write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match=rf"{jpg.name}: corrupt image data \(Corrupt JPEG data"):
+        NativeSequence(tmp_path / "smoke_0001").images(0)
+    untouched = (tmp_path / "smoke_0000" / "done.json").stat().st_mtime_ns
+    m = generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=5), progress=False)
+    assert "smoke_0001 is damaged and will be generated again" in capsys.readouterr().err
+    assert (tmp_path / "smoke_0000" / "done.json").stat().st_mtime_ns == untouched
+    assert [s["files"] for s in m["sequences"]] == [s["files"] for s in m1["sequences"]]  # byte-identical again
+    NativeSequence(tmp_path / "smoke_0001").images(0)
+    # with verification off a damaged sequence is trusted as it is
+    jpg.write_bytes(bytes(raw))
+    generate(GenerateConfig("smoke", tmp_path, sequences=2, frames=FRAMES, seed=5, verify=False), progress=False)
+    assert jpg.read_bytes() == bytes(raw)
