@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from perception.core.files import load_torch_file
 from perception.detection.config import UniMTConfig
 
 CHECKPOINT_FORMAT = "simval-unimt-checkpoint"
@@ -83,14 +84,7 @@ def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
 
 def _load(path: Path, fmt: str) -> dict:
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    if path.stat().st_size == 0:
-        raise ValueError(f"{path}: empty file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated zip, garbage, pickle of something else
-        raise ValueError(f"{path}: not a readable torch file ({type(exc).__name__}: {exc})") from None
+    blob = load_torch_file(path, "UniMT weights")
     if not isinstance(blob, dict) or blob.get("format") != fmt:
         got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
         raise ValueError(f"{path}: not a {fmt} file (format {got!r})")

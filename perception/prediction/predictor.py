@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from perception.core.files import load_torch_file
 from perception.core.types import Predictions
 from perception.prediction.config import RTMCTConfig
 from perception.prediction.model import RTMCT
@@ -45,14 +46,7 @@ def stack_histories(histories, obs_len: int, what: str = "histories") -> np.ndar
 def load_model(path: Path, device: torch.device | str = "cpu") -> RTMCT:
     """An RTMCT from a shipped weight file or a training checkpoint (``{"config": .., "model": ..}``)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"RTMCT weights not found: {path}")
-    if path.stat().st_size == 0:
-        raise ValueError(f"{path}: empty file, not RTMCT weights")
-    try:
-        blob = torch.load(path, map_location=device, weights_only=True)
-    except Exception as exc:  # truncated zip, garbage, a pickle of something else
-        raise ValueError(f"{path}: not a readable torch file ({type(exc).__name__}: {exc})") from None
+    blob = load_torch_file(path, "RTMCT weights", device)
     if not isinstance(blob, dict) or "config" not in blob or "model" not in blob:
         raise ValueError(f"{path}: not an RTMCT weight file (needs 'config' and 'model')")
     model = RTMCT(RTMCTConfig.from_dict(blob["config"]))
