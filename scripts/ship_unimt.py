@@ -41,6 +41,39 @@ def _manifest(root: Path) -> list[dict]:
     return out
 
 
+def plot_curves(runs: list[Path], path: Path) -> None:
+    """Training loss (smoothed) and validation BEV mAP per step of every run, one PNG."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for run in runs:
+        rows = list(csv.DictReader((run / "log.csv").open()))
+        step = np.array([float(r["step"]) for r in rows])
+        loss = np.array([float(r["loss"]) for r in rows])
+        k = max(len(loss) // 50, 1)
+        smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+        a.plot(step[k - 1 :], smooth, label=run.name)
+        vals = [json.loads(x) for x in (run / "val.jsonl").read_text().splitlines() if x.strip()]
+        b.plot([v["step"] for v in vals], [v["bev_map"] for v in vals], marker="o", label=run.name)
+    a.set_xlabel("step (2 frames each)")
+    a.set_ylabel("training loss (all layers, smoothed)")
+    b.set_xlabel("step")
+    b.set_ylabel("validation BEV mAP_R40, %")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     sys.path.insert(0, str(ROOT))
     import numpy as np
@@ -116,6 +149,7 @@ def main() -> int:
     }
     export_weights(args.out, cfg, det.model, {"step": meta.get("step"), "test": card["test"], "commit": commit})
     args.out.with_suffix(".json").write_text(json.dumps(card, indent=2, default=float) + "\n")
+    plot_curves([*args.fusion, *args.lidar], ROOT / "docs/images/unimt_training.png")
     size = args.out.stat().st_size / 2**20
     print(f"wrote {args.out} ({size:.1f} MB) and {args.out.with_suffix('.json')}")
     return 0
