@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import platform
 import statistics
 import time
@@ -63,8 +64,8 @@ def time_calls_interleaved(
 
 
 def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[object]], width: int | None = None) -> None:
-    """Print a table with rich; floats shown with 3 significant decimals. ``width``: console columns (default: rich's
-    choice, 80 when not a terminal)."""
+    """Print a table with rich; floats shown with 3 significant decimals, NaN / inf as "n/a" (not measured, e.g. a
+    class without truth). ``width``: console columns (default: rich's choice, 80 when not a terminal)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -72,8 +73,14 @@ def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[obje
     for col in columns:
         table.add_column(str(col), justify="right")
     for row in rows:
-        table.add_row(*[f"{v:.3f}" if isinstance(v, float) else str(v) for v in row])
+        table.add_row(*[_cell(v) for v in row])
     Console(width=width).print(table)
+
+
+def _cell(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.3f}" if math.isfinite(v) else "n/a"
+    return str(v)
 
 
 def cpu_model() -> str:

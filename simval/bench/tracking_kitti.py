@@ -1,12 +1,18 @@
 """``simval bench tracking-kitti``: SimpleTrack on KITTI tracking with AB3DMOT's PointRCNN detections.
 
 Runs the batched tracker over the KITTI sequences (``../shared/data/kitti_tracking``: PointRCNN detections, oxts
-poses, calibration), one tracker per class as AB3DMOT does, in the world frame of the oxts poses, writes nothing but
-scores the tracks with the AB3DMOT-compatible evaluation of ``simval.metrics.kitti_eval`` (sAMOTA / AMOTA / MOTA at
-3D IoU 0.25 by default), under the reference's rule (per-track means re-averaged every pass, as AB3DMOT's published
+poses, calibration), one tracker per class as AB3DMOT does, in the world frame of the oxts poses, and scores the
+tracks with the AB3DMOT-compatible evaluation of ``simval.metrics.kitti_eval`` (sAMOTA / AMOTA / MOTA at 3D IoU 0.25
+by default, ``--iou``), under the reference's rule (per-track means re-averaged every pass, as AB3DMOT's published
 figures) and with per-track means computed once, beside AB3DMOT's released output scored the same way (the
-re-averaging can drop a whole track by a rounding step; docs/tracking.md). Frames per second count only
+re-averaging can drop a whole track by a rounding step; docs/tracking.md) and AB3DMOT's published rows at the same
+IoU (``AB3DMOT_PUBLISHED``: 0.25 and 0.5; none at other thresholds). Frames per second count only
 ``Tracker.update`` (AB3DMOT's figures also exclude loading), on one thread.
+
+``--write DIR`` exports the tracks in KITTI format, one file per sequence with every class (track ids made unique
+across the classes), floats written exactly (``simval.io.kitti_export.write_tracking_output``), and the sequence map
+``DIR/evaluate_tracking.seqmap``: ``simval score --truth DATA/label_02 --pred DIR --seqmap DIR/evaluate_tracking.seqmap
+--track-iou IOU`` (with ``--stable-means`` for the other rule) reproduces the printed figures exactly.
 
 PointRCNN scores are logits; the tracker receives ``sigmoid(logit)`` (monotone, so the evaluation's score sweep is
 unchanged) so that its score thresholds are probabilities; the written track scores go back to logits (``--scores``),
@@ -29,16 +35,39 @@ import numpy as np
 NAME = "tracking-kitti"
 HELP = "SimpleTrack on KITTI val (PointRCNN detections): sAMOTA/MOTA with AB3DMOT's evaluation, and FPS"
 
-# AB3DMOT's published KITTI val figures (PointRCNN, 3D IoU 0.25; its docs/KITTI.md) and speed (its paper, CPU).
-AB3DMOT = {
-    "car": {"samota": 93.34, "mota": 86.47, "fps": 108.7},
-    "pedestrian": {"samota": 82.73, "mota": 73.86, "fps": 119.2},
-    "cyclist": {"samota": 93.78, "mota": 84.79, "fps": 980.7},
+# AB3DMOT's published KITTI val table (PointRCNN detections; its docs/KITTI.md) at each 3D IoU threshold of the
+# evaluation: sAMOTA, MOTA, MOTP (%), IDS, FRAG, FP, FN. Its released output scored by simval.metrics reproduces every
+# entry (tests/metrics/test_metric_references.py), so this is the one copy of the table.
+AB3DMOT_PUBLISHED = {
+    0.25: {
+        "car": {"samota": 93.34, "mota": 86.47, "motp": 79.40, "ids": 0, "frag": 15, "fp": 368, "fn": 766},
+        "pedestrian": {"samota": 82.73, "mota": 73.86, "motp": 67.58, "ids": 4, "frag": 62, "fp": 589, "fn": 1965},
+        "cyclist": {"samota": 93.78, "mota": 84.79, "motp": 77.23, "ids": 1, "frag": 3, "fp": 114, "fn": 90},
+    },
+    0.5: {
+        "car": {"samota": 92.57, "mota": 84.81, "motp": 79.82, "ids": 0, "frag": 49, "fp": 456, "fn": 817},
+        "pedestrian": {"samota": 77.68, "mota": 68.19, "motp": 68.55, "ids": 2, "frag": 132, "fp": 888, "fn": 2223},
+        "cyclist": {"samota": 92.05, "mota": 83.38, "motp": 77.52, "ids": 1, "frag": 5, "fp": 124, "fn": 99},
+    },
 }
-AB3DMOT_OVERALL_SAMOTA = 89.62
+# The table's "Overall" sAMOTA as printed: at 0.25 it is not the mean of its rows (89.95), at 0.5 it is.
+AB3DMOT_PUBLISHED_OVERALL_SAMOTA = {0.25: 89.62, 0.5: 87.43}
+AB3DMOT_FPS = {"car": 108.7, "pedestrian": 119.2, "cyclist": 980.7}  # its paper, CPU (does not depend on the IoU)
 CLASS_KEYS = ("car", "pedestrian", "cyclist")
 IMAGE_SIZE = (1242.0, 375.0)  # px (width, height) of KITTI tracking images; sequences vary by a few pixels
 FRAME_DT = 0.1  # s, KITTI 10 Hz
+
+
+def published_iou(iou: float) -> float | None:
+    """The key of ``AB3DMOT_PUBLISHED`` for the evaluation's 3D IoU ``iou``, or None: AB3DMOT published rows at 0.25
+    and 0.5 only, and its figures at one threshold say nothing about another."""
+    return next((thr for thr in AB3DMOT_PUBLISHED if abs(iou - thr) < 1e-9), None)
+
+
+def ab3dmot_published(iou: float) -> dict | None:
+    """AB3DMOT's published rows at 3D IoU ``iou`` ({class: {samota, mota, motp, ids, frag, fp, fn}}), or None."""
+    thr = published_iou(iou)
+    return None if thr is None else AB3DMOT_PUBLISHED[thr]
 
 
 def add_arguments(parser) -> None:
@@ -78,6 +107,14 @@ def add_arguments(parser) -> None:
         help="with --config ab3dmot: AB3DMOT's own ego-motion estimate (reproduces its output exactly)",
     )
     parser.add_argument("--data", type=Path, default=None, help="kitti_tracking folder (default ../shared/data/...)")
+    parser.add_argument(
+        "--write",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also export the tracks in KITTI format (DIR/SEQ.txt, exact floats, + DIR/evaluate_tracking.seqmap) "
+        "for simval score or other KITTI tools",
+    )
 
 
 @dataclass
@@ -354,11 +391,12 @@ def run_options(config_name: str, ab3dmot_ego: bool = False) -> dict:
 
 
 def evaluate_class(
-    seqs: list[KittiSequence], config, key: str, iou: float, logit_scores: bool = True, **options
+    seqs: list[KittiSequence], config, key: str, iou: float, logit_scores: bool = True, outputs=None, **options
 ) -> tuple[object, object, tuple[float, float], int]:
     """Track one class over ``seqs`` (``track_sequence`` ``options``) and score it.
     -> (AmotaResult with the reference's re-averaged means, the same with means computed once, (wall, CPU) update
-    seconds, frames)."""
+    seconds, frames). ``outputs``: a dict that receives each sequence's tracks (KittiLabels), appended under its name.
+    """
     from simval.metrics.kitti_eval import kitti_mot_sequence
     from simval.metrics.tracking import evaluate_amota
 
@@ -368,8 +406,41 @@ def evaluate_class(
         wall, cpu = wall + w, cpu + c
         frames += min(seq.num_frames, len(seq.poses))
         mot.append(kitti_mot_sequence(seq.gt, out, key, seq.num_frames))
+        if outputs is not None:
+            outputs.setdefault(seq.name, []).append(out)
     ref = evaluate_amota(mot, iou_threshold=iou, mode="3d")
     return ref, evaluate_amota(mot, iou_threshold=iou, mode="3d", stable_means=True), (wall, cpu), frames
+
+
+def merge_class_tracks(parts: list) -> object:
+    """One sequence's per-class tracker outputs -> one KittiLabels in frame order (each class's own order kept) with
+    track ids made unique across classes (each class's ids shifted past the previous classes'; every evaluation
+    compares ids within a class only, so the figures are unchanged)."""
+    from dataclasses import replace
+
+    shifted, offset = [], 0
+    for part in parts:
+        shifted.append(replace(part, track_id=part.track_id + offset))
+        if len(part):
+            offset = int(shifted[-1].track_id.max()) + 1
+    merged = _concat(shifted)
+    order = np.argsort(merged.frame, kind="stable")
+    return replace(merged.select(order), source=parts[0].source if parts else "")
+
+
+def write_tracks(out_dir: Path, outputs: dict, seqs: list[KittiSequence]) -> list[Path]:
+    """``--write``: ``out_dir/SEQ.txt`` (every class of the sequence, exact floats) and ``out_dir/
+    evaluate_tracking.seqmap`` (the sequences and their frame counts, for ``simval score --seqmap``)."""
+    from simval.io.kitti_export import write_tracking_output
+
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--write {out_dir}: exists and is not a folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [write_tracking_output(out_dir / f"{s.name}.txt", merge_class_tracks(outputs[s.name])) for s in seqs]
+    seqmap = out_dir / "evaluate_tracking.seqmap"
+    seqmap.write_text("".join(f"{s.name} empty 000000 {s.num_frames:06d}\n" for s in seqs))
+    return paths + [seqmap]
 
 
 def _preset(name: str):
@@ -389,6 +460,8 @@ def main(args) -> int:
     from simval.commands.bench import write_json
 
     root = data_root(args.data)
+    if args.cv and args.write is not None:
+        raise ValueError("--write exports the tracks of one run; it does not apply to --cv")
     if args.cv:
         from simval.bench import tracking_kitti_cv as cv
 
@@ -403,10 +476,12 @@ def main(args) -> int:
     config = _preset(args.config)
     options = run_options(args.config, args.ab3dmot_ego)
     ab3dmot_run = ab3dmot_output_scores(root, args.iou) if split == "val" else None
+    published = ab3dmot_published(args.iou)  # AB3DMOT's rows at this IoU (None: it published none there)
+    outputs: dict | None = {} if args.write is not None else None
     rows, per_class = [], {}
     for key in CLASS_KEYS:
-        res, stable, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit, **options)
-        ref = AB3DMOT[key]
+        res, stable, (wall, cpu), frames = evaluate_class(seqs, config, key, args.iou, logit, outputs, **options)
+        ref = published[key] if published else None
         per_class[key] = {
             **res.as_dict(),
             "samota_stable_means": stable.samota,
@@ -414,30 +489,33 @@ def main(args) -> int:
             "fps_cpu": frames / cpu,
             "frames": frames,
             "ab3dmot_published": ref,
+            "ab3dmot_fps": AB3DMOT_FPS[key],
             "ab3dmot_output_rescored": ab3dmot_run[key] if ab3dmot_run else None,
         }
         rows.append(
             (
                 key,
                 res.samota * 100,
-                ref["samota"],
+                ref["samota"] if ref else "",
                 stable.samota * 100,
                 ab3dmot_run[key]["samota_stable"] * 100 if ab3dmot_run else "",
                 res.best.mota * 100,
-                ref["mota"],
+                ref["mota"] if ref else "",
                 res.best.id_switches,
                 frames / cpu,
                 frames / wall,
-                ref["fps"],
+                AB3DMOT_FPS[key],
             )
         )
-    mean = float(np.mean([per_class[k]["samota"] for k in CLASS_KEYS])) * 100
-    mean_stable = float(np.mean([per_class[k]["samota_stable_means"] for k in CLASS_KEYS])) * 100
-    ab3dmot_mean = float(np.mean([AB3DMOT[k]["samota"] for k in CLASS_KEYS]))
+    from simval.metrics.kitti_eval import mean_of_defined
+
+    mean = mean_of_defined([per_class[k]["samota"] for k in CLASS_KEYS]) * 100
+    mean_stable = mean_of_defined([per_class[k]["samota_stable_means"] for k in CLASS_KEYS]) * 100
+    ab3dmot_mean = float(np.mean([published[k]["samota"] for k in CLASS_KEYS])) if published else ""
     ab3dmot_out_mean = ""
     if ab3dmot_run:
-        ab3dmot_out_mean = float(np.mean([ab3dmot_run[k]["samota_stable"] for k in CLASS_KEYS])) * 100
-    # AB3DMOT's mean of its three class rows (89.95); its README's "overall" (89.62) is printed below the table
+        ab3dmot_out_mean = mean_of_defined([ab3dmot_run[k]["samota_stable"] for k in CLASS_KEYS]) * 100
+    # AB3DMOT's mean of its three class rows (89.95 at 0.25); its README's "overall" (89.62) is printed below the table
     rows.append(("mean", mean, ab3dmot_mean, mean_stable, ab3dmot_out_mean, "", "", "", "", "", ""))
     # all classes in one tracker, as the pipeline runs it: frames per second of the whole frame
     joint_wall = joint_cpu = 0.0
@@ -465,19 +543,35 @@ def main(args) -> int:
         rows,
         width=160,
     )
+    if published:
+        overall = AB3DMOT_PUBLISHED_OVERALL_SAMOTA[published_iou(args.iou)]
+        where = f"its published rows at 3D IoU {args.iou:g} (overall {overall})"
+    else:
+        where = f"none: it published rows at 3D IoU {' and '.join(f'{t:g}' for t in AB3DMOT_PUBLISHED)} only"
     print(
-        f"sAMOTA: AB3DMOT's evaluation as published (per-track means re-averaged every pass); AB3DMOT: its published "
-        f"rows (overall {AB3DMOT_OVERALL_SAMOTA}). 'means once': the same evaluation with each track's mean computed "
-        "once, beside AB3DMOT's released val output scored so (docs/tracking.md: the re-averaging moves KITTI "
-        "cyclist sAMOTA by points)."
+        f"sAMOTA: AB3DMOT's evaluation as published (per-track means re-averaged every pass); AB3DMOT: {where}. "
+        "'means once': the same evaluation with each track's mean computed once, beside AB3DMOT's released val "
+        "output scored so (docs/tracking.md: the re-averaging moves KITTI cyclist sAMOTA by points)."
     )
     if ab3dmot_run:
         print(
             "AB3DMOT's own output, scored by the same evaluation (reference rule): "
             + ", ".join(f"{k} {v['samota'] * 100:.2f}" for k, v in ab3dmot_run.items())
         )
+    written = None
+    if outputs is not None:
+        paths = write_tracks(args.write, outputs, seqs)
+        written = str(args.write)
+        print(
+            f"wrote {len(paths) - 1} sequences of tracks to {args.write}; re-score with: simval score --truth "
+            f"{root / 'label_02'} --pred {args.write} --seqmap {paths[-1]} --track-iou {args.iou:g} [--stable-means]"
+        )
     payload = {
         "split": split,
+        "tracks_written": written,
+        "ab3dmot_published_overall_samota": AB3DMOT_PUBLISHED_OVERALL_SAMOTA[published_iou(args.iou)]
+        if published
+        else None,
         "sequences": [s.name for s in seqs],
         "config": config.name,
         "iou": args.iou,

@@ -218,7 +218,8 @@ def cross_validate(
 def paired_bootstrap(ours: list, theirs: list, iou: float, resamples: int, seed: int = 0) -> dict:
     """sAMOTA difference (%, means computed once), ``ours`` minus ``theirs`` (MotSequences of the same sequences),
     over ``resamples`` draws of the sequences with replacement, the same draw for both: how much the comparison
-    depends on which sequences happen to be in the split. -> percentiles 5 / 50 / 95 and the share of draws below 0."""
+    depends on which sequences happen to be in the split. -> percentiles 5 / 50 / 95 and the share of draws below 0.
+    A draw of sequences without truth of the class (sAMOTA n/a) is left out and counted."""
     from simval.metrics.tracking import evaluate_amota
 
     if len(ours) != len(theirs) or not ours:
@@ -231,14 +232,17 @@ def paired_bootstrap(ours: list, theirs: list, iou: float, resamples: int, seed:
         b = evaluate_amota([theirs[i] for i in idx], iou_threshold=iou, mode="3d", stable_means=True).samota
         diffs.append(100.0 * (a - b))
     d = np.asarray(diffs)
-    p05, p50, p95 = np.percentile(d, [5, 50, 95])
+    undefined = int(np.isnan(d).sum())
+    d = d[~np.isnan(d)]
+    p05, p50, p95 = np.percentile(d, [5, 50, 95]) if len(d) else (float("nan"),) * 3
     return {
         "resamples": resamples,
+        "draws_without_truth": undefined,
         "seed": seed,
         "p05": float(p05),
         "median": float(p50),
         "p95": float(p95),
-        "share_below_zero": float(np.mean(d < 0)),
+        "share_below_zero": float(np.mean(d < 0)) if len(d) else float("nan"),
     }
 
 

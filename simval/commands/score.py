@@ -9,13 +9,22 @@ The format is detected from the truth files:
   AB3DMOT's sAMOTA / AMOTA / AMOTP with its best-threshold CLEAR MOT, plus IDF1 and HOTA of the tracks kept at
   that threshold (no ignore rules: every truth box of the class counts).
 
-Every prediction file needs a truth file of the same name (a missing prediction file means no predictions for that
-frame or sequence). ``--trajectories NPZ`` adds trajectory-prediction scores (minADE_K / minFDE_K / miss rate) from
-arrays ``trajs (M, K, T, 2)``, ``scores (M, K)``, ``gt (M, T, 2)``, ``labels (M,)`` and optionally ``dt``.
+Every prediction file needs a truth file of the same name. A truth frame or sequence without a prediction file is
+scored as having no predictions, with one warning line on stderr giving how many are missing; a prediction folder
+without any ``.txt`` file is an error (exit 2): it is a wrong path or a run that wrote nothing far more often than a
+tracker that saw nothing, and scoring it would print a table of zeros (prediction files that are all empty get a
+warning line). Tracker output without a score column (17
+columns, e.g. the truth itself) scores every box alike, as the KITTI devkit does (one operating point, so sAMOTA =
+MOTA at full recall), with a warning. A class without truth is n/a (NaN in the JSON, "n/a" in the table) and left
+out of the overall means.
+
+``--trajectories NPZ`` adds trajectory-prediction scores (minADE_K / minFDE_K / miss rate) from arrays
+``trajs (M, K, T, 2)``, ``scores (M, K)``, ``gt (M, T, 2)``, ``labels (M,)`` and optionally ``dt``.
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 STRICT, LOOSE = "strict", "loose"
@@ -71,10 +80,24 @@ def _pair_files(truth: Path, pred: Path) -> tuple[dict[str, Path], dict[str, Pat
     t, p = _label_files(truth, "truth"), _label_files(pred, "prediction")
     if not t:
         raise ValueError(f"truth folder {truth} has no .txt label files")
+    if not p:
+        raise ValueError(f"prediction folder {pred} has no .txt files (nothing to score; wrong folder?)")
     extra = sorted(set(p) - set(t))
     if extra:
         raise ValueError(f"{pred / (extra[0] + '.txt')}: no truth file {extra[0]}.txt in {truth} (frame ids differ)")
     return t, p
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr, in the form of the command line's errors."""
+    print(f"simval score: warning: {message}", file=sys.stderr)
+
+
+def _warn_missing(missing: list[str], total: int, what: str, pred: Path) -> None:
+    if not missing:
+        return
+    names = ", ".join(missing[:5]) + (", ..." if len(missing) > 5 else "")
+    warn(f"{len(missing)} of {total} {what} have no prediction file in {pred}, scored as no predictions: {names}")
 
 
 def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: float | None = None):
@@ -84,9 +107,12 @@ def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: 
     from simval.metrics.kitti_eval import KITTI_DIFFICULTIES, kitti_detection_set
 
     t_files, p_files = _pair_files(truth, pred)
+    _warn_missing([k for k in t_files if k not in p_files], len(t_files), "frames", pred)
     gts = [read_object_labels(t_files[k]) for k in t_files]
     empty = gts[0].select(slice(0, 0)) if gts else None
     preds = [read_object_labels(p_files[k]) if k in p_files else empty for k in t_files]
+    if not any(len(d) for d in preds):
+        warn(f"the prediction files in {pred} hold no detections at all")
     data = kitti_detection_set(gts, preds)
     rng = None if max_distance is None else RangeFilter(max_distance=max_distance)
     return evaluate_detection(
@@ -98,36 +124,62 @@ def score_tracking(
     truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap: Path | None = None, stable_means: bool = False
 ) -> dict:
     """AB3DMOT report, CLEAR MOT / IDF1 and HOTA per class of KITTI tracking folders (``stable_means``: see
-    ``simval.metrics.tracking.evaluate_amota``)."""
+    ``simval.metrics.tracking.evaluate_amota``). Classes without truth are n/a (NaN)."""
+    import numpy as np
+
     from perception.data.kitti_format import read_seqmap, read_tracking_labels
     from simval.metrics.kitti_eval import (
         KITTI_MOT_CLASSES,
-        evaluate_kitti_tracking,
+        evaluate_kitti_labels,
         identity_metrics,
         kitti_mot_sequence,
     )
 
     t_files, p_files = _pair_files(truth, pred)
+    gts = {}
     if seqmap is not None:
         seqs = read_seqmap(seqmap)
+        for name, _ in seqs:
+            if name not in t_files:
+                raise FileNotFoundError(f"{truth / (name + '.txt')}: truth of sequence {name} of {seqmap} is missing")
+            gts[name] = read_tracking_labels(t_files[name])
     else:
         seqs = []
         for name, path in t_files.items():
-            frames = read_tracking_labels(path).frame
+            gts[name] = read_tracking_labels(path)
+            frames = gts[name].frame
             seqs.append((name, int(frames.max()) + 1 if len(frames) else 0))
     missing = [n for n, _ in seqs if n not in p_files]
-    if missing:
-        raise FileNotFoundError(f"{pred / (missing[0] + '.txt')}: tracker output for sequence {missing[0]} is missing")
-    report = evaluate_kitti_tracking(truth, pred, seqs, iou_threshold, stable_means=stable_means)
+    _warn_missing(missing, len(seqs), "sequences", pred)
+    trks = {}
+    for name, _ in seqs:
+        trks[name] = read_tracking_labels(p_files[name]) if name in p_files else gts[name].select(slice(0, 0))
+    if not any(len(t) for t in trks.values()):
+        warn(f"the prediction files in {pred} hold no tracks at all")
+    unscored = [n for n, t in trks.items() if len(t) and np.isnan(t.score).all()]
+    if unscored:
+        warn(
+            f"{len(unscored)} of {len(seqs)} prediction files have no score column (17 columns, e.g. "
+            f"{pred / (unscored[0] + '.txt')}): every box scored alike, one operating point (sAMOTA = MOTA at full "
+            "recall)"
+        )
+    report = evaluate_kitti_labels(gts, trks, seqs, iou_threshold, stable_means=stable_means)
     out = report.as_dict()
-    gts = {n: read_tracking_labels(t_files[n]) for n, _ in seqs}
-    trks = {n: read_tracking_labels(p_files[n]) for n, _ in seqs}
     for cls in KITTI_MOT_CLASSES:
         sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
         best = report.per_class[cls].best.threshold  # the tracks the best MOTA was computed on
         counts, h = identity_metrics(sequences, iou_threshold, min_track_score=best)
-        out["per_class"][cls]["clear_mot"] = counts.as_dict()
-        out["per_class"][cls]["hota"] = h.as_dict()
+        c, hd = counts.as_dict(), h.as_dict()
+        if counts.num_objects == 0:  # no truth of the class (without ignore rules): n/a, as its AB3DMOT figures
+            c |= {k: float("nan") for k in ("mota", "motp", "recall", "precision", "idf1", "idp", "idr")}
+            hd = {k: float("nan") for k in hd}
+        out["per_class"][cls]["clear_mot"] = c
+        out["per_class"][cls]["hota"] = hd
+    classes = [cls for cls in KITTI_MOT_CLASSES if not np.isnan(out["per_class"][cls]["hota"]["hota"])]
+    for k in ("idf1", "hota"):  # means over the classes with truth, as the AB3DMOT columns
+        part = "clear_mot" if k == "idf1" else "hota"
+        vals = [out["per_class"][cls][part][k] for cls in classes]
+        out["overall"][k] = float(np.mean(vals)) if vals else float("nan")
     return out
 
 
@@ -184,9 +236,11 @@ def _print_tracking(out: dict, iou: float) -> None:
         )
     o = out["overall"]
     rows.append(["overall", 100 * o["samota"], 100 * o["amota"], 100 * o["amotp"], 100 * o["mota"], 100 * o["motp"]])
-    rows[-1] += [o["id_switches"], o["fragmentations"], o["fp"], o["fn"], "", "", "", ""]
+    rows[-1] += [o["id_switches"], o["fragmentations"], o["fp"], o["fn"], 100 * o["idf1"], 100 * o["hota"], "", ""]
     cols = ["class", "sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN", "IDF1", "HOTA"]
     print_table(f"Tracking (3D IoU {iou:g})", cols + ["DetA", "AssA"], rows, width=160)
+    if len(o["classes"]) < len(out["per_class"]):
+        print(f"n/a: no truth of the class; overall = mean of {', '.join(o['classes']) or 'no class'}")
 
 
 def main(args) -> int:

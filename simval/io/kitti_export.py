@@ -17,6 +17,11 @@ Tracking layout (one KITTI sequence per native sequence)::
     OUT/label_02/0000.txt (frame track_id type trunc occ alpha x1 y1 x2 y2 h w l x y z ry),
     OUT/oxts/0000.txt (poses as GPS/IMU packets; IMU = LiDAR frame)
 
+Tracker output (``write_tracking_output``, 18 columns: the tracking label columns and a score) writes every float as
+its shortest exact decimal (``repr``), so re-scoring the file reproduces the in-memory evaluation bit for bit: the
+AB3DMOT evaluation thresholds at the per-track mean scores themselves, and six decimals (``write_tracking_labels``)
+move it: AB3DMOT's sequence 0015 cyclists with probability scores score 98.57 sAMOTA in memory, 64.80 re-read.
+
 Which objects: those whose centre lies in front of the camera and whose projected box overlaps the image (the KITTI
 convention: labels cover the camera field of view). Our camera frame is already rectified, so R0_rect is identity and
 P2 = [K | 0]. Truncation is 1 - (clipped 2D box area / unclipped area) for object labels, and that value binned to
@@ -247,3 +252,41 @@ def export_tracking(sequences: Iterable[Iterable[tuple[Frame, Truth]]], out: Pat
         atomic_write(out / "oxts" / f"{sid}.txt", oxts_text(np.stack(poses)).encode())
         ids.append(sid)
     return ids
+
+
+def _exact(v) -> str:
+    """The shortest decimal that reads back (``float``) to the same double."""
+    return repr(float(v))
+
+
+def tracking_output_text(labels: KittiLabels) -> str:
+    """KITTI tracking lines of ``labels`` (frame order as given), floats exact; the score column only where finite.
+
+    ``frame track_id type truncation occlusion alpha x1 y1 x2 y2 h w l x y z ry [score]``.
+    """
+    lines = []
+    for i in range(len(labels)):
+        x, y, z, h, w, length, ry = labels.boxes_cam[i]
+        cols = [
+            str(int(labels.frame[i])),
+            str(int(labels.track_id[i])),
+            str(labels.type_name[i]),
+            _exact(labels.truncation[i]),
+            str(int(labels.occlusion[i])),
+            _exact(labels.alpha[i]),
+            *(_exact(v) for v in labels.bbox2d[i]),
+            *(_exact(v) for v in (h, w, length, x, y, z, ry)),
+        ]
+        if math.isfinite(labels.score[i]):
+            cols.append(_exact(labels.score[i]))
+        lines.append(" ".join(cols))
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def write_tracking_output(path: Path | str, labels: KittiLabels) -> Path:
+    """Write one sequence of tracker output (``tracking_output_text``) atomically; frames must not go back."""
+    if len(labels) and np.any(np.diff(labels.frame) < 0):
+        raise ValueError(f"{path}: tracker output must be in frame order (the KITTI readers require it)")
+    path = Path(path)
+    atomic_write(path, tracking_output_text(labels).encode())
+    return path

@@ -9,14 +9,19 @@ files) into a ``MotSequence`` for one class, with the rules of AB3DMOT's ``scrip
 - truth boxes of the neighbouring class (Van, Person_sitting), truncated (> 0) or occluded beyond level 2 are
   ignored; unmatched tracker boxes of the neighbouring class, with a 2D height <= 25 px, or covered more than half by
   a DontCare 2D box are ignored;
-- IoU in 3D on the camera boxes (``cam_to_upright_boxes``, exact), gating at the given threshold.
+- IoU in 3D on the camera boxes (``cam_to_upright_boxes``, exact), gating at the given threshold;
+- tracker output without a score column (17 columns) scores every box ``UNSCORED`` (-1, the devkit's rule), which
+  the evaluation treats as one operating point (``simval.metrics.tracking._one_operating_point``).
+
+A class without truth is n/a: its sAMOTA / AMOTA / MOTA / ... are NaN and ``KittiTrackingReport.overall`` averages
+the classes that have truth only.
 
 ``evaluate_kitti_tracking`` runs it over a sequence map (``evaluate_tracking.seqmap.val``) for the three classes.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +46,7 @@ _NEIGHBOUR = {"car": "van", "pedestrian": "person_sitting", "cyclist": None}
 MIN_HEIGHT = 25.0  # px: tracker boxes of at most this 2D height are ignored when unmatched
 MAX_OCCLUSION = 2  # truth occluded beyond this level is ignored
 MAX_TRUNCATION = 0  # truth truncated beyond this level is ignored
+UNSCORED = -1.0  # score of tracker boxes written without one (AB3DMOT's / the KITTI devkit's loader)
 
 
 def _class_mask(labels: KittiLabels, cls: str) -> np.ndarray:
@@ -81,8 +87,14 @@ def kitti_mot_sequence(gt: KittiLabels, trk: KittiLabels, cls: str, num_frames: 
                 f"{labels.source}: {what} frame {int(labels.frame[row])} (object {row + 1} of the class) is beyond the "
                 f"{num_frames} frames of the sequence"
             )
-    if len(t) and np.isnan(t.score).any():
-        raise ValueError(f"{trk.source}: tracker output needs a score column (18 columns)")
+    if len(t) and np.isnan(t.score).all():  # 17 columns: every box scored alike, as the devkit does
+        t = replace(t, score=np.full(len(t), UNSCORED))
+    elif len(t) and np.isnan(t.score).any():
+        row = int(np.argmax(np.isnan(t.score)))
+        raise ValueError(
+            f"{trk.source}: tracker output mixes lines with and without a score column (object {row + 1} of the "
+            "class has none; give all 18 columns or none)"
+        )
     nb = _NEIGHBOUR[cls]
     g_type = np.array([n.lower() for n in g.type_name])
     t_type = np.array([n.lower() for n in t.type_name])
@@ -113,17 +125,27 @@ class KittiTrackingReport:
 
     @property
     def overall(self) -> dict:
-        """Means over the classes for sAMOTA / AMOTA / AMOTP / MOTA / MOTP, sums for the counts (AB3DMOT's table)."""
+        """Means over the classes for sAMOTA / AMOTA / AMOTP / MOTA / MOTP, sums for the counts (AB3DMOT's table).
+
+        A class without truth (NaN figures) is left out of the means; with none left a mean is NaN. Its counts (false
+        positives on a class that is not there) still add to the sums."""
         rs = list(self.per_class.values())
-        out = {k: float(np.mean([getattr(r, k) for r in rs])) for k in ("samota", "amota", "amotp")}
-        out["mota"] = float(np.mean([r.best.mota for r in rs]))
-        out["motp"] = float(np.mean([r.best.motp for r in rs]))
+        out = {k: mean_of_defined([getattr(r, k) for r in rs]) for k in ("samota", "amota", "amotp")}
+        out["mota"] = mean_of_defined([r.best.mota for r in rs])
+        out["motp"] = mean_of_defined([r.best.motp for r in rs])
+        out["classes"] = [c for c, r in self.per_class.items() if not np.isnan(r.samota)]
         for k in ("id_switches", "fragmentations", "fp", "fn"):
             out[k] = int(sum(getattr(r.best, k) for r in rs))
         return out
 
     def as_dict(self) -> dict:
         return {"per_class": {c: r.as_dict() for c, r in self.per_class.items()}, "overall": self.overall}
+
+
+def mean_of_defined(values) -> float:
+    """Mean of the values that are not NaN (a class without truth is n/a, not 0); NaN when none is."""
+    vals = [float(v) for v in values if not np.isnan(v)]
+    return float(np.mean(vals)) if vals else float("nan")
 
 
 def evaluate_kitti_tracking(
@@ -147,6 +169,18 @@ def evaluate_kitti_tracking(
             if not path.is_file():
                 raise FileNotFoundError(f"{path}: sequence {name} of {seqmap} is missing")
             store[name] = read_tracking_labels(path)
+    return evaluate_kitti_labels(gts, trks, seqs, iou_threshold, classes, stable_means)
+
+
+def evaluate_kitti_labels(
+    gts: dict[str, KittiLabels],
+    trks: dict[str, KittiLabels],
+    seqs: list[tuple[str, int]],
+    iou_threshold: float = 0.25,
+    classes: tuple[str, ...] = KITTI_MOT_CLASSES,
+    stable_means: bool = False,
+) -> KittiTrackingReport:
+    """``evaluate_kitti_tracking`` of labels already read: ``gts`` / ``trks`` by sequence name, ``seqs`` as there."""
     per_class = {}
     for cls in classes:
         sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]

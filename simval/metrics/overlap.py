@@ -140,9 +140,14 @@ def pair_iou_bev_3d(boxes_a: np.ndarray, boxes_b: np.ndarray) -> tuple[np.ndarra
 def frame_pair_iou(
     frame_a: np.ndarray, boxes_a: np.ndarray, frame_b: np.ndarray, boxes_b: np.ndarray, mode: str = "3d"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Same-frame pairs with their IoU: (ia, ib, iou), each (K,). Pairs with zero overlap are dropped."""
+    """Same-frame pairs with their IoU: (ia, ib, iou), each (K,). Pairs with zero overlap are dropped.
+
+    IoUs are clipped at 1: identical boxes come out a rounding step above it, which would put a perfect tracker's
+    MOTP / LocA above 100 % and its 1 - IoU distances below 0.
+    """
     ia, ib = same_frame_pairs(frame_a, frame_b)
     iou = pair_iou(np.asarray(boxes_a)[ia].reshape(-1, 7), np.asarray(boxes_b)[ib].reshape(-1, 7), mode)
+    iou = np.minimum(iou, 1.0)
     keep = iou > 0
     return ia[keep], ib[keep], iou[keep]
 

@@ -19,7 +19,9 @@ Three evaluations, each following the reference implementation the field compare
   floating point. Ignored true positives count in TP, MOTP and recall but not in the ground-truth total of MOTA.
   The re-averaging can drop a whole track at the threshold taken from its own mean (a rounding step), which moves
   sAMOTA by points where few long tracks cover the first recall steps (KITTI cyclists); ``stable_means=True``
-  computes each mean once, the rest unchanged.
+  computes each mean once, the rest unchanged. Apart from the reference: a class without truth is n/a (NaN, not
+  MOTA -inf), and when every matched track has one score (constant or no written scores) the sweep is one operating
+  point scored at its own recall (sAMOTA = MOTA at full recall, not the reference's ~1 for any tracker).
 
 Distances / similarities are passed in per frame, so these functions score 2D image boxes, BEV or 3D boxes alike;
 ``frames_from_boxes`` builds them from box arrays with the rotated IoU of ``perception.core.iou``.
@@ -29,12 +31,15 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from simval.metrics.overlap import frame_pair_iou
+
+NAN = float("nan")
+ONE_SCORE_RTOL = 1e-9  # matched track scores this close (relative) count as one score: one operating point
 
 
 @dataclass(frozen=True)
@@ -601,35 +606,40 @@ def _score_pass(
             pt += r[2] == "PT"
             ml += r[2] == "ML"
     denom_traj = n_traj - n_traj_ignored
-    recall = tp / (tp + fn) if (tp + fp) and (tp + fn) else 0.0
-    precision = tp / (tp + fp) if (tp + fp) and (tp + fn) else 0.0
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
-    if n_gt == 0:
-        mota = smota = -float("inf")
+    if n_gt == 0:  # no truth to score against: every rate is n/a (NaN), the counts stay
+        recall = precision = f1 = mota = smota = motp = NAN
     else:
+        recall = tp / (tp + fn) if (tp + fp) and (tp + fn) else 0.0
+        precision = tp / (tp + fp) if (tp + fp) and (tp + fn) else 0.0
+        f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
         mota = 1.0 - (fn + fp + ids) / n_gt
-        r_t = recall_target
-        smota = min(1.0, max(0.0, 1.0 - (fn + fp + ids - (1.0 - r_t) * n_gt) / float(r_t * n_gt)))
+        smota = _smota(fn + fp + ids, n_gt, recall_target)
+        motp = total_iou / tp if tp else 0.0
     stats = KittiMotStats(
         threshold=threshold,
         recall_target=recall_target,
         smota=smota,
         mota=mota,
-        motp=total_iou / tp if tp else 0.0,
+        motp=motp,
         tp=tp,
         fp=fp,
         fn=fn,
         id_switches=ids,
         fragmentations=frag,
-        mt=mt / denom_traj if denom_traj else 0.0,
-        pt=pt / denom_traj if denom_traj else 0.0,
-        ml=ml / denom_traj if denom_traj else 0.0,
+        mt=mt / denom_traj if denom_traj else NAN,
+        pt=pt / denom_traj if denom_traj else NAN,
+        ml=ml / denom_traj if denom_traj else NAN,
         recall=recall,
         precision=precision,
         f1=f1,
         num_gt=n_gt,
     )
     return stats, matched_scores
+
+
+def _smota(errors: int, n_gt: int, recall: float) -> float:
+    """AB3DMOT's scaled MOTA at recall ``recall``: ``1 - (FN + FP + IDS - (1 - r) n_gt) / (r n_gt)`` in [0, 1]."""
+    return min(1.0, max(0.0, 1.0 - (errors - (1.0 - recall) * n_gt) / float(recall * n_gt)))
 
 
 def _trajectory_stats(g: list[int], ign: list[bool]):
@@ -694,11 +704,20 @@ def evaluate_amota(
     track covering the first recall steps takes 2.5 sAMOTA points per step with it). True: each track's mean is
     computed once from the written scores and every pass compares that same number with the thresholds, so a
     track is always kept at a threshold equal to its mean; everything else is the reference's.
+
+    Two cases where the reference's figures are not meaningful are handled apart: a class without (non-ignored)
+    truth is n/a (sAMOTA / AMOTA / AMOTP and every rate of ``best`` NaN; the reference gives MOTA -inf), and when every
+    matched track has the same score (a tracker that writes constant or no scores) the sweep has one operating point
+    (``_one_operating_point``: sAMOTA = MOTA at full recall).
     """
     preps = [_PreparedSequence(s, iou_threshold, mode) for s in sequences]
     full, scores = _score_pass(preps, -10000.0, 1.0, collect_scores=True, stable_means=stable_means)
+    if full.num_gt == 0:  # no truth of the class: n/a, and left out of every mean over classes
+        return AmotaResult(samota=NAN, amota=NAN, amotp=NAN, best=full, curve=())
+    if _one_score(scores):
+        return _one_operating_point(preps, min(scores), stable_means)
     num_gt = full.tp + full.fn
-    thresholds, recalls = amota_thresholds(scores, num_gt, num_sample_points) if num_gt else ([], [])
+    thresholds, recalls = amota_thresholds(scores, num_gt, num_sample_points)
     curve = []
     best_mota, best_threshold = 0.0, -10000.0
     for thr, rec in zip(thresholds, recalls, strict=True):
@@ -715,6 +734,33 @@ def evaluate_amota(
         best=best,
         curve=tuple(curve),
     )
+
+
+def _one_score(scores: Sequence[float]) -> bool:
+    """True when every matched track has the same mean score (up to rounding): the score sweep has one point."""
+    if len(scores) == 0:
+        return False
+    hi, lo = max(scores), min(scores)
+    return hi - lo <= ONE_SCORE_RTOL * max(1.0, abs(hi))
+
+
+def _one_operating_point(preps: list[_PreparedSequence], score: float, stable_means: bool) -> AmotaResult:
+    """sAMOTA / AMOTA / AMOTP when every matched track has the same score: one operating point, at its own recall r.
+
+    AB3DMOT's sweep would put all its recall targets r_t on that one threshold and give every pass the allowance
+    ``(1 - r_t) n_gt`` for misses it does not have: at full recall each pass scores sMOTA = min(1, MOTA / r_t), so
+    sAMOTA comes out near 1 for any tracker (0.98 at MOTA 0.8). Here the one point is scored at the recall it reaches
+    and the curve is that value up to r (0 beyond, as the reference treats recalls it does not reach):
+    sAMOTA = r sMOTA(r), AMOTA = r MOTA, AMOTP = r MOTP. At full recall sAMOTA = max(0, MOTA) and AMOTA = MOTA, however
+    few truth boxes there are (the sweep divides by 40 points it may not have).
+    """
+    thr = score - ONE_SCORE_RTOL * max(1.0, abs(score))  # just below the shared score: no track drops by rounding
+    point, _ = _score_pass(preps, thr, 1.0, collect_scores=False, stable_means=stable_means)
+    r = point.recall
+    point = replace(point, recall_target=r, smota=_smota(point.fn + point.fp + point.id_switches, point.num_gt, r))
+    # the best-MOTA pass as the sweep picks it: the point if its MOTA is positive, else every track
+    best, _ = _score_pass(preps, thr if point.mota > 0.0 else -10000.0, 1.0, False, stable_means)
+    return AmotaResult(samota=r * point.smota, amota=r * point.mota, amotp=r * point.motp, best=best, curve=(point,))
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -144,3 +144,61 @@ def test_bad_other_files(tmp_path):
         read_oxts(p)
     with pytest.raises(ValueError, match=r"boxes_cam: expected shape \(N, 7\)"):
         cam_to_upright_boxes(np.zeros((2, 6)))
+
+
+def _figures(gt, trk, num_frames, cls):
+    """(sAMOTA under the reference's re-averaging, sAMOTA with means computed once, best MOTA) of one class."""
+    from simval.metrics.kitti_eval import kitti_mot_sequence
+    from simval.metrics.tracking import evaluate_amota
+
+    seq = kitti_mot_sequence(gt, trk, cls, num_frames)
+    ref, once = evaluate_amota([seq]), evaluate_amota([seq], stable_means=True)
+    return ref.samota, once.samota, ref.best.mota
+
+
+def _in_frame_order(a, b):
+    """Two KittiLabels of one sequence as one, in frame order."""
+    from dataclasses import fields, replace
+
+    cat = {f.name: np.concatenate([getattr(a, f.name), getattr(b, f.name)]) for f in fields(a) if f.name != "source"}
+    both = replace(a, **cat)
+    return both.select(np.argsort(both.frame, kind="stable"))
+
+
+def test_tracker_output_written_exactly_rescores_to_the_in_memory_figures(tmp_path, shared_data):
+    """``write_tracking_output`` writes every float exactly: the written tracks re-score to the in-memory figures
+    bit for bit under both rules (per-pass re-averaging and means computed once). Six decimals
+    (``write_tracking_labels``) move them: the evaluation thresholds at the per-track mean scores themselves."""
+    from dataclasses import replace
+
+    from simval.io.kitti_export import tracking_output_text, write_tracking_output
+
+    kt = shared_data / "kitti_tracking"
+    gt = read_tracking_labels(kt / "label_02" / "0012.txt")
+    released = read_tracking_labels(kt / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1" / "0012.txt")
+    # 1. AB3DMOT's tracks with probability scores (full double precision): the reference rule's figure moves
+    probs = replace(released, score=1.0 / (1.0 + np.exp(-released.score)))
+    # 2. the truth cars as perfect tracks, each with a false-positive twin 50 m aside scored 3e-7 below it: the twin
+    #    is left out at its car's threshold unless six decimals round both to one score (the means-once figure moves)
+    cars = gt.select((gt.type_name == "Car") & (gt.track_id >= 0))
+    score = 0.4 + 0.01 * cars.track_id + 4e-7
+    twins = replace(
+        cars, track_id=cars.track_id + 1000, boxes_cam=cars.boxes_cam + [50.0, 0, 0, 0, 0, 0, 0], score=score - 3e-7
+    )
+    near_ties = _in_frame_order(replace(cars, score=score), twins)
+    moved = []
+    for name, trk, cls in (("probabilities", probs, "pedestrian"), ("near_ties", near_ties, "car")):
+        in_memory = _figures(gt, trk, 78, cls)
+        again = read_tracking_labels(write_tracking_output(tmp_path / f"{name}.txt", trk))
+        assert _figures(gt, again, 78, cls) == in_memory, name  # exactly, under both rules
+        for field in ("score", "boxes_cam", "bbox2d", "alpha", "frame", "track_id"):
+            np.testing.assert_array_equal(getattr(again, field), getattr(trk, field))
+        write_tracking_labels(tmp_path / "six.txt", trk)
+        rounded = _figures(gt, read_tracking_labels(tmp_path / "six.txt"), 78, cls)
+        moved.append([a != b for a, b in zip(rounded, in_memory, strict=True)])
+    assert moved[0][0] and moved[1][1]  # six decimals move the reference rule's figure, then the means-once one
+    # 17 columns where there is no score; numbers any KITTI reader parses
+    line = tracking_output_text(replace(cars.select(slice(0, 1)), score=np.array([np.nan]))).split()
+    assert len(line) == 17 and float(line[13]) == cars.boxes_cam[0, 0]
+    with pytest.raises(ValueError, match="frame order"):
+        write_tracking_output(tmp_path / "bad.txt", cars.select(np.argsort(-cars.frame, kind="stable")))

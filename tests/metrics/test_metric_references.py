@@ -6,27 +6,29 @@ import re
 import numpy as np
 import pytest
 
+from simval.bench.tracking_kitti import AB3DMOT_PUBLISHED, AB3DMOT_PUBLISHED_OVERALL_SAMOTA
 from simval.io.motchallenge import read_motchallenge
 from simval.metrics.kitti_eval import evaluate_kitti_tracking
 from simval.metrics.overlap import box_iou_2d
 from simval.metrics.tracking import FrameMatchInput, clear_mot
 
-# AB3DMOT docs/KITTI.md, PointRCNN + AB3DMOT on KITTI val: sAMOTA, MOTA, MOTP, IDS, FRAG, FP, FN (percent / counts)
+# AB3DMOT docs/KITTI.md, PointRCNN + AB3DMOT on KITTI val: sAMOTA, MOTA, MOTP, IDS, FRAG, FP, FN (percent / counts).
+# The one copy of the table is the benchmark's (simval bench tracking-kitti compares with it): checked here.
 PUBLISHED = {
-    0.25: {
-        "car": (93.34, 86.47, 79.40, 0, 15, 368, 766),
-        "pedestrian": (82.73, 73.86, 67.58, 4, 62, 589, 1965),
-        "cyclist": (93.78, 84.79, 77.23, 1, 3, 114, 90),
-    },
-    0.5: {
-        "car": (92.57, 84.81, 79.82, 0, 49, 456, 817),
-        "pedestrian": (77.68, 68.19, 68.55, 2, 132, 888, 2223),
-        "cyclist": (92.05, 83.38, 77.52, 1, 5, 124, 99),
-    },
+    thr: {c: tuple(r[k] for k in ("samota", "mota", "motp", "ids", "frag", "fp", "fn")) for c, r in rows.items()}
+    for thr, rows in AB3DMOT_PUBLISHED.items()
 }
 # The table's "Overall" row: mean of the classes for sAMOTA / MOTA / MOTP, sums for the counts. At 0.25 it prints
 # sAMOTA 89.62, which is not the mean of its own rows (89.95); every other overall entry is.
 PUBLISHED_OVERALL = {0.25: (89.95, 81.71, 74.74, 5, 80, 1071, 2821), 0.5: (87.43, 78.79, 75.30, 3, 186, 1468, 3139)}
+
+
+def test_published_table_values():
+    """The benchmark's copy of AB3DMOT's table, entry by entry as docs/KITTI.md prints it (a few spot values)."""
+    assert PUBLISHED[0.25]["car"] == (93.34, 86.47, 79.40, 0, 15, 368, 766)
+    assert PUBLISHED[0.5]["pedestrian"] == (77.68, 68.19, 68.55, 2, 132, 888, 2223)
+    assert PUBLISHED[0.5]["cyclist"] == (92.05, 83.38, 77.52, 1, 5, 124, 99)
+    assert AB3DMOT_PUBLISHED_OVERALL_SAMOTA == {0.25: 89.62, 0.5: PUBLISHED_OVERALL[0.5][0]}
 
 
 @pytest.fixture(scope="module", params=[0.25, 0.5])

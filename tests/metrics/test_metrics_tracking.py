@@ -137,15 +137,80 @@ def _sequence(trk_score, trk_offset=0.0, n=10):
     )
 
 
+def _one_box_tracks(scores):
+    """One truth object and one perfect one-box track per frame, track i scored ``scores[i]`` (distinct means)."""
+    n = len(scores)
+    gt = np.repeat(np.array([[5.0, 0, 0, 4, 2, 1.5, 0]]), n, 0)
+    return MotSequence(
+        num_frames=n,
+        gt_frame=np.arange(n),
+        gt_id=np.arange(n),
+        gt_boxes=gt,
+        gt_ignored=np.zeros(n, bool),
+        trk_frame=np.arange(n),
+        trk_id=np.arange(n) + 100,
+        trk_boxes=gt.copy(),
+        trk_score=np.asarray(scores, dtype=float),
+        trk_ignorable=np.zeros(n, bool),
+    )
+
+
+def _join(a: MotSequence, b: MotSequence) -> MotSequence:
+    """Two sequences' objects in one (b's truth moved 20 m aside, its ids offset)."""
+    moved = lambda x: x + np.array([0.0, 20.0, 0, 0, 0, 0, 0])  # noqa: E731
+    cat = np.concatenate
+    return MotSequence(
+        num_frames=max(a.num_frames, b.num_frames),
+        gt_frame=cat([a.gt_frame, b.gt_frame]),
+        gt_id=cat([a.gt_id, b.gt_id + 1000]),
+        gt_boxes=cat([a.gt_boxes, moved(b.gt_boxes)]),
+        gt_ignored=cat([a.gt_ignored, b.gt_ignored]),
+        trk_frame=cat([a.trk_frame, b.trk_frame]),
+        trk_id=cat([a.trk_id, b.trk_id + 1000]),
+        trk_boxes=cat([a.trk_boxes, moved(b.trk_boxes)]),
+        trk_score=cat([a.trk_score, b.trk_score]),
+        trk_ignorable=cat([a.trk_ignorable, b.trk_ignorable]),
+    )
+
+
 def test_amota_perfect_and_shifted():
     r = evaluate_amota([_sequence(1.0)], iou_threshold=0.25)
     assert r.best.mota == 1.0 and r.best.fp == 0 and r.best.fn == 0 and r.best.mt == 1.0
     assert r.best.motp == pytest.approx(1.0)
-    # AB3DMOT's rule with 10 truth boxes: one threshold per matched box, the first dropped; the sum stays divided by
-    # 40, so a perfect tracker on a short sequence gets sAMOTA 9 / 40 (as evaluate.py computes it)
-    assert len(r.curve) == 9 and r.samota == pytest.approx(9 / 40)
+    # AB3DMOT's rule with 10 truth boxes and 10 distinct track scores: one threshold per matched box, the first
+    # dropped; the sum stays divided by 40, so a perfect tracker on a short sequence gets sAMOTA 9 / 40 (as
+    # evaluate.py computes it)
+    r = evaluate_amota([_one_box_tracks(np.linspace(1.0, 0.1, 10))], iou_threshold=0.25)
+    assert len(r.curve) == 9 and r.samota == pytest.approx(9 / 40) and r.best.mota == 1.0
     far = evaluate_amota([_sequence(1.0, trk_offset=10.0)], iou_threshold=0.25)
     assert far.best.fn == 10 and far.samota == 0.0
+
+
+def test_amota_constant_scores_are_one_operating_point():
+    """Every written score 1.0: the score sweep has one threshold. sAMOTA is the sMOTA of that point at the recall it
+    reaches, times that recall: MOTA at full recall (AB3DMOT's sweep gives min(1, MOTA / r) per recall step, ~1)."""
+    n = 50
+    perfect = _sequence(1.0, n=n)
+    fp_track = _sequence(1.0, trk_offset=30.0, n=10)  # 10 false positives: a track on nothing
+    fp_track.gt_frame, fp_track.gt_id = fp_track.gt_frame[:0], fp_track.gt_id[:0]
+    fp_track.gt_boxes, fp_track.gt_ignored = fp_track.gt_boxes[:0], fp_track.gt_ignored[:0]
+    seq = _join(perfect, fp_track)
+    for stable in (False, True):
+        r = evaluate_amota([seq], stable_means=stable)
+        assert r.best.mota == pytest.approx(1 - 10 / n) and r.best.recall == 1.0 and r.best.fp == 10
+        assert r.samota == pytest.approx(r.best.mota) and r.amota == pytest.approx(r.best.mota)
+        assert r.amotp == pytest.approx(1.0) and len(r.curve) == 1
+    # half the truth never tracked: the one point is at recall 1/2, sMOTA there 1 - 10 / 25, times 1/2
+    half = _join(_sequence(1.0, n=n // 2), fp_track)
+    half.gt_frame = np.r_[half.gt_frame, np.arange(n // 2, n)]
+    half.gt_id = np.r_[half.gt_id, np.zeros(n // 2, int)]
+    half.gt_boxes = np.r_[half.gt_boxes, np.repeat(half.gt_boxes[:1], n // 2, 0)]
+    half.gt_ignored = np.r_[half.gt_ignored, np.zeros(n // 2, bool)]
+    r = evaluate_amota([half])
+    assert r.curve[0].recall == pytest.approx(0.5) and r.best.mota == pytest.approx(1 - 35 / 50)
+    assert r.samota == pytest.approx(0.5 * (1 - 10 / 25)) and r.amota == pytest.approx(0.5 * r.best.mota)
+    # a truth object without a track drops recall; ten perfect one-box tracks with equal scores still score 1
+    assert evaluate_amota([_one_box_tracks(np.full(10, 3.7))]).samota == pytest.approx(1.0)
 
 
 def _drifting_score(n: int) -> float:
@@ -160,17 +225,18 @@ def _drifting_score(n: int) -> float:
 
 
 def test_amota_reference_drift_and_stable_means():
-    # one long, perfect track: every threshold is its own mean. The reference re-averages the means every pass; when
-    # that moves the mean a rounding step down, the track drops out at its own threshold and takes the recall with it
-    seq = _sequence(_drifting_score(120), n=120)
+    # one long, perfect track covering the first recall steps, and a short one of lower score: the first thresholds
+    # are the long track's mean. The reference re-averages the means every pass; when that moves the mean a rounding
+    # step down, the track drops out at its own threshold and takes the recall with it
+    seq = _join(_sequence(_drifting_score(120), n=120), _sequence(0.5, n=10))
     ref, stable = evaluate_amota([seq]), evaluate_amota([seq], stable_means=True)
-    assert len(ref.curve) == len(stable.curve) > 30 and len({c.threshold for c in stable.curve}) == 1
+    assert len(ref.curve) == len(stable.curve) > 30 and len({c.threshold for c in stable.curve}) == 2
     assert ref.curve[0].recall == 0.0 and ref.curve[0].smota == 0.0 and ref.samota < stable.samota
-    # computed once, the mean is compared with itself: kept at every threshold
-    assert all(c.recall == 1.0 and c.smota == pytest.approx(1.0) for c in stable.curve)
-    assert stable.samota == pytest.approx(len(stable.curve) / 40) and stable.best.fn == 0
-    # no rounding in the sums (64 boxes of 0.75): both rules give the same passes
-    exact = _sequence(0.75, n=64)
+    # computed once, the mean is compared with itself: kept at every threshold (recall 120 / 130 at its own)
+    assert all(c.recall == pytest.approx(120 / 130 if c.threshold > 0.5 else 1.0) for c in stable.curve)
+    assert stable.samota > 0.99 * len(stable.curve) / 40 and stable.best.fn == 0
+    # no rounding in the sums (64 boxes of 0.75, 10 of 0.5): both rules give the same passes
+    exact = _join(_sequence(0.75, n=64), _sequence(0.5, n=10))
     assert evaluate_amota([exact]).curve == evaluate_amota([exact], stable_means=True).curve
 
 
@@ -195,8 +261,10 @@ def test_amota_without_tracks_or_truth():
         s.trk_score,
         s.trk_ignorable,
     )
+    # no truth: n/a (NaN), not MOTA -inf; the false positives are still counted
     r = evaluate_amota([no_gt])
-    assert r.best.fp == 10 and r.best.mota == -float("inf")
+    assert r.best.fp == 10 and r.best.num_gt == 0
+    assert all(np.isnan(v) for v in (r.samota, r.amota, r.amotp, r.best.mota, r.best.motp, r.best.recall, r.best.mt))
 
 
 def test_mot_sequence_checks_lengths():

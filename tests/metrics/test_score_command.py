@@ -112,3 +112,112 @@ def test_score_tracking_stable_means_flag(tmp_path, shared_data):
     for cls in ("car", "pedestrian", "cyclist"):
         assert got[cls]["samota"] == pytest.approx(expected[cls].samota, abs=1e-12)
     assert any(expected[c].samota != reference[c].samota for c in ("car", "pedestrian", "cyclist"))
+
+
+def _tracking_folder(path, shared_data, names, source=None):
+    path.mkdir()
+    src = source or shared_data / "kitti_tracking" / "label_02"
+    for n in names:
+        (path / f"{n}.txt").write_text((src / f"{n}.txt").read_text())
+    return path
+
+
+def _perfect(value: float) -> bool:
+    """1 up to rounding, and never above it (IoU of identical boxes is clipped at 1: no 100.00000000000002 %)."""
+    return value == pytest.approx(1.0, abs=1e-12) and value <= 1.0
+
+
+@pytest.mark.parametrize("scores", ["none", "ones"])
+def test_score_tracking_truth_against_itself_is_100_everywhere(tmp_path, shared_data, capsys, scores):
+    """The truth scored against itself: 100 for every figure of every class (sequence 0000 has 22 pedestrian boxes,
+    fewer than the 40 recall points). As the truth file itself (17 columns: no scores, every box scored alike, as the
+    KITTI devkit) and with every score written as 1.0; both are one operating point (sAMOTA = MOTA at full recall)."""
+    truth = _tracking_folder(tmp_path / "truth", shared_data, ["0000"])
+    pred = _tracking_folder(tmp_path / "pred", shared_data, ["0000"])
+    if scores == "ones":
+        lines = (pred / "0000.txt").read_text().splitlines()
+        (pred / "0000.txt").write_text("".join(f"{ln} 1.0\n" for ln in lines if ln.strip()))
+    out = tmp_path / "t.json"
+    assert main(["score", "--truth", str(truth), "--pred", str(pred), "--json", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert ("no score column" in captured.err) == (scores == "none")
+    t = json.loads(out.read_text())["tracking"]
+    for cls, r in list(t["per_class"].items()) + [("overall", t["overall"])]:
+        for k in ("samota", "amota", "amotp", "mota", "motp"):
+            assert _perfect(r[k]), (cls, k, r[k])
+        assert (r["id_switches"], r["fragmentations"], r["fp"], r["fn"]) == (0, 0, 0, 0), cls
+        if cls == "overall":
+            assert _perfect(r["idf1"]) and _perfect(r["hota"]) and r["classes"] == ["car", "pedestrian", "cyclist"]
+            continue
+        assert _perfect(r["mt"]) and r["ml"] == 0.0 and _perfect(r["recall"]) and _perfect(r["precision"]), cls
+        for k in ("mota", "recall", "precision", "idf1", "idp", "idr"):
+            assert _perfect(r["clear_mot"][k]), (cls, k)
+        assert r["clear_mot"]["motp"] == pytest.approx(0.0, abs=1e-12)  # py-motmetrics' MOTP: mean 1 - IoU
+        for k in ("hota", "deta", "assa", "loca"):
+            assert _perfect(r["hota"][k]), (cls, k)
+    assert "100.000" in captured.out and "n/a" not in captured.out
+
+
+def test_score_tracking_class_without_truth_is_na_and_left_out_of_the_means(tmp_path, shared_data, capsys):
+    """Sequence 0001 has no cyclist; AB3DMOT's output has 75 cyclist boxes there. The cyclist row is n/a (NaN in the
+    JSON, 'n/a' in the table) and the overall means are those of car and pedestrian (not 0 / -inf entering them)."""
+    kt = shared_data / "kitti_tracking"
+    truth = _tracking_folder(tmp_path / "truth", shared_data, ["0001"])
+    pred = _tracking_folder(
+        tmp_path / "pred", shared_data, ["0001"], kt / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
+    )
+    out = tmp_path / "t.json"
+    assert main(["score", "--truth", str(truth), "--pred", str(pred), "--json", str(out)]) == 0
+    table = capsys.readouterr().out
+    t = json.loads(out.read_text())["tracking"]
+    cyc, o = t["per_class"]["cyclist"], t["overall"]
+    for k in ("samota", "amota", "amotp", "mota", "motp", "recall", "mt", "ml"):
+        assert np.isnan(cyc[k]), k
+    assert np.isnan(cyc["clear_mot"]["mota"]) and np.isnan(cyc["clear_mot"]["idf1"]) and np.isnan(cyc["hota"]["hota"])
+    assert 0 < cyc["fp"] <= 75  # its false positives (less the ignored) still count, and add to the overall counts
+    assert o["classes"] == ["car", "pedestrian"]
+    for k in ("samota", "amota", "amotp", "mota", "motp"):
+        parts = [t["per_class"][c][k] for c in ("car", "pedestrian")]
+        assert np.isfinite(o[k]) and o[k] == pytest.approx(np.mean(parts)), k
+    assert o["idf1"] == pytest.approx(np.mean([t["per_class"][c]["clear_mot"]["idf1"] for c in ("car", "pedestrian")]))
+    assert o["fp"] == sum(t["per_class"][c]["fp"] for c in ("car", "pedestrian", "cyclist"))
+    cyclist_row = next(line for line in table.splitlines() if "cyclist" in line)
+    assert cyclist_row.count("n/a") >= 5 and "inf" not in table and "nan" not in table
+
+
+def test_score_missing_prediction_files_warn_with_the_count(tmp_path, shared_data, capsys):
+    """Sequences / frames without a prediction file are scored as empty with one warning line giving the count; a
+    prediction folder without any file is an error naming the folder (exit 2)."""
+    truth = _tracking_folder(tmp_path / "truth", shared_data, ["0000", "0012", "0013"])
+    pred = _tracking_folder(tmp_path / "pred", shared_data, ["0012"])
+    out = tmp_path / "t.json"
+    assert main(["score", "--truth", str(truth), "--pred", str(pred), "--json", str(out)]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "have no prediction file" in ln]
+    assert len(err) == 1 and "2 of 3 sequences have no prediction file" in err[0] and "0000, 0013" in err[0]
+    car = json.loads(out.read_text())["tracking"]["per_class"]["car"]
+    n_car = sum(
+        1 for n in ("0000", "0012", "0013") for ln in (truth / f"{n}.txt").read_text().splitlines() if " Car " in ln
+    )
+    assert 0 < car["fn"] < n_car  # the two missing sequences count as misses
+    # detection: one of two frames without a prediction file
+    dtruth, dpred = tmp_path / "dtruth", tmp_path / "dpred"
+    dtruth.mkdir()
+    dpred.mkdir()
+    src = shared_data / "kitti_object_samples" / "pointpillars_demo" / "val" / "000134_gt.txt"
+    for name in ("000134", "000135"):
+        (dtruth / f"{name}.txt").write_text(src.read_text())
+    _with_scores(src, dpred / "000134.txt")
+    assert main(["score", "--truth", str(dtruth), "--pred", str(dpred)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 of 2 frames have no prediction file" in err[0] and "000135" in err[0]
+    # prediction files without a single object: scored, with a warning
+    (pred / "0012.txt").write_text("")
+    assert main(["score", "--truth", str(truth), "--pred", str(pred)]) == 0
+    assert f"the prediction files in {pred} hold no tracks at all" in capsys.readouterr().err
+    # an empty prediction folder: an error naming it, for both kinds
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for t in (truth, dtruth):
+        assert main(["score", "--truth", str(t), "--pred", str(empty)]) == 2
+        err = capsys.readouterr().err
+        assert f"prediction folder {empty} has no .txt files" in err and len(err.strip().splitlines()) == 1

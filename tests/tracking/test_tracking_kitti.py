@@ -198,5 +198,71 @@ def test_paired_bootstrap_compares_the_same_draws():
     assert cv.paired_bootstrap(good, missed, 0.25, resamples=50, seed=1) == better  # seeded
     with pytest.raises(ValueError, match="paired_bootstrap: 3 and 2 sequences"):
         cv.paired_bootstrap(good, good[:2], 0.25, resamples=5)
+    # a draw of sequences without truth of the class has no sAMOTA (n/a): left out and counted, not a NaN percentile
+    from dataclasses import replace
+
+    s = good[0]
+    empty = {k: getattr(s, k)[:0] for k in ("gt_frame", "gt_id", "gt_boxes", "gt_ignored")}
+    no_truth = replace(s, **empty, gt_num_trajectories=-1)
+    mixed = cv.paired_bootstrap([no_truth, good[1]], [no_truth, missed[1]], 0.25, resamples=40, seed=3)
+    assert 0 < mixed["draws_without_truth"] < 40 and np.isfinite(mixed["median"])
     with pytest.raises(ValueError, match="--cv-bootstrap: -1 draws"):
         cv.run(Path("nowhere"), 0.25, ("car",), resamples=-1)
+
+
+def test_published_rows_follow_the_evaluation_iou():
+    """AB3DMOT published its table at 3D IoU 0.25 and 0.5: each threshold gets its own rows, others none."""
+    assert tk.ab3dmot_published(0.25)["cyclist"]["samota"] == 93.78
+    assert tk.ab3dmot_published(0.5)["cyclist"]["samota"] == 92.05
+    assert tk.ab3dmot_published(0.5)["car"]["mota"] == 84.81
+    assert tk.ab3dmot_published(0.7) is None and tk.ab3dmot_published(0.3) is None
+
+
+def _tiny_root(shared_data, tmp_path, name="0012"):
+    """A kitti_tracking folder holding one val sequence (links to the shared files)."""
+    src, root = shared_data / "kitti_tracking", tmp_path / "kitti_tracking"
+    parts = ["label_02", "calib", "oxts"] + [
+        f"pointrcnn_val/pointrcnn_{c}_val" for c in ("Car", "Pedestrian", "Cyclist")
+    ]
+    for part in parts:
+        (root / part).mkdir(parents=True)
+        (root / part / f"{name}.txt").symlink_to(src / part / f"{name}.txt")
+    seqmap = (src / "evaluate_tracking.seqmap.val").read_text().splitlines()
+    (root / "evaluate_tracking.seqmap.val").write_text(next(ln for ln in seqmap if ln.startswith(name)) + "\n")
+    return root
+
+
+def test_bench_at_iou_05_compares_with_the_05_rows_and_exports_tracks_that_rescore_exactly(
+    shared_data, tmp_path, capsys
+):
+    """``--iou 0.5`` puts AB3DMOT's IoU-0.5 rows beside the run (not the 0.25 ones); ``--write DIR`` exports the
+    tracks in KITTI format, and ``simval score`` of that folder gives the run's figures exactly, under both rules."""
+    import json
+
+    from simval.cli import main
+
+    root, out, js = _tiny_root(shared_data, tmp_path), tmp_path / "tracks", tmp_path / "bench.json"
+    args = ["bench", "tracking-kitti", "--data", str(root), "--iou", "0.5", "--json", str(js), "--write", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    bench = json.loads(js.read_text())
+    for key in tk.CLASS_KEYS:
+        assert bench["per_class"][key]["ab3dmot_published"] == tk.AB3DMOT_PUBLISHED[0.5][key]
+    assert bench["ab3dmot_published_overall_samota"] == 87.43
+    assert "92.570" in printed and "93.340" not in printed  # car sAMOTA at 0.5, not at 0.25
+    assert sorted(p.name for p in out.iterdir()) == ["0012.txt", "evaluate_tracking.seqmap"]
+    lines = (out / "0012.txt").read_text().splitlines()
+    assert {ln.split()[2] for ln in lines} == {"Car", "Pedestrian", "Cyclist"} and all(
+        len(ln.split()) == 18 for ln in lines
+    )
+    for stable, key in ((False, "samota"), (True, "samota_stable_means")):
+        score = ["score", "--truth", str(root / "label_02"), "--pred", str(out), "--track-iou", "0.5"]
+        score += ["--seqmap", str(out / "evaluate_tracking.seqmap"), "--json", str(tmp_path / "s.json")]
+        assert main(score + (["--stable-means"] if stable else [])) == 0
+        again = json.loads((tmp_path / "s.json").read_text())["tracking"]["per_class"]
+        for cls in tk.CLASS_KEYS:
+            assert again[cls]["samota"] == bench["per_class"][cls][key], (cls, key)  # exactly
+            if not stable:
+                assert again[cls]["mota"] == bench["per_class"][cls]["mota"]
+    cv_and_write = ["bench", "tracking-kitti", "--data", str(root), "--iou", "0.5", "--cv", "--write", str(out)]
+    assert main(cv_and_write) == 2 and "--write" in capsys.readouterr().err
