@@ -4,7 +4,8 @@ The format is detected from the truth files:
 
 - object labels (``label_2``, one file per frame, 15 columns; predictions with a 16th score column): KITTI-style
   AP11 / AP_R40 in BEV and 3D per class and difficulty (KITTI's levels from 2D height, occlusion and truncation),
-  and centre-distance AP;
+  by default with the KITTI devkit's rules (OpenPCDet's ``kitti_object_eval_python``; ``--sampling exact``: the
+  project's greedy matching and exact recall sampling), and centre-distance AP;
 - tracking labels (``label_02``, one file per sequence, 17 columns; tracker output with an 18th score column):
   AB3DMOT's sAMOTA / AMOTA / AMOTP with its best-threshold CLEAR MOT, plus IDF1 and HOTA of the tracks kept at
   that threshold (no ignore rules: every truth box of the class counts).
@@ -28,6 +29,7 @@ import sys
 from pathlib import Path
 
 STRICT, LOOSE = "strict", "loose"
+DEVKIT, EXACT = "devkit", "exact"
 
 
 def add_parser(sub) -> None:
@@ -48,9 +50,28 @@ def add_parser(sub) -> None:
         default=STRICT,
         help="detection IoU thresholds: strict Car 0.7 / Ped 0.5 / Cyc 0.5, loose 0.5 / 0.25 / 0.25",
     )
+    p.add_argument(
+        "--sampling",
+        choices=(DEVKIT, EXACT),
+        default=DEVKIT,
+        help="detection AP rules: devkit (default) = the KITTI devkit as OpenPCDet's kitti_object_eval_python "
+        "(truth-order matching per score threshold, its 41 thresholds, IoU > t, no DontCare in BEV / 3D); exact = the "
+        "project's (greedy by score, exact 41-point recall sampling, IoU >= t, DontCare areas ignored)",
+    )
     p.add_argument("--max-distance", type=float, default=None, metavar="M", help="score objects within M metres")
     p.add_argument(
-        "--track-iou", type=float, default=0.25, metavar="T", help="3D IoU threshold for tracking (default 0.25)"
+        "--track-iou",
+        type=float,
+        default=None,
+        metavar="T",
+        help="tracking IoU threshold (default 0.25 with --iou-mode 3d, 0.5 with 2d)",
+    )
+    p.add_argument(
+        "--iou-mode",
+        choices=("3d", "2d"),
+        default="3d",
+        help="tracking overlap: 3d boxes (AB3DMOT, default) or 2d image boxes (the official KITTI 2-D tracking "
+        "benchmark, IoU 0.5)",
     )
     p.add_argument("--seqmap", type=Path, default=None, help="KITTI sequence map (default: all truth sequences)")
     p.add_argument(
@@ -100,10 +121,21 @@ def _warn_missing(missing: list[str], total: int, what: str, pred: Path) -> None
     warn(f"{len(missing)} of {total} {what} have no prediction file in {pred}, scored as no predictions: {names}")
 
 
-def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: float | None = None):
-    """DetectionResult of per-frame KITTI object label folders."""
+def score_detection(
+    truth: Path, pred: Path, loose: bool = False, max_distance: float | None = None, sampling: str = DEVKIT
+):
+    """DetectionResult of per-frame KITTI object label folders, on KITTI's levels (2-D height, occlusion,
+    truncation). ``sampling``: 'devkit' (default) = the KITTI devkit's rules (``DEVKIT_RULES``), 'exact' = the
+    project's (``PROJECT_RULES``: greedy by score, exact 41-point recall sampling, DontCare areas)."""
     from perception.data.kitti_format import read_object_labels
-    from simval.metrics.detection import LOOSE_IOU, STRICT_IOU, RangeFilter, evaluate_detection
+    from simval.metrics.detection import (
+        DEVKIT_RULES,
+        LOOSE_IOU,
+        PROJECT_RULES,
+        STRICT_IOU,
+        RangeFilter,
+        evaluate_detection,
+    )
     from simval.metrics.kitti_eval import KITTI_DIFFICULTIES, kitti_detection_set
 
     t_files, p_files = _pair_files(truth, pred)
@@ -115,16 +147,28 @@ def score_detection(truth: Path, pred: Path, loose: bool = False, max_distance: 
         warn(f"the prediction files in {pred} hold no detections at all")
     data = kitti_detection_set(gts, preds)
     rng = None if max_distance is None else RangeFilter(max_distance=max_distance)
+    if sampling not in (DEVKIT, EXACT):
+        raise ValueError(f"sampling must be {DEVKIT!r} or {EXACT!r}, got {sampling!r}")
     return evaluate_detection(
-        data, LOOSE_IOU if loose else STRICT_IOU, difficulties=KITTI_DIFFICULTIES, range_filter=rng
+        data,
+        LOOSE_IOU if loose else STRICT_IOU,
+        difficulties=KITTI_DIFFICULTIES,
+        range_filter=rng,
+        rules=DEVKIT_RULES if sampling == DEVKIT else PROJECT_RULES,
     )
 
 
 def score_tracking(
-    truth: Path, pred: Path, iou_threshold: float = 0.25, seqmap: Path | None = None, stable_means: bool = False
+    truth: Path,
+    pred: Path,
+    iou_threshold: float = 0.25,
+    seqmap: Path | None = None,
+    stable_means: bool = False,
+    iou_mode: str = "3d",
 ) -> dict:
     """AB3DMOT report, CLEAR MOT / IDF1 and HOTA per class of KITTI tracking folders (``stable_means``: see
-    ``simval.metrics.tracking.evaluate_amota``). Classes without truth are n/a (NaN)."""
+    ``simval.metrics.tracking.evaluate_amota``; ``iou_mode``: '3d' boxes or '2d' image boxes). Classes without truth
+    are n/a (NaN)."""
     import numpy as np
 
     from perception.data.kitti_format import read_seqmap, read_tracking_labels
@@ -163,12 +207,13 @@ def score_tracking(
             f"{pred / (unscored[0] + '.txt')}): every box scored alike, one operating point (sAMOTA = MOTA at full "
             "recall)"
         )
-    report = evaluate_kitti_labels(gts, trks, seqs, iou_threshold, stable_means=stable_means)
+    report = evaluate_kitti_labels(gts, trks, seqs, iou_threshold, stable_means=stable_means, iou_mode=iou_mode)
     out = report.as_dict()
+    out["iou_mode"], out["iou_threshold"] = iou_mode, iou_threshold
     for cls in KITTI_MOT_CLASSES:
-        sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
+        sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf, iou_mode) for n, nf in seqs]
         best = report.per_class[cls].best.threshold  # the tracks the best MOTA was computed on
-        counts, h = identity_metrics(sequences, iou_threshold, min_track_score=best)
+        counts, h = identity_metrics(sequences, iou_threshold, min_track_score=best, iou_mode=iou_mode)
         c, hd = counts.as_dict(), h.as_dict()
         if counts.num_objects == 0:  # no truth of the class (without ignore rules): n/a, as its AB3DMOT figures
             c |= {k: float("nan") for k in ("mota", "motp", "recall", "precision", "idf1", "idp", "idr")}
@@ -215,7 +260,8 @@ def _print_detection(result) -> None:
     names = list(next(iter(next(iter(result.iou.values())).values())))
     cols = ["class", "IoU"] + [f"AP40 {d}" for d in names] + [f"AP11 {d}" for d in names] + [f"GT {d}" for d in names]
     thr = ", ".join(f"{c} {t}" for c, t in result.as_dict()["iou_thresholds"].items())
-    print_table(f"Detection AP (IoU {thr})", cols, rows, width=160)
+    print_table(f"Detection AP (IoU {thr}; {result.rules})", cols, rows, width=160)
+    print("levels: " + "; ".join(result.levels))
     dists = [a.distance for a in next(iter(result.centre.values()))]
     rows = [[cls] + [100 * a.ap for a in aps] for cls, aps in result.centre.items()]
     print_table(
@@ -223,7 +269,7 @@ def _print_detection(result) -> None:
     )
 
 
-def _print_tracking(out: dict, iou: float) -> None:
+def _print_tracking(out: dict, iou: float, iou_mode: str = "3d") -> None:
     from simval.bench.common import print_table
 
     rows = []
@@ -238,7 +284,7 @@ def _print_tracking(out: dict, iou: float) -> None:
     rows.append(["overall", 100 * o["samota"], 100 * o["amota"], 100 * o["amotp"], 100 * o["mota"], 100 * o["motp"]])
     rows[-1] += [o["id_switches"], o["fragmentations"], o["fp"], o["fn"], 100 * o["idf1"], 100 * o["hota"], "", ""]
     cols = ["class", "sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN", "IDF1", "HOTA"]
-    print_table(f"Tracking (3D IoU {iou:g})", cols + ["DetA", "AssA"], rows, width=160)
+    print_table(f"Tracking ({iou_mode.upper()} IoU {iou:g})", cols + ["DetA", "AssA"], rows, width=160)
     if len(o["classes"]) < len(out["per_class"]):
         print(f"n/a: no truth of the class; overall = mean of {', '.join(o['classes']) or 'no class'}")
 
@@ -252,12 +298,13 @@ def main(args) -> int:
     ncol = _columns(next(iter(t_files.values())))
     payload: dict = {"truth": str(args.truth), "pred": str(args.pred)}
     if ncol in (15, 16):
-        result = score_detection(args.truth, args.pred, args.iou == LOOSE, args.max_distance)
+        result = score_detection(args.truth, args.pred, args.iou == LOOSE, args.max_distance, args.sampling)
         _print_detection(result)
         payload |= {"kind": "detection", "detection": result.as_dict()}
     elif ncol in (17, 18):
-        out = score_tracking(args.truth, args.pred, args.track_iou, args.seqmap, args.stable_means)
-        _print_tracking(out, args.track_iou)
+        iou = args.track_iou if args.track_iou is not None else (0.5 if args.iou_mode == "2d" else 0.25)
+        out = score_tracking(args.truth, args.pred, iou, args.seqmap, args.stable_means, args.iou_mode)
+        _print_tracking(out, iou, args.iou_mode)
         payload |= {"kind": "tracking", "tracking": out}
     else:
         first = next(iter(t_files.values()))

@@ -14,7 +14,9 @@ in a few vectorised passes:
 3. KITTI's 41 recall points 0, 1/40, ..., 1: precision at each is the best precision reached at that recall or
    more; AP11 = mean of every 4th point (recall 0, 0.1, ..., 1), AP_R40 = mean of points 1..40. The devkit picks
    its points from the true positives' scores instead (``kitti_thresholds``), which shifts them when there are
-   few objects; ``pr_curve(sampling='devkit')`` reproduces that for comparison;
+   few objects; ``pr_curve(sampling='devkit')`` reproduces that for comparison. ``DEVKIT_RULES`` replaces steps 2
+   and 3 by the devkit's own matching (truth order, re-matched per threshold; ``devkit_pr_curve``), which
+   reproduces OpenPCDet's ``kitti_object_eval_python`` on KITTI files (``simval score``'s default there);
    nuScenes: precision interpolated at 101 recall points, recall <= 0.1 and precision <= 0.1 clipped.
 
 Results are dataclasses holding the curves, not only the numbers. APs are in [0, 1] (multiply by 100 for tables).
@@ -40,11 +42,35 @@ NUM_SAMPLE_POINTS = 41
 
 @dataclass(frozen=True)
 class Difficulty:
-    """A difficulty level from simulator visibility: truth with fewer LiDAR points or more occlusion is ignored."""
+    """A difficulty level: truth outside it is ignored (neither found nor missed).
+
+    Two families use it. The simulator's levels (``DIFFICULTIES``) count LiDAR points and occlusion; the KITTI
+    devkit's (``simval.metrics.kitti_eval.KITTI_DIFFICULTIES``) use the 2-D box height, occlusion and truncation,
+    with the devkit's comparisons: truth is outside the level when its height is ``<= min_height`` (so easy needs
+    more than 40 px), and a detection lower than ``min_height`` is ignored at that level.
+    """
 
     name: str
-    min_points: int  # LiDAR hits on the object
-    max_occlusion: int  # 0 visible, 1 partly, 2 largely occluded
+    min_points: int = 0  # LiDAR hits on the object
+    max_occlusion: int = 2  # 0 visible, 1 partly, 2 largely occluded (KITTI 3 = unknown: outside every level)
+    min_height: float = 0.0  # px, 2-D box height (KITTI files); 0 = not used
+    max_truncation: float = np.inf  # fraction of the object outside the image (KITTI files); inf = not used
+
+    @property
+    def uses_image_boxes(self) -> bool:
+        return self.min_height > 0 or np.isfinite(self.max_truncation)
+
+    def describe(self) -> str:
+        parts = [f"{self.name}:"]
+        if self.min_points:
+            parts.append(f">= {self.min_points} LiDAR points,")
+        if self.min_height:
+            parts.append(f"2-D height > {self.min_height:g} px,")
+        parts.append(f"occlusion <= {self.max_occlusion}")
+        if np.isfinite(self.max_truncation):
+            parts[-1] += ","
+            parts.append(f"truncation <= {self.max_truncation:g}")
+        return " ".join(parts)
 
 
 DIFFICULTIES: tuple[Difficulty, ...] = (
@@ -52,6 +78,27 @@ DIFFICULTIES: tuple[Difficulty, ...] = (
     Difficulty("moderate", min_points=20, max_occlusion=1),
     Difficulty("hard", min_points=5, max_occlusion=2),
 )
+
+
+@dataclass(frozen=True)
+class ApRules:
+    """How detections are matched and the precision-recall curve sampled.
+
+    ``PROJECT_RULES`` (default): one greedy matching by descending score, IoU >= threshold, the exact 41-point
+    sampling, unmatched detections flagged ``det_ignorable`` (KITTI DontCare areas) ignored. ``DEVKIT_RULES``: the
+    KITTI devkit as OpenPCDet's ``kitti_object_eval_python`` computes it (``devkit_pr_curve``): truth boxes in file
+    order each take a free detection (IoU > threshold), re-matched at each of the devkit's 41 score thresholds; no
+    DontCare rule (the devkit applies it to the 2-D bbox metric only, not to BEV / 3-D).
+    """
+
+    name: str
+    devkit_matching: bool  # truth-order matching re-done per threshold, devkit thresholds (else greedy by score)
+    sampling: str  # pr_curve sampling of the project's matching: 'exact' or 'devkit'
+    use_dontcare: bool  # unmatched detections flagged det_ignorable are ignored
+
+
+PROJECT_RULES = ApRules("project (greedy by score, exact 41-point sampling)", False, "exact", True)
+DEVKIT_RULES = ApRules("KITTI devkit (OpenPCDet kitti_object_eval_python)", True, "devkit", False)
 
 
 @dataclass(frozen=True)
@@ -118,6 +165,8 @@ class DetectionResult:
     """Per class name: ``iou[mode][difficulty] -> PrCurve`` and the centre-distance APs."""
 
     iou_thresholds: tuple[float, float, float]
+    rules: str = PROJECT_RULES.name
+    levels: tuple[str, ...] = ()  # Difficulty.describe() of each level used
     iou: dict[str, dict[str, dict[str, PrCurve]]] = field(default_factory=dict)  # class -> mode -> difficulty
     centre: dict[str, list[CentreDistanceAp]] = field(default_factory=dict)  # class -> one per distance
 
@@ -136,6 +185,8 @@ class DetectionResult:
     def as_dict(self) -> dict:
         return {
             "iou_thresholds": dict(zip(CLASS_NAMES, self.iou_thresholds, strict=True)),
+            "rules": self.rules,
+            "levels": list(self.levels),
             "iou": {
                 c: {m: {d: curve.as_dict() for d, curve in v.items()} for m, v in modes.items()}
                 for c, modes in self.iou.items()
@@ -283,6 +334,126 @@ def reference_match(
 
 
 # ---------------------------------------------------------------------------------------------------------------------
+# the KITTI devkit's matching (OpenPCDet kitti_object_eval_python: clean_data, compute_statistics_jit, eval_class)
+#
+# Per class and difficulty the devkit labels truth 0 (scored), 1 (ignored: neighbouring class Van / Person_sitting,
+# or outside the level) or -1 (other classes: absent), detections 0 (scored), 1 (ignored: lower than the level's
+# minimum 2-D height, whatever their class) or -1 (other classes: absent). Truth boxes are visited in file order; each
+# takes one free detection with IoU > threshold. An ignored truth box or an ignored detection so matched is neither
+# TP nor FP ("absorbed"). Threshold pass (all detections): the highest-scoring candidate; the TP scores give 41
+# thresholds (``kitti_thresholds``). Counting pass, once per threshold t with the detections scoring >= t: the
+# candidate of highest IoU among scored detections, else the first ignored one; FP = scored detections left free.
+
+
+def _truth_order_assign(pair_gt, pair_det, keys, gt_rank, num_gt: int, num_det: int) -> np.ndarray:
+    """Truth boxes by rank (one per frame per round) each take their best free detection: (num_gt,) det or -1.
+
+    ``keys``: lexsort keys of the pairs, last primary, smaller is better. Frames are independent, so round r
+    serves the r-th truth box of every frame at once."""
+    match = np.full(num_gt, -1, np.int64)
+    if len(pair_gt) == 0:
+        return match
+    taken = np.zeros(num_det, bool)
+    r = gt_rank[pair_gt]
+    order = np.lexsort((*keys, pair_gt, r))
+    r_sorted = r[order]
+    bounds = np.searchsorted(r_sorted, np.arange(r_sorted[-1] + 2))
+    for k in range(len(bounds) - 1):
+        sel = order[bounds[k] : bounds[k + 1]]
+        sel = sel[~taken[pair_det[sel]]]
+        if len(sel) == 0:
+            continue
+        g = pair_gt[sel]
+        best = sel[np.r_[True, g[1:] != g[:-1]]]
+        match[pair_gt[best]] = pair_det[best]
+        taken[pair_det[best]] = True
+    return match
+
+
+def devkit_pr_curve(gt_frame, gt_ignored, det_scores, det_ignored, pair_gt, pair_det, overlap) -> PrCurve:
+    """The devkit's 41-point curve of one class and difficulty from candidate pairs (IoU > threshold already).
+
+    Truth (G,) in file order within each frame with ``gt_ignored`` flags; detections (D,) with scores and
+    ``det_ignored`` flags (same frames; the frame of a detection is that of its pairs). ``reference_devkit_counts``
+    is the per-frame loop it is tested against."""
+    gt_frame = np.asarray(gt_frame, np.int64)
+    gt_ignored = np.asarray(gt_ignored, bool)
+    scores = np.asarray(det_scores, np.float64)
+    det_ignored = np.asarray(det_ignored, bool)
+    pair_gt, pair_det = np.asarray(pair_gt, np.int64), np.asarray(pair_det, np.int64)
+    overlap = np.asarray(overlap, np.float64)
+    G, D = len(gt_frame), len(scores)
+    num_gt = int((~gt_ignored).sum())
+    recall = np.zeros(NUM_SAMPLE_POINTS)
+    precision = np.zeros(NUM_SAMPLE_POINTS)
+    num_det = int((~det_ignored).sum())
+    rank = _rank_in_frame(gt_frame, -np.arange(G, dtype=np.float64))  # file order
+    # threshold pass: highest score (first detection on ties)
+    m = _truth_order_assign(pair_gt, pair_det, (pair_det, -scores[pair_det]), rank, G, D)
+    hit = (m >= 0) & ~gt_ignored
+    hit[hit] = ~det_ignored[m[hit]]
+    thr = kitti_thresholds(scores[m[hit]], max(num_gt, 1)) if num_gt else np.zeros(0)
+    T = len(thr)
+    if T == 0:
+        return PrCurve(recall, precision, thr, num_gt, num_det)
+    # counting pass at every threshold at once: pair copies (t, k) for the detections scoring >= thr[t]
+    tt, kk = np.nonzero(scores[pair_det][None, :] >= thr[:, None])
+    pg, pd = tt * G + pair_gt[kk], tt * D + pair_det[kk]
+    ign = det_ignored[pair_det[kk]]
+    keys = (pair_det[kk], np.where(ign, 0.0, -overlap[kk]), ign)  # scored first, best IoU, then file order
+    m = _truth_order_assign(pg, pd, keys, np.tile(rank, T), T * G, T * D).reshape(T, G)
+    matched = m >= 0
+    det_of = np.where(matched, m % max(D, 1), 0)
+    tp = (matched & ~gt_ignored[None, :] & ~det_ignored[det_of]).sum(1)
+    fn = (~matched & ~gt_ignored[None, :]).sum(1)
+    assigned = np.zeros((T, D), bool)
+    assigned[np.nonzero(matched)[0], det_of[matched]] = True
+    above = scores[None, :] >= thr[:, None]
+    fp = (above & ~det_ignored[None, :] & ~assigned).sum(1)
+    recall[:T] = tp / np.maximum(tp + fn, 1)
+    precision[:T] = tp / np.maximum(tp + fp, 1)
+    precision = np.maximum.accumulate(precision[::-1])[::-1]
+    recall = np.maximum.accumulate(recall[::-1])[::-1]
+    return PrCurve(recall, precision, thr, num_gt, num_det)
+
+
+def reference_devkit_counts(overlaps, gt_ignored, det_ignored, scores, min_overlap, thresh=0.0, compute_fp=False):
+    """One frame of OpenPCDet's ``compute_statistics_jit`` (metric BEV / 3-D, no AOS), written out (for tests).
+
+    ``overlaps`` (D, G); flags as ``devkit_pr_curve`` (classes outside are simply left out). Returns
+    (tp, fp, fn, TP scores)."""
+    D, G = len(scores), len(gt_ignored)
+    assigned = [False] * D
+    below = [compute_fp and scores[j] < thresh for j in range(D)]
+    NO = -10000000
+    tp = fp = fn = 0
+    tp_scores = []
+    for i in range(G):
+        det_idx, valid, max_overlap, assigned_ignored = -1, NO, 0.0, False
+        for j in range(D):
+            if assigned[j] or below[j]:
+                continue
+            o = overlaps[j, i]
+            if not compute_fp and o > min_overlap and scores[j] > valid:
+                det_idx, valid = j, scores[j]
+            elif compute_fp and o > min_overlap and (o > max_overlap or assigned_ignored) and not det_ignored[j]:
+                max_overlap, det_idx, valid, assigned_ignored = o, j, 1, False
+            elif compute_fp and o > min_overlap and valid == NO and det_ignored[j]:
+                det_idx, valid, assigned_ignored = j, 1, True
+        if valid == NO and not gt_ignored[i]:
+            fn += 1
+        elif valid != NO and (gt_ignored[i] or det_ignored[det_idx]):
+            assigned[det_idx] = True
+        elif valid != NO:
+            tp += 1
+            tp_scores.append(scores[det_idx])
+            assigned[det_idx] = True
+    if compute_fp:
+        fp = sum(1 for j in range(D) if not (assigned[j] or det_ignored[j] or below[j]))
+    return tp, fp, fn, tp_scores
+
+
+# ---------------------------------------------------------------------------------------------------------------------
 # precision-recall
 
 
@@ -381,9 +552,28 @@ class DetectionSet:
     det_boxes: np.ndarray  # (D, 7)
     det_labels: np.ndarray  # (D,)
     det_scores: np.ndarray  # (D,)
-    det_ignorable: np.ndarray | None = None  # (D,) bool: ignored when unmatched
-    gt_level: np.ndarray | None = None  # (G,) index of the easiest difficulty that scores the truth (KITTI files);
-    # when given it replaces the min_points / max_occlusion rule (truth is ignored at difficulty k if gt_level > k)
+    det_ignorable: np.ndarray | None = None  # (D,) bool: ignored when unmatched (KITTI DontCare areas)
+    gt_height: np.ndarray | None = None  # (G,) px, 2-D box height (KITTI files; needed by KITTI_DIFFICULTIES)
+    gt_truncation: np.ndarray | None = None  # (G,) 0..1 (KITTI files)
+    det_height: np.ndarray | None = None  # (D,) px, 2-D box height (KITTI files)
+
+    def truth_outside(self, idx: np.ndarray, diff: Difficulty) -> np.ndarray:
+        """(len(idx),) truth boxes ``idx`` outside difficulty ``diff`` (ignored there)."""
+        out = (self.gt_num_points[idx] < diff.min_points) | (self.gt_occlusion[idx] > diff.max_occlusion)
+        if diff.uses_image_boxes:
+            if self.gt_height is None or self.gt_truncation is None:
+                raise ValueError(
+                    f"difficulty {diff.describe()!r} needs 2-D box heights and truncation (KITTI files); this "
+                    "set has none (simulated truth uses DIFFICULTIES)"
+                )
+            out |= (self.gt_height[idx] <= diff.min_height) | (self.gt_truncation[idx] > diff.max_truncation)
+        return out
+
+    def detection_too_small(self, idx: np.ndarray, diff: Difficulty) -> np.ndarray:
+        """(len(idx),) detections ``idx`` lower than the level's minimum 2-D height (ignored there)."""
+        if diff.min_height <= 0 or self.det_height is None:
+            return np.zeros(len(idx), bool)
+        return self.det_height[idx] < diff.min_height
 
     @staticmethod
     def from_frames(truths: Sequence[Truth], detections: Sequence[Detections]) -> DetectionSet:
@@ -431,16 +621,29 @@ def evaluate_detection(
     range_filter: RangeFilter | None = None,
     centre_distances: Sequence[float] = CENTRE_DISTANCES,
     classes: Sequence[ObjectClass] = tuple(ObjectClass),
+    rules: ApRules = PROJECT_RULES,
 ) -> DetectionResult:
-    """AP11 / AP_R40 per class, mode and difficulty, and the centre-distance APs (at the loosest difficulty)."""
-    result = DetectionResult(tuple(iou_thresholds))
+    """AP11 / AP_R40 per class, mode and difficulty, and the centre-distance APs (at the loosest difficulty).
+
+    ``rules``: ``PROJECT_RULES`` or ``DEVKIT_RULES`` (``ApRules``). Under either, truth outside a difficulty is
+    ignored and detections under its minimum 2-D height (KITTI levels) are ignored; the centre-distance APs always
+    use the project's greedy matching."""
+    result = DetectionResult(tuple(iou_thresholds), rules.name, tuple(x.describe() for x in difficulties))
     gt_in = np.ones(len(data.gt_boxes), bool) if range_filter is None else range_filter.inside(data.gt_boxes)
     det_in = np.ones(len(data.det_boxes), bool) if range_filter is None else range_filter.inside(data.det_boxes)
+    dontcare = data.det_ignorable if rules.use_dontcare else None
+    max_height = max((x.min_height for x in difficulties), default=0.0)
     for cls in classes:
         name = CLASS_NAMES[int(cls)]
         g = np.flatnonzero(data.gt_labels == int(cls))
-        d = np.flatnonzero((data.det_labels == int(cls)) & det_in)
-        det_ign = None if data.det_ignorable is None else data.det_ignorable[d]
+        is_cls = data.det_labels == int(cls)
+        if rules.devkit_matching and data.det_height is not None and max_height > 0:
+            # the devkit ignores (rather than drops) detections of any class under the level's minimum height
+            d = np.flatnonzero((is_cls | (data.det_height < max_height)) & det_in)
+        else:
+            d = np.flatnonzero(is_cls & det_in)
+        own = is_cls[d]
+        det_ign = None if dontcare is None else dontcare[d]
         base_ignored = data.gt_dontcare[g] | ~gt_in[g]
         gf, gb, df, db, ds = (
             data.gt_frame[g],
@@ -454,26 +657,39 @@ def evaluate_detection(
         ig, idt, ious = _iou_candidates(gf, gb, df, db, thr)  # computed once, reused for every difficulty
         result.iou[name] = {}
         for mode in modes:
-            ok = ious[mode] >= thr
+            ok = ious[mode] > thr if rules.devkit_matching else ious[mode] >= thr
             pairs = (ig[ok], idt[ok], ious[mode][ok])
             result.iou[name][mode] = {}
             for diff in difficulties:
-                ign = (
-                    base_ignored
-                    | (data.gt_num_points[g] < diff.min_points)
-                    | (data.gt_occlusion[g] > diff.max_occlusion)
-                )
-                tp, ignored = _match_pairs(*pairs, ign, rank, len(g), len(d), det_ign)
-                result.iou[name][mode][diff.name] = pr_curve(ds, tp, ignored, int((~ign).sum()))
-        if data.gt_level is not None:
-            loosest = base_ignored | (data.gt_level[g] >= max(len(difficulties), 1))
+                ign = base_ignored | data.truth_outside(g, diff)
+                small = data.detection_too_small(d, diff)
+                if rules.devkit_matching:
+                    present = own | small  # other classes take part only as ignored small detections
+                    keep = present[pairs[1]]
+                    sub = np.flatnonzero(present)
+                    remap = np.cumsum(present) - 1
+                    curve = devkit_pr_curve(
+                        gf, ign, ds[sub], small[sub], pairs[0][keep], remap[pairs[1][keep]], pairs[2][keep]
+                    )
+                else:
+                    ignorable = small if det_ign is None else (small | det_ign)
+                    tp, ignored = _match_pairs(*pairs, ign, rank, len(g), len(d), ignorable)
+                    curve = pr_curve(ds, tp, ignored, int((~ign).sum()), sampling=rules.sampling)
+                result.iou[name][mode][diff.name] = curve
+        if any(x.uses_image_boxes for x in difficulties):
+            loosest = base_ignored.copy()
+            if difficulties:
+                loosest |= np.logical_and.reduce([data.truth_outside(g, x) for x in difficulties])
         else:
             loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
-        cg, cd = nearby_same_frame_pairs(gf, gb[:, :2], df, db[:, :2], max(centre_distances, default=0.0))
-        dist = np.hypot(gb[cg, 0] - db[cd, 0], gb[cg, 1] - db[cd, 1])
+        c = np.flatnonzero(own)  # centre distance: detections of the class only
+        cg, cd = nearby_same_frame_pairs(gf, gb[:, :2], df[c], db[c, :2], max(centre_distances, default=0.0))
+        dist = np.hypot(gb[cg, 0] - db[c[cd], 0], gb[cg, 1] - db[c[cd], 1])
+        c_rank = _rank_in_frame(df[c], ds[c])
+        c_ign = None if det_ign is None else det_ign[c]
         result.centre[name] = []
         for dmax in centre_distances:
             ok = dist < dmax
-            tp, ignored = _match_pairs(cg[ok], cd[ok], -dist[ok], loosest, rank, len(g), len(d), det_ign)
-            result.centre[name].append(centre_ap(ds, tp, ignored, int((~loosest).sum()), dmax))
+            tp, ignored = _match_pairs(cg[ok], cd[ok], -dist[ok], loosest, c_rank, len(g), len(c), c_ign)
+            result.centre[name].append(centre_ap(ds[c], tp, ignored, int((~loosest).sum()), dmax))
     return result

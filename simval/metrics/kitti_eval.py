@@ -9,7 +9,9 @@ files) into a ``MotSequence`` for one class, with the rules of AB3DMOT's ``scrip
 - truth boxes of the neighbouring class (Van, Person_sitting), truncated (> 0) or occluded beyond level 2 are
   ignored; unmatched tracker boxes of the neighbouring class, with a 2D height <= 25 px, or covered more than half by
   a DontCare 2D box are ignored;
-- IoU in 3D on the camera boxes (``cam_to_upright_boxes``, exact), gating at the given threshold;
+- IoU in 3D on the camera boxes (``cam_to_upright_boxes``, exact), gating at the given threshold; or, with
+  ``iou_mode='2d'``, the 2-D image-box IoU of the official KITTI 2-D tracking benchmark (threshold 0.5 there), via
+  ``image_boxes_as_bev`` (the BEV IoU of those boxes is the 2-D IoU);
 - tracker output without a score column (17 columns) scores every box ``UNSCORED`` (-1, the devkit's rule), which
   the evaluation treats as one operating point (``simval.metrics.tracking._one_operating_point``).
 
@@ -41,6 +43,7 @@ from simval.metrics.tracking import (
 )
 
 KITTI_MOT_CLASSES = ("car", "pedestrian", "cyclist")
+IOU_MODES = ("3d", "2d")  # tracking overlap: 3-D boxes (AB3DMOT) or 2-D image boxes (the KITTI 2-D benchmark)
 _LOADED = {"car": ("car", "van"), "pedestrian": ("pedestrian", "person_sitting"), "cyclist": ("cyclist",)}
 _NEIGHBOUR = {"car": "van", "pedestrian": "person_sitting", "cyclist": None}
 MIN_HEIGHT = 25.0  # px: tracker boxes of at most this 2D height are ignored when unmatched
@@ -73,10 +76,32 @@ def _dontcare_coverage(boxes: np.ndarray, dontcare: np.ndarray) -> np.ndarray:
     return ((w * h) / np.where(area > 0, area, np.inf)[:, None]).max(axis=1)
 
 
-def kitti_mot_sequence(gt: KittiLabels, trk: KittiLabels, cls: str, num_frames: int) -> MotSequence:
-    """One sequence of KITTI truth and tracker output, filtered for ``cls`` ('car', 'pedestrian' or 'cyclist')."""
+def image_boxes_as_bev(bbox2d: np.ndarray) -> np.ndarray:
+    """(N, 4) image boxes ``[x1, y1, x2, y2]`` -> (N, 7) axis-aligned boxes whose BEV IoU is their 2-D IoU
+    (``simval.metrics.overlap.box_iou_2d``), so the tracking metrics run unchanged on image boxes (mode 'bev')."""
+    b = np.asarray(bbox2d, np.float64).reshape(-1, 4)
+    x1, x2 = np.minimum(b[:, 0], b[:, 2]), np.maximum(b[:, 0], b[:, 2])
+    y1, y2 = np.minimum(b[:, 1], b[:, 3]), np.maximum(b[:, 1], b[:, 3])
+    z, one = np.zeros(len(b)), np.ones(len(b))
+    return np.stack([(x1 + x2) / 2, (y1 + y2) / 2, z, x2 - x1, y2 - y1, one, z], axis=1)
+
+
+def _iou_mode(iou_mode: str) -> str:
+    """The tracking metrics' overlap mode for ``iou_mode`` ('3d' -> '3d', '2d' -> 'bev' of ``image_boxes_as_bev``)."""
+    if iou_mode not in IOU_MODES:
+        raise ValueError(f"iou_mode must be one of {IOU_MODES}, got {iou_mode!r}")
+    return "3d" if iou_mode == "3d" else "bev"
+
+
+def kitti_mot_sequence(
+    gt: KittiLabels, trk: KittiLabels, cls: str, num_frames: int, iou_mode: str = "3d"
+) -> MotSequence:
+    """One sequence of KITTI truth and tracker output, filtered for ``cls`` ('car', 'pedestrian' or 'cyclist').
+
+    ``iou_mode``: '3d' (boxes in the upright camera axes) or '2d' (image boxes, ``image_boxes_as_bev``)."""
     if cls not in _LOADED:
         raise ValueError(f"cls must be one of {KITTI_MOT_CLASSES}, got {cls!r}")
+    _iou_mode(iou_mode)
     dc = gt.select(gt.is_dontcare)
     g = gt.select(_class_mask(gt, cls) & ~gt.is_dontcare & (gt.track_id != -1))
     t = trk.select(_class_mask(trk, cls) & ~trk.is_dontcare & (trk.track_id != -1))
@@ -105,15 +130,20 @@ def kitti_mot_sequence(gt: KittiLabels, trk: KittiLabels, cls: str, num_frames: 
         sel = np.flatnonzero(t.frame == f)
         cover = _dontcare_coverage(t.bbox2d[sel], dc.bbox2d[dc.frame == f])
         ignorable[sel] |= cover > 0.5
+    if iou_mode == "2d":
+        gt_boxes, trk_boxes = image_boxes_as_bev(g.bbox2d), image_boxes_as_bev(t.bbox2d)
+    else:
+        gt_boxes = cam_to_upright_boxes(g.boxes_cam).reshape(-1, 7)
+        trk_boxes = cam_to_upright_boxes(t.boxes_cam).reshape(-1, 7)
     return MotSequence(
         num_frames=num_frames,
         gt_frame=g.frame,
         gt_id=g.track_id,
-        gt_boxes=cam_to_upright_boxes(g.boxes_cam).reshape(-1, 7),
+        gt_boxes=gt_boxes,
         gt_ignored=np.asarray(gt_ignored, dtype=bool),
         trk_frame=t.frame,
         trk_id=t.track_id,
-        trk_boxes=cam_to_upright_boxes(t.boxes_cam).reshape(-1, 7),
+        trk_boxes=trk_boxes,
         trk_score=t.score,
         trk_ignorable=np.asarray(ignorable, dtype=bool),
     )
@@ -155,11 +185,12 @@ def evaluate_kitti_tracking(
     iou_threshold: float = 0.25,
     classes: tuple[str, ...] = KITTI_MOT_CLASSES,
     stable_means: bool = False,
+    iou_mode: str = "3d",
 ) -> KittiTrackingReport:
     """AB3DMOT's KITTI 3D MOT evaluation of ``result_dir/{seq}.txt`` against ``gt_dir/{seq}.txt``.
 
     ``seqmap``: a sequence-map file, or [(sequence name, number of frames)]. ``stable_means``: per-track means
-    computed once instead of re-averaged every pass (``evaluate_amota``).
+    computed once instead of re-averaged every pass (``evaluate_amota``). ``iou_mode``: '3d' or '2d' (image boxes).
     """
     seqs = read_seqmap(seqmap) if isinstance(seqmap, (str, Path)) else list(seqmap)
     gts, trks = {}, {}
@@ -169,7 +200,7 @@ def evaluate_kitti_tracking(
             if not path.is_file():
                 raise FileNotFoundError(f"{path}: sequence {name} of {seqmap} is missing")
             store[name] = read_tracking_labels(path)
-    return evaluate_kitti_labels(gts, trks, seqs, iou_threshold, classes, stable_means)
+    return evaluate_kitti_labels(gts, trks, seqs, iou_threshold, classes, stable_means, iou_mode)
 
 
 def evaluate_kitti_labels(
@@ -179,19 +210,22 @@ def evaluate_kitti_labels(
     iou_threshold: float = 0.25,
     classes: tuple[str, ...] = KITTI_MOT_CLASSES,
     stable_means: bool = False,
+    iou_mode: str = "3d",
 ) -> KittiTrackingReport:
     """``evaluate_kitti_tracking`` of labels already read: ``gts`` / ``trks`` by sequence name, ``seqs`` as there."""
     per_class = {}
     for cls in classes:
-        sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
-        per_class[cls] = evaluate_amota(sequences, iou_threshold=iou_threshold, mode="3d", stable_means=stable_means)
+        sequences = [kitti_mot_sequence(gts[n], trks[n], cls, nf, iou_mode) for n, nf in seqs]
+        mode = _iou_mode(iou_mode)
+        per_class[cls] = evaluate_amota(sequences, iou_threshold=iou_threshold, mode=mode, stable_means=stable_means)
     return KittiTrackingReport(per_class)
 
 
 def identity_metrics(
-    sequences: list[MotSequence], min_iou: float, min_track_score: float = -np.inf
+    sequences: list[MotSequence], min_iou: float, min_track_score: float = -np.inf, iou_mode: str = "3d"
 ) -> tuple[MotCounts, HotaResult]:
-    """CLEAR MOT + IDF1 (matches at 3D IoU >= ``min_iou``) and HOTA of prepared sequences, without ignore rules.
+    """CLEAR MOT + IDF1 (matches at IoU >= ``min_iou``, 3-D or 2-D as ``iou_mode``) and HOTA of prepared sequences,
+    without ignore rules.
 
     Tracks whose mean score is below ``min_track_score`` are dropped first (pass the best threshold of
     ``evaluate_amota`` to score the same tracks as its MOTA).
@@ -202,7 +236,7 @@ def identity_metrics(
         mean = np.bincount(inv, weights=s.trk_score, minlength=len(ids)) / np.maximum(np.bincount(inv), 1)
         k = mean[inv] >= min_track_score
         dist, sim = frames_from_boxes(
-            s.gt_frame, s.gt_id, s.gt_boxes, s.trk_frame[k], s.trk_id[k], s.trk_boxes[k], min_iou
+            s.gt_frame, s.gt_id, s.gt_boxes, s.trk_frame[k], s.trk_id[k], s.trk_boxes[k], min_iou, _iou_mode(iou_mode)
         )
         counts = counts + clear_mot(dist)
         hs = hota(sim)
@@ -214,21 +248,22 @@ def identity_metrics(
 # detection from KITTI object labels
 
 KITTI_DIFFICULTIES: tuple[Difficulty, ...] = (
-    Difficulty("easy", 0, 0),
-    Difficulty("moderate", 0, 1),
-    Difficulty("hard", 0, 2),
-)  # the level of each KITTI object comes from ``kitti_difficulty_level`` (2D height, occlusion, truncation)
-_KITTI_LEVELS = ((40.0, 0, 0.15), (25.0, 1, 0.30), (25.0, 2, 0.50))  # min 2D height px, max occlusion, max truncation
+    Difficulty("easy", max_occlusion=0, min_height=40.0, max_truncation=0.15),
+    Difficulty("moderate", max_occlusion=1, min_height=25.0, max_truncation=0.30),
+    Difficulty("hard", max_occlusion=2, min_height=25.0, max_truncation=0.50),
+)  # the KITTI devkit's levels: truth taller than min_height px, occlusion and truncation at most the maxima
 _DET_NEIGHBOUR = {"Van": ObjectClass.CAR, "Person_sitting": ObjectClass.PEDESTRIAN}
 
 
 def kitti_difficulty_level(labels: KittiLabels) -> np.ndarray:
-    """(N,) index of the easiest KITTI difficulty (0 easy, 1 moderate, 2 hard) that includes each object, 3 none."""
+    """(N,) index of the easiest KITTI difficulty (0 easy, 1 moderate, 2 hard) that includes each object, 3 none.
+
+    The devkit's comparisons: 2-D height > 40 / 25 / 25 px, occlusion <= 0 / 1 / 2, truncation <= 0.15 / 0.3 / 0.5."""
     height = labels.bbox2d[:, 3] - labels.bbox2d[:, 1]
     level = np.full(len(labels), 3, np.int64)
-    for k in reversed(range(3)):
-        min_h, max_occ, max_trunc = _KITTI_LEVELS[k]
-        ok = (height >= min_h) & (labels.occlusion <= max_occ) & (labels.truncation <= max_trunc)
+    for k in reversed(range(len(KITTI_DIFFICULTIES))):
+        d = KITTI_DIFFICULTIES[k]
+        ok = (height > d.min_height) & (labels.occlusion <= d.max_occlusion) & (labels.truncation <= d.max_truncation)
         level[ok] = k
     return level
 
@@ -237,8 +272,9 @@ def kitti_detection_set(truth: list[KittiLabels], predictions: list[KittiLabels]
     """Frames of KITTI object labels (truth) and detections (16 columns with scores) -> ``DetectionSet``.
 
     Boxes in the calibration-free upright camera axes (IoU-exact). Van / Person_sitting are don't-care truth of
-    Car / Pedestrian; other types are dropped; detections covered more than half by a DontCare 2D box are ignored
-    when unmatched. Use ``KITTI_DIFFICULTIES`` with the result.
+    Car / Pedestrian; other types are dropped; detections covered more than half by a DontCare 2D box are flagged
+    ``det_ignorable`` (used by ``PROJECT_RULES`` only; the devkit applies DontCare to the 2-D bbox metric alone).
+    2-D heights and truncation are kept for the levels: use ``KITTI_DIFFICULTIES`` with the result.
     """
     if len(truth) != len(predictions):
         raise ValueError(f"got {len(truth)} truth frames but {len(predictions)} prediction frames")
@@ -271,5 +307,7 @@ def kitti_detection_set(truth: list[KittiLabels], predictions: list[KittiLabels]
         det_labels=cat([d.labels for _, d, _ in d_parts]).astype(np.int64),
         det_scores=cat([d.score for _, d, _ in d_parts]),
         det_ignorable=cat([ig for _, _, ig in d_parts]).astype(bool),
-        gt_level=cat([kitti_difficulty_level(g) for _, g, _, _ in g_parts]).astype(np.int64),
+        gt_height=cat([g.bbox2d[:, 3] - g.bbox2d[:, 1] for _, g, _, _ in g_parts]).astype(np.float64),
+        gt_truncation=cat([g.truncation for _, g, _, _ in g_parts]).astype(np.float64),
+        det_height=cat([np.abs(d.bbox2d[:, 3] - d.bbox2d[:, 1]) for _, d, _ in d_parts]).astype(np.float64),
     )

@@ -26,7 +26,13 @@ def test_score_detection_folders(tmp_path, shared_data, capsys):
     assert d["kind"] == "detection"
     car = d["detection"]["iou"]["Car"]["3d"]["hard"]
     assert car["num_gt"] == 6 and car["num_det"] == 3  # 3 cars in each of the two frames, found in the first
-    assert car["ap40"] == pytest.approx(20 / 40)  # precision 1 up to recall 1/2
+    # default: the KITTI devkit's rules; its thresholds are the 3 TP scores (one sample point each, few objects)
+    assert d["detection"]["rules"].startswith("KITTI devkit") and d["detection"]["levels"][2].startswith("hard: 2-D")
+    assert car["ap40"] == pytest.approx(2 / 40) and car["ap11"] == pytest.approx(1 / 11)
+    exact = tmp_path / "exact.json"
+    assert main(["score", "--truth", str(truth), "--pred", str(pred), "--sampling", "exact", "--json", str(exact)]) == 0
+    car = json.loads(exact.read_text())["detection"]["iou"]["Car"]["3d"]["hard"]
+    assert car["ap40"] == pytest.approx(20 / 40)  # exact sampling: precision 1 up to recall 1/2
 
 
 def test_score_tracking_perfect_tracker(tmp_path, shared_data):
@@ -221,3 +227,57 @@ def test_score_missing_prediction_files_warn_with_the_count(tmp_path, shared_dat
         assert main(["score", "--truth", str(t), "--pred", str(empty)]) == 2
         err = capsys.readouterr().err
         assert f"prediction folder {empty} has no .txt files" in err and len(err.strip().splitlines()) == 1
+
+
+def _tracking_lines(shift_px=0.0, shift_m=0.0, score=True):
+    """Two cars over 4 frames (17 columns, plus one score 0.9 when ``score``: one operating point, sAMOTA = MOTA);
+    2-D boxes shifted right by ``shift_px``, 3-D boxes moved along x by ``shift_m``."""
+    lines = []
+    for f in range(4):
+        for tid, (x1, x) in enumerate(((100.0, -4.0), (600.0, 4.0))):
+            x1 += 10 * f + shift_px
+            box = f"{x1:.2f} 150.00 {x1 + 80:.2f} 210.00 1.50 1.60 3.90 {x + shift_m:.2f} 1.70 {20.0 + f:.2f} 0.00"
+            lines.append(f"{f} {tid} Car 0 0 0.00 {box}" + (" 0.90" if score else ""))
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize(
+    "shift_px, shift_m, mota_2d, mota_3d",
+    [(0.0, 0.0, 1.0, 1.0), (40.0, 0.0, -1.0, 1.0), (0.0, 30.0, 1.0, -1.0), (20.0, 0.0, 1.0, 1.0)],
+)
+def test_score_tracking_2d_iou_mode(tmp_path, shift_px, shift_m, mota_2d, mota_3d):
+    """--iou-mode 2d scores image boxes at IoU 0.5: a 40 px shift of an 80 px box (2-D IoU 1/3) misses every box
+    there and nothing in 3D; a 3-D shift the reverse; a 20 px shift (IoU 0.6) is still a match."""
+    truth, pred = tmp_path / "truth", tmp_path / "pred"
+    truth.mkdir()
+    pred.mkdir()
+    (truth / "0000.txt").write_text(_tracking_lines(score=False))
+    (pred / "0000.txt").write_text(_tracking_lines(shift_px, shift_m))
+    got = {}
+    for mode in ("2d", "3d"):
+        out = tmp_path / f"{mode}.json"
+        assert main(["score", "--truth", str(truth), "--pred", str(pred), "--iou-mode", mode, "--json", str(out)]) == 0
+        t = json.loads(out.read_text())["tracking"]
+        assert t["iou_mode"] == mode and t["iou_threshold"] == (0.5 if mode == "2d" else 0.25)
+        got[mode] = t["per_class"]["car"]
+    for mode, want in (("2d", mota_2d), ("3d", mota_3d)):
+        car = got[mode]
+        if want == 1.0:
+            assert car["mota"] == pytest.approx(1.0) and car["samota"] == pytest.approx(1.0) and car["fn"] == 0
+        else:  # nothing matched: 8 misses and 8 false positives
+            assert car["fn"] == 8 and car["fp"] == 8 and car["mota"] == pytest.approx(-1.0)
+
+
+def test_image_boxes_as_bev_iou_is_the_2d_iou():
+    from simval.metrics.kitti_eval import image_boxes_as_bev
+    from simval.metrics.overlap import box_iou_2d, pair_iou
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 300, (200, 2))
+    a = np.concatenate([xy, xy + rng.uniform(5, 100, (200, 2))], axis=1)
+    b = a + rng.uniform(-40, 40, (200, 4))
+    b[:, 2:] = np.maximum(b[:, 2:], b[:, :2] + 1)
+    want = np.diag(box_iou_2d(a, b))
+    got = pair_iou(image_boxes_as_bev(a), image_boxes_as_bev(b), mode="bev")
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert (want > 0).sum() > 50
