@@ -147,6 +147,26 @@ def _homogeneous(m34: np.ndarray) -> np.ndarray:
 # label files
 
 
+def _read_text(path: Path) -> str:
+    """The text of a KITTI file; bytes that are not UTF-8 are a ValueError naming the file and the offset."""
+    raw = Path(path).read_bytes()
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text file (byte {raw[exc.start]:#04x} at offset {exc.start})") from None
+
+
+INT64_MAX = 2**63 - 1
+
+
+def _parse_int(value: str, path: Path, line_no: int, column: str) -> int:
+    """An integer column (written as an integer or a float, as some tools do) that fits int64."""
+    out = int(_parse_float(value, path, line_no, column))
+    if abs(out) > INT64_MAX:
+        raise ValueError(f"{path}:{line_no}: column {column!r} is out of range: {value!r}")
+    return out
+
+
 def _parse_float(value: str, path: Path, line_no: int, column: str) -> float:
     try:
         out = float(value)
@@ -176,7 +196,7 @@ def _read_rows(path: Path, tracking: bool) -> KittiLabels:
     frames, ids, types, nums, scores = [], [], [], [], []
     last_frame = -1
     seen: set[tuple[int, int]] = set()
-    for line_no, raw in enumerate(path.read_text().splitlines(), start=1):
+    for line_no, raw in enumerate(_read_text(path).splitlines(), start=1):
         fields = raw.split()
         if not fields:
             continue
@@ -187,8 +207,8 @@ def _read_rows(path: Path, tracking: bool) -> KittiLabels:
                 f"got {len(fields)}"
             )
         if tracking:
-            frame = int(_parse_float(fields[0], path, line_no, "frame"))
-            tid = int(_parse_float(fields[1], path, line_no, "track_id"))
+            frame = _parse_int(fields[0], path, line_no, "frame")
+            tid = _parse_int(fields[1], path, line_no, "track_id")
             if frame < 0:
                 raise ValueError(f"{path}:{line_no}: negative frame id {frame}")
             if frame < last_frame:
@@ -245,7 +265,7 @@ def read_pointrcnn_detections(path: Path | str) -> KittiLabels:
     path = Path(path)
     rows, frames, types = [], [], []
     names = ("frame", "type", "x1", "y1", "x2", "y2", "score", "h", "w", "l", "x", "y", "z", "ry", "alpha")
-    for line_no, raw in enumerate(path.read_text().splitlines(), start=1):
+    for line_no, raw in enumerate(_read_text(path).splitlines(), start=1):
         if not raw.strip():
             continue
         fields = raw.split(",")
@@ -257,7 +277,7 @@ def read_pointrcnn_detections(path: Path | str) -> KittiLabels:
             raise ValueError(f"{path}:{line_no}: unknown type code {code}; expected 1 (Ped), 2 (Car) or 3 (Cyc)")
         if min(vals[7:10]) <= 0:
             raise ValueError(f"{path}:{line_no}: non-positive box size (h, w, l) = {tuple(vals[7:10])}")
-        frames.append(int(vals[0]))
+        frames.append(_parse_int(fields[0], path, line_no, "frame"))
         types.append(_POINTRCNN_TYPES[code])
         rows.append(vals)
     v = np.asarray(rows, dtype=np.float64).reshape(-1, 15)
@@ -301,7 +321,7 @@ def read_seqmap(path: Path | str) -> list[tuple[str, int]]:
     """A KITTI tracking sequence map (``0001 empty 000000 000447`` per line) -> [(sequence name, number of frames)]."""
     path = Path(path)
     out = []
-    for line_no, raw in enumerate(path.read_text().splitlines(), start=1):
+    for line_no, raw in enumerate(_read_text(path).splitlines(), start=1):
         fields = raw.split()
         if not fields:
             continue
@@ -341,7 +361,7 @@ def _is_number(token: str) -> bool:
 def read_calib(path: Path | str) -> KittiCalib:
     """A KITTI calibration file in any of the three layouts described in the module docstring."""
     path = Path(path)
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    lines = [ln for ln in _read_text(path).splitlines() if ln.strip()]
     found: dict[str, np.ndarray] = {}
     if len(lines) == 1 and _is_number(lines[0].split()[0]):
         nums = [_parse_float(v, path, 1, "P2") for v in lines[0].split()]
@@ -373,7 +393,7 @@ def read_oxts(path: Path | str) -> np.ndarray:
     """(F, 30) OXTS packets of a sequence: lat, lon, alt, roll, pitch, yaw, ... (KITTI raw data format)."""
     path = Path(path)
     rows = []
-    for line_no, raw in enumerate(path.read_text().splitlines(), start=1):
+    for line_no, raw in enumerate(_read_text(path).splitlines(), start=1):
         if not raw.strip():
             continue
         vals = raw.split()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,8 +86,8 @@ def read_json(path: Path) -> dict:
         raise FileNotFoundError(f"{path}: missing")
     try:
         data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: corrupt or truncated JSON ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, a 4300-digit integer, nesting
+        raise ValueError(f"{path}: corrupt or truncated JSON ({type(exc).__name__}: {str(exc)[:200]})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a JSON object, got {type(data).__name__}")
     return data
@@ -167,9 +168,28 @@ def _matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:
     return m
 
 
-def calib_from_json(d: dict, where: str) -> CameraCalib:
+def _finite_number(v) -> bool:
+    """A JSON number (not a bool) that is finite as a float (an integer beyond the float range is not)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
     try:
-        width, height = int(d["width"]), int(d["height"])
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _count(value, where: str) -> int:
+    """A non-negative integer field (image width, height, point count); JSON floats like 640.0 are accepted."""
+    if not _finite_number(value) or value < 0 or value != int(value):
+        raise ValueError(f"{where}: expected a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def calib_from_json(d: dict, where: str) -> CameraCalib:
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(d).__name__}")
+    try:
+        width, height = _count(d["width"], f"{where}.width"), _count(d["height"], f"{where}.height")
         return CameraCalib(
             intrinsics=_matrix(d["intrinsics"], (3, 3), f"{where}.intrinsics"),
             lidar2cam=_matrix(d["lidar2cam"], (4, 4), f"{where}.lidar2cam"),
@@ -210,7 +230,7 @@ def truth_from_json(d: dict, ego_pose: np.ndarray, where: str) -> Truth:
             raise ValueError(f"{where}: missing field {name!r}")
         try:
             a = np.asarray(d[name], dtype=dtype)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an integer beyond int64
             raise ValueError(f"{where}: field {name!r} is not an array of numbers") from None
         if a.size == 0:
             a = a.reshape((0, *trail))
@@ -218,7 +238,10 @@ def truth_from_json(d: dict, ego_pose: np.ndarray, where: str) -> Truth:
         if a.shape != (n, *trail):
             raise ValueError(f"{where}: field {name!r} has shape {a.shape}, expected {(n, *trail)}")
         fields[name] = a
-    return Truth(**fields, ego_pose=ego_pose, timestamp=float(d.get("timestamp", 0.0)))
+    ts = d.get("timestamp", 0.0)
+    if not _finite_number(ts):
+        raise ValueError(f"{where}: field 'timestamp' expected a finite number, got {ts!r}")
+    return Truth(**fields, ego_pose=ego_pose, timestamp=float(ts))
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -248,10 +271,11 @@ class NativeSequence:
             raise ValueError(f"{meta_path}: format is {self.meta.get('format')!r}, expected {FORMAT_NAME!r}")
         if self.meta.get("version") != FORMAT_VERSION:
             raise ValueError(f"{meta_path}: version {self.meta.get('version')!r} is not supported ({FORMAT_VERSION})")
-        if tuple(self.meta.get("point_fields", ())) != POINT_FIELDS:
+        fields = self.meta.get("point_fields")
+        if not isinstance(fields, list) or tuple(fields) != POINT_FIELDS:
             raise ValueError(f"{meta_path}: point_fields {self.meta.get('point_fields')!r}, expected {POINT_FIELDS}")
         self.image_format = self.meta.get("image_format", "png")
-        if self.image_format not in IMAGE_EXTENSIONS:
+        if not isinstance(self.image_format, str) or self.image_format not in IMAGE_EXTENSIONS:
             known = list(IMAGE_EXTENSIONS)
             raise ValueError(f"{meta_path}: image_format {self.image_format!r}, expected one of {known}")
         self.name = str(self.meta.get("name", self.path.name))
@@ -275,12 +299,20 @@ class NativeSequence:
         out = []
         for i, f in enumerate(frames):
             where = f"{path}: frames[{i}]"
-            try:
-                entry = PoseEntry(
-                    int(f["index"]), float(f["timestamp"]), _matrix(f["ego_pose"], (4, 4), where), int(f["num_points"])
-                )
-            except (KeyError, TypeError) as exc:
-                raise ValueError(f"{where}: missing or bad field ({exc})") from None
+            if not isinstance(f, dict):
+                raise ValueError(f"{where}: expected a JSON object, got {type(f).__name__}")
+            missing = [k for k in ("index", "timestamp", "ego_pose", "num_points") if k not in f]
+            if missing:
+                raise ValueError(f"{where}: missing field {missing[0]!r}")
+            ts = f["timestamp"]
+            if not _finite_number(ts):
+                raise ValueError(f"{where}.timestamp: expected a finite number, got {ts!r}")
+            entry = PoseEntry(
+                _count(f["index"], f"{where}.index"),
+                float(ts),
+                _matrix(f["ego_pose"], (4, 4), f"{where}.ego_pose"),
+                _count(f["num_points"], f"{where}.num_points"),
+            )
             if entry.index != i:
                 raise ValueError(f"{where}: index {entry.index}, expected {i}")
             out.append(entry)
@@ -291,11 +323,15 @@ class NativeSequence:
         if not path.is_file():
             raise FileNotFoundError(f"{path}: missing")
         rows = []
-        for line_no, line in enumerate(path.read_text().splitlines(), start=1):
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not UTF-8 text ({exc})") from None
+        for line_no, line in enumerate(text.splitlines(), start=1):
             try:
                 d = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{path}:{line_no}: corrupt or truncated line ({exc})") from None
+            except (ValueError, RecursionError) as exc:  # JSONDecodeError, a 4300-digit integer, deep nesting
+                raise ValueError(f"{path}:{line_no}: corrupt or truncated line ({str(exc)[:200]})") from None
             if not isinstance(d, dict) or d.get("frame") != line_no - 1:
                 raise ValueError(f"{path}:{line_no}: expected the object of frame {line_no - 1}")
             rows.append(d)
@@ -351,7 +387,10 @@ class NativeSequence:
     def verify(self) -> None:
         """Check every file against the hashes of ``done.json``. Raises ValueError naming the first bad file."""
         done = read_json(self.path / DONE_FILE)
-        for rel, digest in done.get("files", {}).items():
+        files = done.get("files", {})
+        if not isinstance(files, dict):
+            raise ValueError(f"{self.path / DONE_FILE}: 'files' is not an object of path -> hash")
+        for rel, digest in files.items():
             path = self.path / rel
             if not path.is_file():
                 raise ValueError(f"{path}: listed in {DONE_FILE} but missing")

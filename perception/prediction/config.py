@@ -7,7 +7,8 @@ paper's (see ``../shared/reference/seed_code_facts.md``, RTMCT).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import MISSING, dataclass, fields
 
 from perception.core.classes import CLASS_NAMES, ObjectClass
 
@@ -22,6 +23,45 @@ MOTION_MODES: tuple[tuple[float, float], ...] = (
     (0.5, 0.5),
     (0.5, -0.5),
 )
+
+
+# largest accepted value of each integer field read from a file (far above any real config)
+_INT_LIMITS = {
+    "obs_len": 1000,
+    "pred_len": 1000,
+    "min_obs": 1000,
+    "max_neighbors": 1024,
+    "d_model": 4096,
+    "num_heads": 64,
+    "ffn_dim": 16384,
+    "num_layers": 64,
+}
+
+
+def _is_number(v) -> bool:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the float range
+        return False
+
+
+def _check_field(key: str, annotation: str, value) -> None:
+    """Type (and for the sizes, range) of one field of a config dict, against its annotation."""
+    ok = {
+        "str": lambda v: isinstance(v, str),
+        "bool": lambda v: isinstance(v, bool),
+        "float": _is_number,
+        "int": lambda v: isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= _INT_LIMITS.get(key, 10**6),
+        "tuple[float, ...]": lambda v: isinstance(v, list | tuple) and all(_is_number(x) for x in v),
+        "tuple[ObjectClass, ...]": lambda v: (
+            isinstance(v, list | tuple)
+            and all(isinstance(x, int) and not isinstance(x, bool) and x in set(map(int, ObjectClass)) for x in v)
+        ),
+    }[annotation]
+    if not ok(value):
+        raise ValueError(f"RTMCT config: field {key!r} is not a valid {annotation} (got {value!r})"[:300])
 
 
 @dataclass(frozen=True)
@@ -138,6 +178,21 @@ class RTMCTConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> RTMCTConfig:
+        """Inverse of ``to_dict``; a missing, unknown, mistyped or out-of-range field is a ValueError naming it (the
+        sizes are bounded, so a corrupt file cannot ask for a model of terabytes)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"RTMCT config: expected a dict, got {type(d).__name__}")
+        names = {f.name: f for f in fields(cls)}
+        unknown = sorted(str(k) for k in set(d) - set(names))
+        if unknown:
+            raise ValueError(f"RTMCT config: unknown field {unknown[0]!r}")
+        missing = [n for n, f in names.items() if f.default is MISSING and n not in d]
+        if missing:
+            raise ValueError(f"RTMCT config: missing field {missing[0]!r}")
+        for key, value in d.items():
+            _check_field(key, names[key].type, value)
+        if d.get("d_model", cls.d_model) % d.get("num_heads", cls.num_heads):
+            raise ValueError(f"RTMCT config: d_model {d.get('d_model')} is not a multiple of num_heads")
         d = dict(d)
         d["classes"] = tuple(ObjectClass(c) for c in d["classes"])
         d["radii"] = tuple(d["radii"])

@@ -49,7 +49,12 @@ def load_model(path: Path, device: torch.device | str = "cpu") -> RTMCT:
     blob = load_torch_file(path, "RTMCT weights", device)
     if not isinstance(blob, dict) or "config" not in blob or "model" not in blob:
         raise ValueError(f"{path}: not an RTMCT weight file (needs 'config' and 'model')")
-    model = RTMCT(RTMCTConfig.from_dict(blob["config"]))
+    try:
+        model = RTMCT(RTMCTConfig.from_dict(blob["config"]))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if not isinstance(blob["model"], dict) or not all(isinstance(v, torch.Tensor) for v in blob["model"].values()):
+        raise ValueError(f"{path}: 'model' is not a state dict (name -> tensor)")
     state = {k: v.float() for k, v in blob["model"].items()}
     try:
         model.load_state_dict(state)

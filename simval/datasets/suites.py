@@ -151,7 +151,9 @@ class SequenceSpec:
 # parsing
 
 
-def _range(t: TomlTable, key: str, default: Range, lo: float = 0.0, integer: bool = False) -> Range:
+def _range(
+    t: TomlTable, key: str, default: Range, lo: float = 0.0, integer: bool = False, hi: float = math.inf
+) -> Range:
     if not t.has(key):
         t.read.add(key)
         return default
@@ -161,9 +163,10 @@ def _range(t: TomlTable, key: str, default: Range, lo: float = 0.0, integer: boo
         v = t.vector(key, 2, value=[raw, raw])
     else:
         v = t.vector(key, 2)
-    if v[0] > v[1] or v[0] < lo or (integer and any(x != int(x) for x in v)):
+    if v[0] > v[1] or v[0] < lo or v[1] > hi or (integer and any(x != int(x) for x in v)):
         kind = "integers" if integer else "numbers"
-        raise t.error(key, f"expected [min, max] {kind} with {lo} <= min <= max, got {list(v)!r}")
+        upper = f" <= {hi:g}" if math.isfinite(hi) else ""
+        raise t.error(key, f"expected [min, max] {kind} with {lo} <= min <= max{upper}, got {list(v)!r}")
     return Range(*v)
 
 
@@ -182,7 +185,7 @@ _DRAWN_AGENT_KEYS = ("count", "speed", "spawn", "goal")
 
 
 def _agent_template(t: TomlTable) -> AgentTemplate:
-    count = _range(t, "count", Range(1, 1), integer=True)
+    count = _range(t, "count", Range(1, 1), integer=True, hi=5000)  # the scenario's largest group
     speed = _range(t, "speed", Range(0, 0)) if t.has("speed") else None
     t.read.add("speed")
     spawn, goal = _region(t, "spawn"), _region(t, "goal")
@@ -196,7 +199,11 @@ def _template(t: TomlTable) -> Template:
     d = Template(map="")
     lighting = t.table.get("lighting", list(d.lighting))
     t.read.add("lighting")
-    if not isinstance(lighting, list) or not lighting or any(x not in LIGHTING_PRESETS for x in lighting):
+    if (
+        not isinstance(lighting, list)
+        or not lighting
+        or any(not isinstance(x, str) or x not in LIGHTING_PRESETS for x in lighting)
+    ):
         raise t.error("lighting", f"expected a list of presets from {sorted(LIGHTING_PRESETS)}, got {lighting!r}")
     routes_raw = t.table.get("routes")
     t.read.add("routes")
@@ -218,7 +225,7 @@ def _template(t: TomlTable) -> Template:
         lighting=tuple(lighting),
         routes=tuple(routes),
         robot_speed=_range(t, "robot_speed", d.robot_speed),
-        region_jitter=t.number("region_jitter", 0.0, lo=0.0),
+        region_jitter=t.number("region_jitter", 0.0, lo=0.0, hi=1000.0),
         warmup=t.number("warmup", d.warmup, lo=0.0, hi=60.0),
         lidar_range_sigma=_range(t, "lidar_range_sigma", d.lidar_range_sigma),
         lidar_drop_rate=_range(t, "lidar_drop_rate", d.lidar_drop_rate),

@@ -42,6 +42,16 @@ from simval.sensors.rig import SensorRigConfig
 LIDAR_MODELS = {"rs16": LidarConfig, "vlp16": vlp16_config, "os1_128": os1_128_config}  # preset constructors
 
 
+def is_finite_number(v) -> bool:
+    """A number (not a bool) finite as a float; an integer beyond the float range (``10**400``) is not."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 class _Reader:
     """Typed reads from one table; ``done()`` rejects keys nobody read."""
 
@@ -59,7 +69,7 @@ class _Reader:
 
     def number(self, key: str, default: float) -> float:
         v = self._get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        if not is_finite_number(v):
             raise self.error(key, f"expected a finite number, got {v!r}")
         return float(v)
 
@@ -77,14 +87,14 @@ class _Reader:
 
     def choice(self, key: str, default: str, options) -> str:
         v = self._get(key, default)
-        if v not in options:
+        if not isinstance(v, str) or v not in options:
             raise self.error(key, f"{v!r} is not one of {', '.join(sorted(options))}")
         return v
 
     def vec3(self, key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
         v = self._get(key, default)
         ok = isinstance(v, list | tuple) and len(v) == 3
-        if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v):
+        if not ok or not all(is_finite_number(x) for x in v):
             raise self.error(key, f"expected 3 finite numbers, got {v!r}")
         return (float(v[0]), float(v[1]), float(v[2]))
 

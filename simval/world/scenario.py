@@ -155,6 +155,16 @@ GROUP_KEYS = (
 REGION_KEYS = ("center", "size")
 
 
+def is_finite_number(v) -> bool:
+    """A TOML number (not a bool) that is finite as a float; an integer beyond the float range is not."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # math.isfinite(10**400)
+        return False
+
+
 class TomlTable:
     """Reads one TOML table, checking types and ranges, and rejects keys nobody read."""
 
@@ -197,9 +207,9 @@ class TomlTable:
             return float(default)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.error(key, f"expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
+        if not is_finite_number(value):
             raise self.error(key, f"must be finite, got {value!r}")
+        value = float(value)
         if lo is not None and (value < lo or (lo_open and value == lo)):
             raise self.error(key, f"must be {'>' if lo_open else '>='} {lo}, got {value!r}")
         if hi is not None and value > hi:
@@ -246,7 +256,7 @@ class TomlTable:
                 raise self.error(key, f"missing (a list of {n} numbers is required)")
             return tuple(default)
         ok = isinstance(value, list) and len(value) == n
-        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        ok = ok and all(is_finite_number(v) for v in value)
         if not ok:
             raise self.error(key, f"expected a list of {n} finite numbers, got {value!r}")
         return tuple(float(v) for v in value)
@@ -371,8 +381,8 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
     """Build a Scenario from a parsed TOML document (a dict). Raises ValueError naming source, field and value."""
     t = TomlTable(source, "", data, SCENARIO_KEYS)
     map_name = t.string("map")
-    if not (MAPS_DIR / f"{map_name}.xml").is_file():
-        known = sorted(p.stem for p in MAPS_DIR.glob("*.xml"))
+    known = sorted(p.stem for p in MAPS_DIR.glob("*.xml"))
+    if map_name not in known:  # (not a file test: a 300-character name made Path.is_file raise OSError)
         raise t.error("map", f"unknown map {map_name!r}; available: {', '.join(known)}")
     name = t.string("name", name)
     duration = t.number("duration", 40.0, lo=0.0, hi=3600.0, lo_open=True)
@@ -444,5 +454,7 @@ def read_toml(path: Path, what: str) -> dict:
         raise ValueError(f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start})") from None
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not valid TOML: arrays or tables nested too deeply") from None
