@@ -117,6 +117,12 @@ def param_groups(model: torch.nn.Module, cfg: TrainConfig) -> list[dict]:
     return out
 
 
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, fused: bool = True) -> torch.optim.AdamW:
+    """AdamW over :func:`param_groups`. ``fused``: torch's single-kernel AdamW (28 -> 7 ms per step for
+    ``wheelchair_cpu`` on one CPU thread, the same update as the per-tensor loop; tested against it)."""
+    return torch.optim.AdamW(param_groups(model, cfg), lr=cfg.lr, fused=fused)
+
+
 def epoch_order(dataset: DetectionDataset, classes: list[np.ndarray], epoch: int, cfg: TrainConfig) -> np.ndarray:
     """Item indices of one epoch, a function of (seed, epoch) only (so a resumed run continues the same order)."""
     rng = np.random.default_rng([cfg.seed, 7, epoch])
@@ -204,7 +210,7 @@ def train(
         raise ValueError(f"{ckpt_path}: a run is already there; pass resume to continue it or choose another --out")
     gen = torch.Generator().manual_seed(cfg.seed)
     torch.manual_seed(cfg.seed)
-    opt = torch.optim.AdamW(param_groups(detector.model, cfg), lr=cfg.lr)
+    opt = make_optimizer(detector.model, cfg)
     classes = frame_classes(train_set)
     step, epoch, pos, best, wall_before = 0, 0, 0, {"value": -math.inf, "step": -1}, 0.0
     if resume and ckpt_path.exists():

@@ -42,7 +42,7 @@ def _measure(
     from perception.detection.config import CONFIGS, ablation
     from perception.detection.detector import Detector
     from perception.detection.synthetic import synthetic_frame
-    from perception.detection.train import TrainConfig, param_groups, train_step
+    from perception.detection.train import TrainConfig, make_optimizer, train_step
 
     torch.set_num_threads(threads)
     cfg = ablation(CONFIGS[name](), lidar_only=lidar_only)
@@ -61,8 +61,8 @@ def _measure(
         for _ in range(max(batch_sizes))
     ]
     det = Detector(cfg, seed=seed)
-    tcfg = TrainConfig(steps=10**6, batch_size=1)
-    opt = torch.optim.AdamW(param_groups(det.model, tcfg), lr=1e-5)
+    tcfg = TrainConfig(steps=10**6, batch_size=1, lr=1e-5)
+    opt = make_optimizer(det.model, tcfg)
     gen = torch.Generator().manual_seed(seed)
     spent: dict[str, float] = defaultdict(float)
 

@@ -225,3 +225,20 @@ def test_half_turn_heading_loss_and_cost():
         _, lq = detection_losses(logits, code_quarter, labels, code_gt, 1.0, cfg)
         assert float(lq) > 0.1  # a quarter turn is an error either way
     assert wheelchair_cpu().loss.heading_half_turn and not tiny().loss.heading_half_turn
+
+
+def test_fused_adamw_equals_the_per_tensor_update():
+    from perception.detection.train import make_optimizer
+
+    cfg = TrainConfig(lr=1e-3)
+    models = [Detector(tiny(), seed=0).model for _ in range(2)]
+    opts = [make_optimizer(m, cfg, fused=f) for m, f in zip(models, (True, False), strict=True)]
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        grads = [torch.randn(p.shape, generator=gen) for p in models[0].parameters()]
+        for m, opt in zip(models, opts, strict=True):
+            for p, g in zip(m.parameters(), grads, strict=True):
+                p.grad = g.clone()
+            opt.step()
+    for a, b in zip(models[0].parameters(), models[1].parameters(), strict=True):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
