@@ -168,7 +168,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
 
 
 def test_overfit_reaches_high_ap_on_decoded_boxes():
-    """Learning shown on decoded boxes, not a falling loss: 4 frames, 200 steps of the training loop, then BEV AP_R40
+    """Learning shown on decoded boxes, not a falling loss: 4 frames, 300 steps of the training loop, then BEV AP_R40
     >= 90 per class at the loose IoU (0.25; the test-sized model's BEV cells are 0.6 m) on those frames. An
     untrained model scores ~0 here; a model that only lowers its loss without placing boxes fails."""
     torch.set_num_threads(1)
