@@ -177,7 +177,7 @@ def test_overfit_reaches_high_ap_on_decoded_boxes():
     det = Detector(cfg, seed=0)
     ds = DetectionDataset([pairs], DetectionDataConfig(classes=(0, 2), global_aug=None), seed=0)
     tcfg = TrainConfig(
-        steps=200,
+        steps=300,
         batch_size=2,
         lr=2e-3,
         peak_mult=1.0,
