@@ -4,8 +4,8 @@ tracking, prediction, navigation and latency; a report (``report.json``, ``repor
 (``bev.png``), a short ``summary.json`` and a rerun recording, in ``--out`` (default ``runs/latest``).
 
 Perception modes (``--perception``): ``oracle`` (default: truth boxes into the tracker and predictor), ``noisy-oracle``
-(truth with noise, misses and false positives), ``full`` (UniMT on the sensor frames; no detector weights are shipped
-yet, so it runs untrained weights and says so: its detection scores mean nothing until a trained model is shipped).
+(truth with noise, misses and false positives), ``full`` (the shipped UniMT weights on the sensor frames; without
+weights it runs untrained ones and says so).
 Without shipped RTMCT weights the predictor is the constant-velocity baseline (the report's notes say which ran).
 
 ``--fail-under METRIC=VALUE`` (repeatable) makes the exit status 1 when a gate fails, for CI, in the metric's own

@@ -206,3 +206,26 @@ def test_full_mode_runs_unimt_and_says_when_it_is_untrained(tmp_path, capsys):
     notes = " ".join(report["notes"])
     assert "UniMT weights" in notes  # either the shipped weights or the loud untrained note
     assert report["metrics"]["lat.detect_ms"] > 1.0  # the detector really ran
+
+
+def test_full_mode_with_the_shipped_weights_detects_the_pedestrian_ahead():
+    """The shipped UniMT in the closed loop finds the pedestrian standing 6 m ahead of the robot: a detection of the
+    right class within 0.5 m of it in most frames. Untrained weights (or weights not loaded) fail this: their boxes
+    land anywhere, with scores near the 0.1 prior."""
+    from simval.loop import UNIMT_WEIGHTS
+
+    assert UNIMT_WEIGHTS.is_file(), f"no shipped UniMT weights at {UNIMT_WEIGHTS}"
+    sc = parse_scenario(EASY, name="easy")
+    cfg = LoopConfig(perception=PipelineConfig(mode=PerceptionMode.FULL), camera_every=1, frames=6)
+    with ClosedLoop(sc, cfg) as loop:
+        result = loop.run()
+    assert any("UniMT weights" in n and "UNTRAINED" not in n for n in loop.notes)
+    hits = 0
+    for rec in result.records:
+        t = rec.truth
+        ped = t.boxes[(t.labels == 0) & (np.hypot(t.boxes[:, 0] - 6.0, t.boxes[:, 1]) < 1.0)]
+        assert len(ped) == 1  # the standing pedestrian, about 6 m ahead in the ego frame
+        d = rec.output.detections
+        near = (d.labels == 0) & (np.hypot(d.boxes[:, 0] - ped[0, 0], d.boxes[:, 1] - ped[0, 1]) < 0.5)
+        hits += bool(near.any())
+    assert hits >= 4, f"the pedestrian ahead was detected in {hits} of {len(result.records)} frames"
