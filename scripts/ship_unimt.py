@@ -41,6 +41,30 @@ def _manifest(root: Path) -> list[dict]:
     return out
 
 
+def evaluate_run(run: Path, frames, test: Path) -> dict:
+    """Test-split figures of a run's ``best.pt``, cached in ``run/test_eval.json`` (valid while best.pt and the test
+    folder are unchanged)."""
+    from perception.detection.checkpoint import read_weights
+    from perception.detection.detector import Detector
+    from simval.bench.detection import evaluate_model
+    from simval.detection_eval import detect_frames
+
+    cache = run / "test_eval.json"
+    key = {"best_mtime_ns": (run / "best.pt").stat().st_mtime_ns, "test": str(test)}
+    if cache.is_file():
+        blob = json.loads(cache.read_text())
+        if blob.get("key") == key:
+            return blob["figures"]
+    cfg, state, meta = read_weights(run / "best.pt")
+    det = Detector(cfg)
+    det.model.load_state_dict(state)
+    truths, dets = detect_frames(det, frames, lidar_only=not cfg.use_camera)
+    res = evaluate_model(truths, dets, cfg.classes)
+    figures = {k: v for k, v in res.items() if k != "result"} | {"step": meta.get("step")}
+    cache.write_text(json.dumps({"key": key, "figures": figures}, default=float) + "\n")
+    return figures
+
+
 def plot_curves(runs: list[Path], path: Path) -> None:
     """Training loss (smoothed) and validation BEV mAP per step of every run, one PNG."""
     import csv
@@ -82,8 +106,7 @@ def main() -> int:
     from perception.detection.checkpoint import export_weights, read_weights
     from perception.detection.detector import Detector
     from simval.bench.common import cpu_model
-    from simval.bench.detection import evaluate_model
-    from simval.detection_eval import EvalFrames, detect_frames, open_runs
+    from simval.detection_eval import EvalFrames, open_runs
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--fusion", type=Path, nargs="+", required=True, help="fusion runs; the first is shipped")
@@ -95,13 +118,8 @@ def main() -> int:
     frames = EvalFrames(open_runs(args.test), 1)
     table: dict[str, dict] = {}
     for run in [*args.fusion, *args.lidar]:
-        cfg, state, meta = read_weights(run / "best.pt")
-        det = Detector(cfg)
-        det.model.load_state_dict(state)
-        truths, dets = detect_frames(det, frames, lidar_only=not cfg.use_camera)
-        res = evaluate_model(truths, dets, cfg.classes)
-        table[str(run)] = {k: v for k, v in res.items() if k != "result"} | {"step": meta.get("step")}
-        print(run, {k: round(v, 1) for k, v in res["overall"].items() if k.endswith("map") or k.endswith("bev_ap")})
+        table[str(run)] = evaluate_run(run, frames, args.test)
+        print(run, {k: round(v, 1) for k, v in table[str(run)]["overall"].items() if k.endswith(("map", "bev_ap"))})
 
     def spread(runs):
         m = [table[str(r)]["overall"]["bev_map"] for r in runs]

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from perception.core.numbers import is_finite_number
 from perception.core.types import POINT_FIELDS, CameraCalib, Frame, Truth
 
 FORMAT_NAME = "simval-native"
@@ -168,19 +168,9 @@ def _matrix(value, shape: tuple[int, int], where: str) -> np.ndarray:
     return m
 
 
-def _finite_number(v) -> bool:
-    """A JSON number (not a bool) that is finite as a float (an integer beyond the float range is not)."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:
-        return False
-
-
 def _count(value, where: str) -> int:
     """A non-negative integer field (image width, height, point count); JSON floats like 640.0 are accepted."""
-    if not _finite_number(value) or value < 0 or value != int(value):
+    if not is_finite_number(value) or value < 0 or value != int(value):
         raise ValueError(f"{where}: expected a non-negative integer, got {value!r}")
     return int(value)
 
@@ -239,7 +229,7 @@ def truth_from_json(d: dict, ego_pose: np.ndarray, where: str) -> Truth:
             raise ValueError(f"{where}: field {name!r} has shape {a.shape}, expected {(n, *trail)}")
         fields[name] = a
     ts = d.get("timestamp", 0.0)
-    if not _finite_number(ts):
+    if not is_finite_number(ts):
         raise ValueError(f"{where}: field 'timestamp' expected a finite number, got {ts!r}")
     return Truth(**fields, ego_pose=ego_pose, timestamp=float(ts))
 
@@ -305,7 +295,7 @@ class NativeSequence:
             if missing:
                 raise ValueError(f"{where}: missing field {missing[0]!r}")
             ts = f["timestamp"]
-            if not _finite_number(ts):
+            if not is_finite_number(ts):
                 raise ValueError(f"{where}.timestamp: expected a finite number, got {ts!r}")
             entry = PoseEntry(
                 _count(f["index"], f"{where}.index"),

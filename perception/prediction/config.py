@@ -7,10 +7,10 @@ paper's (see ``../shared/reference/seed_code_facts.md``, RTMCT).
 
 from __future__ import annotations
 
-import math
 from dataclasses import MISSING, dataclass, fields
 
 from perception.core.classes import CLASS_NAMES, ObjectClass
+from perception.core.numbers import is_finite_number
 
 # The 7 motion modes of the reference trajectories: (speed factor, turn factor). Stationary, slow forward, fast forward,
 # slight left / right, sharp left / right (the turns at half speed). Each reference is two stages of one mode each.
@@ -38,23 +38,14 @@ _INT_LIMITS = {
 }
 
 
-def _is_number(v) -> bool:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:  # an integer beyond the float range
-        return False
-
-
 def _check_field(key: str, annotation: str, value) -> None:
     """Type (and for the sizes, range) of one field of a config dict, against its annotation."""
     ok = {
         "str": lambda v: isinstance(v, str),
         "bool": lambda v: isinstance(v, bool),
-        "float": _is_number,
+        "float": is_finite_number,
         "int": lambda v: isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= _INT_LIMITS.get(key, 10**6),
-        "tuple[float, ...]": lambda v: isinstance(v, list | tuple) and all(_is_number(x) for x in v),
+        "tuple[float, ...]": lambda v: isinstance(v, list | tuple) and all(is_finite_number(x) for x in v),
         "tuple[ObjectClass, ...]": lambda v: (
             isinstance(v, list | tuple)
             and all(isinstance(x, int) and not isinstance(x, bool) and x in set(map(int, ObjectClass)) for x in v)

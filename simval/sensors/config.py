@@ -32,24 +32,14 @@ value.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
+from perception.core.numbers import is_finite_number
 from simval.sensors.camera import LIGHTING_PRESETS, CalibrationError, CameraConfig, ImageNoise
 from simval.sensors.lidar import LidarConfig, LidarNoise, os1_128_config, vlp16_config
 from simval.sensors.rig import SensorRigConfig
 
 LIDAR_MODELS = {"rs16": LidarConfig, "vlp16": vlp16_config, "os1_128": os1_128_config}  # preset constructors
-
-
-def is_finite_number(v) -> bool:
-    """A number (not a bool) finite as a float; an integer beyond the float range (``10**400``) is not."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:
-        return False
 
 
 class _Reader:

@@ -27,6 +27,7 @@ from enum import Enum
 from pathlib import Path
 
 from perception.core.classes import ObjectClass, class_from_name
+from perception.core.numbers import is_finite_number
 from simval.paths import SCENES_DIR
 
 MAPS_DIR = SCENES_DIR / "maps"
@@ -153,16 +154,6 @@ GROUP_KEYS = (
     "group_size",
 )
 REGION_KEYS = ("center", "size")
-
-
-def is_finite_number(v) -> bool:
-    """A TOML number (not a bool) that is finite as a float; an integer beyond the float range is not."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    try:
-        return math.isfinite(v)
-    except OverflowError:  # math.isfinite(10**400)
-        return False
 
 
 class TomlTable:
