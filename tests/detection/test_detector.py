@@ -39,10 +39,28 @@ def test_detector_returns_detections_in_the_box_convention():
 
 
 def test_same_seed_same_model_and_output():
+    """Same seed: identical parameters, and identical output on one thread. With more threads the sparse
+    convolutions' scatter-adds sum in a run-dependent order (2e-6 m seen at 2 threads), so the output agrees to a
+    tolerance there."""
     cfg = tiny()
     frames, _ = _frames(1, cfg)
-    a, b = Detector(cfg, seed=3)(frames[0]), Detector(cfg, seed=3)(frames[0])
-    np.testing.assert_array_equal(a.boxes, b.boxes)
+    da, db = Detector(cfg, seed=3), Detector(cfg, seed=3)
+    for (n, p), q in zip(da.model.state_dict().items(), db.model.state_dict().values(), strict=True):
+        assert torch.equal(p, q), n
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        a, b = da(frames[0]), db(frames[0])
+        np.testing.assert_array_equal(a.boxes, b.boxes)
+    finally:
+        torch.set_num_threads(threads)
+    from perception.detection.inputs import frames_to_inputs
+
+    with torch.no_grad():  # raw outputs (decoded top-k could swap near-tied queries)
+        inputs = frames_to_inputs(frames[:1], cfg)
+        ra, rb = da.model.eval()(inputs)[-1], db.model.eval()(inputs)[-1]
+    for x, y in zip(ra, rb, strict=True):
+        torch.testing.assert_close(x, y, atol=1e-4, rtol=1e-4)
     c = Detector(cfg, seed=4)(frames[0])
     assert not np.array_equal(a.scores, c.scores)
 
