@@ -11,6 +11,17 @@ import dataclasses
 import json
 from pathlib import Path
 
+# --flag, type, meaning: each maps onto the TrainConfig field of the same name
+TRAIN_FLAGS = (
+    ("--steps", int, "optimiser steps"),
+    ("--batch-size", int, "frames per step"),
+    ("--lr", float, "base learning rate"),
+    ("--seed", int, "the one seed"),
+    ("--threads", int, "torch threads"),
+    ("--eval-every", int, "steps between validations"),
+    ("--checkpoint-every", int, "steps between checkpoints"),
+)
+
 
 def add_parser(sub) -> None:
     parser = sub.add_parser(
@@ -26,9 +37,6 @@ def add_parser(sub) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    from perception.detection.train import TrainConfig
-
-    d = TrainConfig()
     p.add_argument("--config", default="wheelchair_cpu", help="UniMT config name (wheelchair_cpu, wheelchair, tiny)")
     p.add_argument("--lidar-only", action="store_true", help="the LiDAR-only ablation of the config")
     p.add_argument(
@@ -44,13 +52,9 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="checkpoints, logs and best.pt")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
-    p.add_argument("--steps", type=int, default=d.steps)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads (default 1)")
-    p.add_argument("--eval-every", type=int, default=d.eval_every, metavar="STEPS")
-    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, metavar="STEPS")
+    # training settings: None = the TrainConfig default (read in main, so that `simval --help` imports no torch)
+    for flag, kind, what in TRAIN_FLAGS:
+        p.add_argument(flag, type=kind, default=None, help=f"{what} (default: TrainConfig's)")
     p.add_argument("--no-grid-mask", action="store_true", help="train without GridMask")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still written)")
     p.set_defaults(func=main)
@@ -78,15 +82,8 @@ def main(args: argparse.Namespace) -> int:
     cfg = CONFIGS[args.config]()
     if args.lidar_only:
         cfg = ablation(cfg, lidar_only=True)
-    tcfg = TrainConfig(
-        steps=args.steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        threads=args.threads,
-        eval_every=args.eval_every,
-        checkpoint_every=args.checkpoint_every,
-    ).validate()
+    given = {f[2:].replace("-", "_"): getattr(args, f[2:].replace("-", "_")) for f, _, _ in TRAIN_FLAGS}
+    tcfg = TrainConfig(**{k: v for k, v in given.items() if v is not None}).validate()
     train_seqs = open_runs(args.data)
     val_seqs = open_runs(args.val) if args.val else []
     data_cfg = DetectionDataConfig(
@@ -94,9 +91,9 @@ def main(args: argparse.Namespace) -> int:
         grid_mask=None if args.no_grid_mask or not cfg.use_camera else GridMask(),
         with_images=cfg.use_camera,
     )
-    train_set = DetectionDataset(train_seqs, data_cfg, seed=args.seed)
+    train_set = DetectionDataset(train_seqs, data_cfg, seed=tcfg.seed)
     evaluate = make_evaluator(val_seqs, args.val_stride, cfg.classes, not cfg.use_camera) if val_seqs else None
-    detector = Detector(cfg, seed=args.seed, device=args.device)
+    detector = Detector(cfg, seed=tcfg.seed, device=args.device)
     meta = {
         "config": cfg.name + ("+lidar_only" if args.lidar_only else ""),
         "data": [str(p) for p in args.data],
@@ -109,7 +106,7 @@ def main(args: argparse.Namespace) -> int:
             "min_visible": data_cfg.min_visible,
             "grid_mask": data_cfg.grid_mask is not None,
         },
-        "hardware": {"cpu": cpu_model(), "device": args.device, "threads": args.threads},
+        "hardware": {"cpu": cpu_model(), "device": args.device, "threads": tcfg.threads},
         "software": software_versions(),
     }
     print(
