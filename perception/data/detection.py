@@ -126,6 +126,12 @@ class DetectionDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
+    def truth(self, k: int) -> Truth:
+        """Un-augmented truth of item ``k``; points and images are not read where the source has ``truth(i)``."""
+        s, i = self.index[k]
+        src = self.sources[s]
+        return src.truth(i) if hasattr(src, "truth") else src[i][1]
+
     def _load(self, s: int, i: int) -> tuple[Frame, Truth]:
         src = self.sources[s]
         if not self.cfg.with_images and hasattr(src, "frame"):
@@ -157,9 +163,8 @@ def frame_classes(dataset: DetectionDataset) -> list[np.ndarray]:
     """Per item, the ObjectClass values of its targets (truth only: points and images are not read where the source
     has ``truth(i)``, as NativeSequence does)."""
     out = []
-    for s, i in dataset.index:
-        src = dataset.sources[s]
-        truth = src.truth(i) if hasattr(src, "truth") else src[i][1]
+    for k in range(len(dataset)):
+        truth = dataset.truth(k)
         out.append(np.unique(np.asarray(truth.labels)[select_targets(truth, dataset.cfg)]))
     return out
 

@@ -38,6 +38,7 @@ from perception.data.detection import (
     class_balanced_indices,
     collate_detection,
     frame_classes,
+    select_targets,
 )
 from perception.detection.checkpoint import export_weights, load_checkpoint, save_checkpoint
 from perception.detection.detector import Detector
@@ -137,11 +138,8 @@ def init_reference_points(detector: Detector, dataset: DetectionDataset, seed: i
     cfg = detector.cfg
     r = np.asarray(cfg.voxel.point_range)
     centres = []
-    for s, i in dataset.index:
-        src = dataset.sources[s]
-        truth = src.truth(i) if hasattr(src, "truth") else src[i][1]
-        from perception.data.detection import select_targets
-
+    for k in range(len(dataset)):
+        truth = dataset.truth(k)
         b = np.asarray(truth.boxes).reshape(-1, 7)[select_targets(truth, dataset.cfg)]
         inside = (b[:, 0] >= r[0]) & (b[:, 0] < r[3]) & (b[:, 1] >= r[1]) & (b[:, 1] < r[4])
         centres.append(b[inside, :3])
