@@ -10,10 +10,11 @@ VARIANT=${1:?fusion or lidar}
 SEED=${2:-0}
 STEPS=${STEPS:-5000}
 DATA=${DATA:-data/detection}
-OUT=runs/unimt/${VARIANT}_s${SEED}
+OUT=${OUT:-runs/unimt/${VARIANT}${REFINE:+_refine}_s${SEED}}
 export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=${MUJOCO_GL:-egl}
 extra=()
 [ "$VARIANT" = lidar ] && extra+=(--lidar-only)
+[ -n "${REFINE:-}" ] && extra+=(--refine-references)
 resume=()
 [ -f "$OUT/checkpoint.pt" ] && resume+=(--resume)
 mkdir -p "$OUT"

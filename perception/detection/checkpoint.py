@@ -95,7 +95,12 @@ def check_config(path: Path, blob: dict, cfg: UniMTConfig) -> None:
     """Refuse a file of another config or class set, naming the file and the differences (the decoding settings
     may differ: they do not shape the weights)."""
     want = {k: v for k, v in config_to_dict(cfg).items() if k not in DECODING_ONLY}
-    have = {k: v for k, v in blob.get("config", {}).items() if k not in DECODING_ONLY}
+    have = blob.get("config", {})
+    try:  # fields added after the file was written take their defaults (a file differs only where it says so)
+        have = config_to_dict(config_from_dict(have, f"{path}: config"))
+    except (ValueError, TypeError):
+        pass  # an unreadable config is reported field by field below
+    have = {k: v for k, v in have.items() if k not in DECODING_ONLY}
     diff = config_differences(want, have)
     if diff:
         shown = "; ".join(diff[:4]) + (f"; and {len(diff) - 4} more" if len(diff) > 4 else "")

@@ -135,6 +135,10 @@ class DecoderConfig:
     dn_groups: int = 10  # denoising groups in training; 0 disables
     dn_noise: float = 1.0  # centre noise U(-1, 1) * size / 2 * dn_noise
     dn_split: float = 0.75  # noise norm above which a denoising query's target is background
+    # Deviation (a convergence aid, off by default as in the released code): each layer samples around the box
+    # centre the previous layer predicted (Deformable DETR's iterative refinement, detached), instead of every layer
+    # sampling around the same learned reference point. No parameter changes.
+    refine_references: bool = False
 
 
 @dataclass(frozen=True)

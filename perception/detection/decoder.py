@@ -109,6 +109,7 @@ class Decoder(nn.Module):
         self.query_pos = QueryPosition(cfg)
         self.layers = nn.ModuleList([DecoderLayer(cfg, bev_channels) for _ in range(dc.num_layers)])
         self.heads = nn.ModuleList([DetectionHead(cfg) for _ in range(dc.num_layers)])
+        self.refine = dc.refine_references
 
     def forward(self, bev, images, lidar2img, extra_ref=None, attn_mask=None):
         """bev (B, Cb, Y, X), images [(B*J, d, H, W)] x3 (or []), lidar2img (B, J, 4, 4);
@@ -123,5 +124,8 @@ class Decoder(nn.Module):
         outs = []
         for layer, head in zip(self.layers, self.heads, strict=True):
             query = layer(query, pos, ref, bev, images, lidar2img, attn_mask)
-            outs.append(head(query, ref))  # reference points are not refined between layers
+            logits, boxes = head(query, ref)
+            outs.append((logits, boxes))
+            if self.refine:  # the next layer samples around this layer's centre (no gradient through the reference)
+                ref = ((boxes[..., :3] - head.origin) / head.size).clamp(0.0, 1.0).detach()
         return outs

@@ -40,6 +40,11 @@ def add_parser(sub) -> None:
     p.add_argument("--config", default="wheelchair_cpu", help="UniMT config name (wheelchair_cpu, wheelchair, tiny)")
     p.add_argument("--lidar-only", action="store_true", help="the LiDAR-only ablation of the config")
     p.add_argument(
+        "--refine-references",
+        action="store_true",
+        help="each decoder layer samples around the previous layer's box centres (a convergence aid; docs/detection.md)",
+    )
+    p.add_argument(
         "--data",
         type=Path,
         nargs="+",
@@ -82,6 +87,8 @@ def main(args: argparse.Namespace) -> int:
     cfg = CONFIGS[args.config]()
     if args.lidar_only:
         cfg = ablation(cfg, lidar_only=True)
+    if args.refine_references:
+        cfg = dataclasses.replace(cfg, decoder=dataclasses.replace(cfg.decoder, refine_references=True)).validate()
     given = {f[2:].replace("-", "_"): getattr(args, f[2:].replace("-", "_")) for f, _, _ in TRAIN_FLAGS}
     tcfg = TrainConfig(**{k: v for k, v in given.items() if v is not None}).validate()
     train_seqs = open_runs(args.data)
@@ -95,7 +102,7 @@ def main(args: argparse.Namespace) -> int:
     evaluate = make_evaluator(val_seqs, args.val_stride, cfg.classes, not cfg.use_camera) if val_seqs else None
     detector = Detector(cfg, seed=tcfg.seed, device=args.device)
     meta = {
-        "config": cfg.name + ("+lidar_only" if args.lidar_only else ""),
+        "config": cfg.name + ("+lidar_only" if args.lidar_only else "") + ("+refine" if args.refine_references else ""),
         "data": [str(p) for p in args.data],
         "val": [str(p) for p in args.val or []],
         "train_frames": len(train_set),

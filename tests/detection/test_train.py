@@ -21,6 +21,7 @@ from perception.detection.checkpoint import (
 )
 from perception.detection.config import Fusion, ablation, tiny, wheelchair_cpu
 from perception.detection.detector import Detector, on_ignored
+from perception.detection.inputs import frames_to_inputs
 from perception.detection.synthetic import synthetic_frame
 from perception.detection.train import CHECKPOINT, LOG, TrainConfig, lr_factor, param_groups, train
 from simval.metrics.detection import LOOSE_IOU, DetectionSet, evaluate_detection
@@ -127,6 +128,43 @@ def test_config_round_trip_and_refusal_of_another_config(tmp_path):
     (tmp_path / "cut.pt").write_bytes(path.read_bytes()[:1000])
     with pytest.raises(ValueError, match=r"cut\.pt: not a readable torch file"):
         read_weights(tmp_path / "cut.pt")
+    # a file written before a field existed loads when the field has its default, and is refused otherwise
+    blob = torch.load(path, weights_only=False)
+    del blob["config"]["decoder"]["refine_references"]
+    torch.save(blob, tmp_path / "old.pt")
+    assert read_weights(tmp_path / "old.pt", tiny())[0] == tiny()
+    refined = dataclasses.replace(tiny(), decoder=dataclasses.replace(tiny().decoder, refine_references=True))
+    with pytest.raises(ValueError, match=r"old\.pt: made for another UniMT config .*refine_references"):
+        read_weights(tmp_path / "old.pt", refined)
+
+
+def test_reference_refinement_samples_around_the_previous_layers_centres():
+    base = tiny()
+    cfg = dataclasses.replace(base, decoder=dataclasses.replace(base.decoder, refine_references=True))
+    outs = {}
+    for c in (base, cfg):
+        det = Detector(c, seed=0)
+        seen = []
+        for layer in det.model.decoder.layers:
+            layer.cross.register_forward_pre_hook(lambda m, a: seen.append(a[2].detach().clone()))
+        frame, _ = synthetic_frame(np.random.default_rng(1), c.voxel.point_range, image_hw=c.image.image_hw)
+        det.model.eval()
+        with torch.no_grad():
+            outs[c] = (det.model(frames_to_inputs([frame], c, det.device)), seen)
+    (plain, plain_refs), (refined, refined_refs) = outs[base], outs[cfg]
+    assert len(plain_refs) == len(refined_refs) == base.decoder.num_layers
+    learned = plain_refs[0]
+    assert all(torch.equal(r, learned) for r in plain_refs)  # released behaviour: one reference for every layer
+    assert torch.equal(refined_refs[0], learned)
+    head = refined_refs  # layer l+1 samples at layer l's predicted centre, in normalised range coordinates
+    r = base.voxel.point_range
+    lo, size = torch.tensor(r[:3]), torch.tensor(r[3:]) - torch.tensor(r[:3])
+    for l in range(1, len(head)):
+        want = ((refined[l - 1][1][..., :3] - lo) / size).clamp(0, 1)
+        assert torch.allclose(head[l], want, atol=1e-6)
+        assert not torch.allclose(head[l], learned, atol=1e-3)
+    assert torch.allclose(refined[0][1], plain[0][1])  # the first layer is unchanged
+    assert not torch.allclose(refined[-1][1], plain[-1][1])
 
 
 def _tiny_run(tmp_path, name, steps, resume=False, stop_after=None):
