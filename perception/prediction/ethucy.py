@@ -7,7 +7,10 @@ left out.
 Social-GAN windowing: windows of ``obs_len + pred_len`` consecutive annotated frames, sliding by one frame; a pedestrian
 is evaluated only if present in all frames of the window, and a window is kept only if at least ``min_peds`` (2: the
 Social-GAN code keeps windows with *more than one* such pedestrian) are. Neighbours are all pedestrians seen in the
-observed part of the same window.
+observed part of the same window. The files skip frames where nobody is annotated, and a window over such a gap
+joins positions seconds apart as if 0.4 s apart: training windows (the RTMCT sample rule) never span a gap
+(``window_starts``). Evaluation windows keep Social-GAN's protocol, gaps included, so that figures compare with the
+published ones (``gaps=False`` drops them there too).
 """
 
 from __future__ import annotations
@@ -63,8 +66,26 @@ def split_files(root: Path, split: str, part: str) -> list[Path]:
     return files
 
 
-def window_starts(num_frames: int, seq_len: int) -> range:
-    return range(0, max(num_frames - seq_len + 1, 0))
+def frame_step(frames: np.ndarray) -> float:
+    """The file's annotation step in frame numbers: the most common difference between consecutive frames."""
+    d = np.diff(np.asarray(frames, dtype=np.float64))
+    if len(d) == 0:
+        return 1.0
+    values, counts = np.unique(d, return_counts=True)
+    return float(values[np.argmax(counts)])
+
+
+def window_starts(frames: np.ndarray, seq_len: int, gaps: bool = False) -> list[int]:
+    """Starts of the windows of ``seq_len`` consecutive annotated frames; unless ``gaps``, only those that span no
+    time gap (every step between their frame numbers is the file's ``frame_step``)."""
+    frames = np.asarray(frames, dtype=np.float64)
+    n = len(frames) - seq_len + 1
+    if n <= 0:
+        return []
+    if gaps:
+        return list(range(n))
+    irregular = np.concatenate([[0], np.cumsum(~np.isclose(np.diff(frames), frame_step(frames)))])
+    return [s for s in range(n) if irregular[s + seq_len - 1] == irregular[s]]
 
 
 def sgan_targets(window: np.ndarray) -> np.ndarray:
@@ -73,16 +94,23 @@ def sgan_targets(window: np.ndarray) -> np.ndarray:
 
 
 def scene_samples(
-    cfg: RTMCTConfig, scene: SceneTracks, social_gan: bool = True, min_peds: int = 2, scene_index: int = 0
+    cfg: RTMCTConfig,
+    scene: SceneTracks,
+    social_gan: bool = True,
+    min_peds: int = 2,
+    scene_index: int = 0,
+    gaps: bool | None = None,
 ) -> TrajectorySamples | None:
     """Samples of every window of one scene.
 
     social_gan=True: targets are pedestrians present in all frames of windows with at least ``min_peds`` of them
     (evaluation protocol). False: the RTMCT sample rule (current + previous + all future known), every window.
+    ``gaps``: keep windows spanning a time gap (default: only under the evaluation protocol, as Social-GAN does).
     """
     seq_len = cfg.obs_len + cfg.pred_len
+    gaps = social_gan if gaps is None else gaps
     parts = []
-    for s in window_starts(len(scene.frames), seq_len):
+    for s in window_starts(scene.frames, seq_len, gaps):
         win = scene.pos[:, s : s + seq_len]  # (P, seq_len, 2)
         present = np.isfinite(win).all(-1).any(-1)
         win = win[present]
@@ -100,12 +128,19 @@ def scene_samples(
 
 
 def load_split(
-    cfg: RTMCTConfig, root: Path, split: str, part: str, social_gan: bool = True, min_peds: int = 2
+    cfg: RTMCTConfig,
+    root: Path,
+    split: str,
+    part: str,
+    social_gan: bool = True,
+    min_peds: int = 2,
+    gaps: bool | None = None,
 ) -> TrajectorySamples:
-    """All samples of ``root/split/part``; ``scene`` indexes the sorted files of that folder."""
+    """All samples of ``root/split/part``; ``scene`` indexes the sorted files of that folder; ``gaps`` as in
+    ``scene_samples``."""
     parts = []
     for i, path in enumerate(split_files(root, split, part)):
-        s = scene_samples(cfg, read_scene(path), social_gan, min_peds, scene_index=i)
+        s = scene_samples(cfg, read_scene(path), social_gan, min_peds, scene_index=i, gaps=gaps)
         if s is not None:
             parts.append(s)
     if not parts:

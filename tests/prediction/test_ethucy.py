@@ -1,9 +1,11 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
 from perception.prediction.baselines import constant_velocity
 from perception.prediction.config import ETH_UCY
-from perception.prediction.ethucy import load_split, read_scene, scene_samples, split_files
+from perception.prediction.ethucy import SceneTracks, frame_step, load_split, read_scene, scene_samples, split_files, window_starts
 from perception.prediction.metrics import summarize
 
 
@@ -36,6 +38,26 @@ def test_windowing_counts_match_social_gan(shared_data, split):
     _, expected_peds = sgan_reference_count(path)
     samples = scene_samples(ETH_UCY, read_scene(path), social_gan=True)
     assert len(samples) == expected_peds
+
+
+def test_training_windows_never_span_a_time_gap(tmp_path):
+    # frames 0..90 every 10, then nobody annotated until 400: a 4-frame window may not join 90 and 400
+    frames = np.array([*range(0, 100, 10), *range(400, 500, 10)], dtype=float)
+    assert frame_step(frames) == 10.0
+    starts = window_starts(frames, 4)
+    assert starts == [*range(0, 7), *range(10, 17)]
+    assert len(window_starts(frames, 4, gaps=True)) == len(frames) - 3
+    cfg = dataclasses.replace(ETH_UCY, obs_len=2, pred_len=2)
+    pos = np.zeros((1, len(frames), 2))
+    pos[0, :, 0] = frames / 10 * 0.03  # 0.03 m per annotated step: the gap is a 0.93 m step, no jump to filter
+    scene = SceneTracks(tmp_path / "gap.txt", frames, np.array([1.0]), pos)
+    train = scene_samples(cfg, scene, social_gan=False)
+    assert len(train) == 14
+    steps = np.diff(np.concatenate([train.obs, train.fut], 1), axis=1)
+    assert np.abs(steps).max() < 0.1  # no window holds the gap
+    with_gaps = scene_samples(cfg, scene, social_gan=False, gaps=True)
+    assert len(with_gaps) == 17
+    assert np.abs(np.diff(np.concatenate([with_gaps.obs, with_gaps.fut], 1), axis=1)).max() > 0.9
 
 
 def test_constant_velocity_reproduces_published_figures(shared_data):
