@@ -17,6 +17,7 @@ on ``device``; only the Hungarian step copies its (small) gain matrix to the CPU
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -38,6 +39,19 @@ from perception.tracking.motion import (
     to_filter,
 )
 from perception.tracking.nms import nms_keep
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """The K detections of one frame that either stage may match, in detection order."""
+
+    boxes: torch.Tensor  # (K, 7) world frame (ego frame with EgoMotion.POSITIONS)
+    labels_t: torch.Tensor  # (K,) on the device
+    labels: np.ndarray  # (K,)
+    scores: np.ndarray  # (K,)
+    serial: np.ndarray  # (K,) serial numbers since the reset
+    first: np.ndarray  # (K,) bool: confident enough for stage 1
+    thr: np.ndarray  # (K,) the match threshold each must exceed (of its stage)
 
 
 class Tracker:
@@ -134,75 +148,103 @@ class Tracker:
         self.last_timestamp = float(timestamp)
         last_pose, self.last_pose = self.last_pose, pose
         self.frame_count += 1
+        cand = self._candidates(boxes, scores, labels)
+        x, cov, track_scores = self._predict(dt, pose, last_pose, relative_motion, in_world)
+        pred = self._boxes(x[:, :7], self.labels_t)  # (T, 7) predicted boxes
+        d1, t1, d2, t2 = self._associate(cand, pred)
+        n_trk = len(self.labels)
+        matched, extended = np.zeros(n_trk, dtype=bool), np.zeros(n_trk, dtype=bool)
+        matched[t1] = True
+        extended[t2] = True
+        x, cov, track_scores = self._correct(x, cov, track_scores, cand, d1, t1, d2, t2)
+        sources = self.sources.copy()
+        sources[t1] = cand.serial[d1]
+        hits, misses = lifecycle.advance(self.hits, self.misses, matched, extended)
+        extended = self._deaths_and_births(x, cov, cand, d1, track_scores, sources, hits, misses, extended)
+        return self._report(extended, pose, in_world)
+
+    def _candidates(self, boxes: np.ndarray, scores: np.ndarray, labels: np.ndarray) -> _Candidates:
+        """Serial numbers for this frame's detections, the optional same-class NMS, and the detections of either
+        stage with the threshold each must exceed."""
         serial = self.detections_seen + np.arange(len(boxes))  # (N,) serial numbers of this frame's detections
         self.detections_seen += len(boxes)
         if self._use_nms and len(boxes) > 1:
             # on the host, where the detections arrive: a handful of boxes per class
             keep = nms_keep(torch.as_tensor(boxes), torch.as_tensor(scores), torch.as_tensor(labels), self._nms).numpy()
             boxes, scores, labels, serial = boxes[keep], scores[keep], labels[keep], serial[keep]
-        # the detections of either stage, with the threshold each must exceed
         first = scores >= self._score1[labels]  # (N,)
         rows = np.flatnonzero(first | (scores >= self._score2[labels]))
         is_first = first[rows]
-        thr = np.where(is_first, self._thr1[labels[rows]], self._thr2[labels[rows]])
-        det_boxes = self._tensor(boxes[rows])  # (K, 7) world frame
-        det_labels = self._index(labels[rows])  # (K,)
+        return _Candidates(
+            boxes=self._tensor(boxes[rows]),
+            labels_t=self._index(labels[rows]),
+            labels=labels[rows],
+            scores=scores[rows],
+            serial=serial[rows],
+            first=is_first,
+            thr=np.where(is_first, self._thr1[labels[rows]], self._thr2[labels[rows]]),
+        )
 
-        # predict (the constant-velocity step moves the centre only)
-        x, cov = self.x, self.cov
-        n_trk = len(self.labels)
-        track_scores = self.scores
-        if n_trk:
+    def _predict(self, dt: float, pose, last_pose, relative_motion, in_world: bool):
+        """Kalman prediction of every track (the constant-velocity step moves the centre only) and score decay;
+        with ``EgoMotion.POSITIONS`` the positions move into this frame. -> (x, cov, track scores)."""
+        x, cov, track_scores = self.x, self.cov, self.scores
+        if len(self.labels):
             x, cov = kf_predict(x, cov, self._noise(self._q, self.labels_t), dt)
             track_scores = track_scores * self._decay[self.labels]
             if not in_world and last_pose is not None:  # AB3DMOT: positions into this frame, nothing else
                 rel = np.linalg.solve(pose, last_pose) if relative_motion is None else relative_motion
                 rel = self._tensor(rel)  # (4, 4) this-frame-from-previous
                 x = torch.cat([x[:, :3] @ rel[:3, :3].T + rel[:3, 3], x[:, 3:]], dim=1)
+        return x, cov, track_scores
 
-        # stage 1: confident detections against every track; stage 2: the others against the tracks left unmatched
-        pred = self._boxes(x[:, :7], self.labels_t)  # (T, 7) predicted boxes
-        gain = gain_matrix(det_boxes, det_labels, pred, self.labels_t, self._affinities, self._tensor(thr))
+    def _associate(self, cand: _Candidates, pred: torch.Tensor) -> tuple[np.ndarray, ...]:
+        """Stage 1: confident detections against every track; stage 2: the others against the tracks left unmatched.
+        -> (d1, t1, d2, t2): candidate and track indices of the matches of each stage."""
+        n_trk = len(self.labels)
+        gain = gain_matrix(cand.boxes, cand.labels_t, pred, self.labels_t, self._affinities, self._tensor(cand.thr))
         gain = gain.cpu().numpy()  # (K, T)
-        r1, r2 = np.flatnonzero(is_first), np.flatnonzero(~is_first)
-        d1, t1 = self._match(gain, r1, np.arange(n_trk), labels[rows], thr, det_boxes, pred)
+        r1, r2 = np.flatnonzero(cand.first), np.flatnonzero(~cand.first)
+        d1, t1 = self._match(gain, r1, np.arange(n_trk), cand.labels, cand.thr, cand.boxes, pred)
         matched = np.zeros(n_trk, dtype=bool)
         matched[t1] = True
         free = np.flatnonzero(~matched)
         t2 = free[:0]
         d2 = r2[:0]
         if r2.size and free.size:
-            d2, t2 = self._match(gain, r2, free, labels[rows], thr, det_boxes, pred)
-        extended = np.zeros(n_trk, dtype=bool)
-        extended[t2] = True
+            d2, t2 = self._match(gain, r2, free, cand.labels, cand.thr, cand.boxes, pred)
+        return d1, t1, d2, t2
 
-        # Kalman update: stage-1 matches with their detection, stage-2 matches with their own prediction (the
-        # low-score box is not trusted) or, where the class says so, with the low-score box
+    def _correct(self, x, cov, track_scores, cand: _Candidates, d1, t1, d2, t2):
+        """Kalman update: stage-1 matches with their detection, stage-2 matches with their own prediction (the
+        low-score box is not trusted) or, where the class says so, with the low-score box. -> (x, cov, scores)."""
         upd = np.concatenate([t1, t2])
-        if upd.size:
-            upd_t = self._index(upd)
-            x_upd = x.index_select(0, upd_t)  # (U, 10) stage-1 matches, then stage-2 ones
-            det_z = self._measurements(det_boxes, det_labels)  # (K, 7) detections as measurements
-            z2 = x_upd[t1.size :, :7]  # (U2, 7) the stage-2 matches' own predictions
-            if self._any_low and t2.size:
-                low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
-                z2 = torch.where(low, det_z.index_select(0, self._index(d2)), z2)
-            z = torch.cat([det_z.index_select(0, self._index(d1)), z2])  # (U, 7)
-            r = self._r[:1] if self._same_noise else self._r.index_select(0, self.labels_t.index_select(0, upd_t))
-            x_u, cov_u = kf_update(x_upd, cov.index_select(0, upd_t), z, r)
-            x = x.index_copy(0, upd_t, x_u)
-            cov = cov.index_copy(0, upd_t, cov_u)
-            track_scores = track_scores.copy()
-            track_scores[t1] = scores[rows[d1]]
-        sources = self.sources.copy()
-        sources[t1] = serial[rows[d1]]
-        hits, misses = lifecycle.advance(self.hits, self.misses, matched, extended)
+        if not upd.size:
+            return x, cov, track_scores
+        upd_t = self._index(upd)
+        x_upd = x.index_select(0, upd_t)  # (U, 10) stage-1 matches, then stage-2 ones
+        det_z = self._measurements(cand.boxes, cand.labels_t)  # (K, 7) detections as measurements
+        z2 = x_upd[t1.size :, :7]  # (U2, 7) the stage-2 matches' own predictions
+        if self._any_low and t2.size:
+            low = torch.as_tensor(self._use_low[self.labels[t2]], device=self.device)[:, None]  # (U2, 1)
+            z2 = torch.where(low, det_z.index_select(0, self._index(d2)), z2)
+        z = torch.cat([det_z.index_select(0, self._index(d1)), z2])  # (U, 7)
+        r = self._r[:1] if self._same_noise else self._r.index_select(0, self.labels_t.index_select(0, upd_t))
+        x_u, cov_u = kf_update(x_upd, cov.index_select(0, upd_t), z, r)
+        x = x.index_copy(0, upd_t, x_u)
+        cov = cov.index_copy(0, upd_t, cov_u)
+        track_scores = track_scores.copy()
+        track_scores[t1] = cand.scores[d1]
+        return x, cov, track_scores
 
-        # deaths, then births from the unmatched confident detections (appended in detection order)
+    def _deaths_and_births(self, x, cov, cand: _Candidates, d1, track_scores, sources, hits, misses, extended):
+        """Drop the tracks that missed too often, append one per unmatched confident detection (in detection
+        order), and store the new state. -> (T',) the ``extended`` flags of the tracks kept (births: False)."""
+        n_trk = len(self.labels)
         alive = np.flatnonzero(lifecycle.survives(misses, self._max_age[self.labels]))
-        unmatched = is_first.copy()
+        unmatched = cand.first.copy()
         unmatched[d1] = False
-        born = np.flatnonzero(unmatched)  # indices into rows
+        born = np.flatnonzero(unmatched)  # indices into the candidates
         n_born = born.size
         if alive.size < n_trk:
             alive_t = self._index(alive)
@@ -211,25 +253,26 @@ class Tracker:
             labels_t = self.labels_t
         if n_born:
             born_t = self._index(born)
-            born_labels_t = det_labels.index_select(0, born_t)
+            born_labels_t = cand.labels_t.index_select(0, born_t)
             cov0 = self._noise(self._cov0, born_labels_t).expand(n_born, -1)  # (B, 13)
-            bx, bcov = kf_init(self._measurements(det_boxes.index_select(0, born_t), born_labels_t), cov0)
+            bx, bcov = kf_init(self._measurements(cand.boxes.index_select(0, born_t), born_labels_t), cov0)
             x, cov, labels_t = torch.cat([x, bx]), torch.cat([cov, bcov]), torch.cat([labels_t, born_labels_t])
         self.x, self.cov, self.labels_t = x, cov, labels_t
-        born_labels = labels[rows[born]]
-        self.labels = np.concatenate([self.labels[alive], born_labels])
+        self.labels = np.concatenate([self.labels[alive], cand.labels[born]])
         self.ids = np.concatenate([self.ids[alive], np.arange(n_born) + self.next_id])
         self.next_id += n_born
         self.hits = np.concatenate([hits[alive], np.ones(n_born, dtype=np.int64)])
         self.misses = np.concatenate([misses[alive], np.zeros(n_born, dtype=np.int64)])
-        self.scores = np.concatenate([track_scores[alive], scores[rows[born]]])
-        self.sources = np.concatenate([sources[alive], serial[rows[born]]])
-        ext = np.concatenate([extended[alive], np.zeros(n_born, dtype=bool)])
+        self.scores = np.concatenate([track_scores[alive], cand.scores[born]])
+        self.sources = np.concatenate([sources[alive], cand.serial[born]])
+        return np.concatenate([extended[alive], np.zeros(n_born, dtype=bool)])
 
+    def _report(self, extended: np.ndarray, pose: np.ndarray, in_world: bool) -> Tracks:
+        """The tracks the life cycle reports this frame, in the world frame."""
         out = lifecycle.reported(
             self.hits,
             self.misses,
-            ext,
+            extended,
             self._min_hits[self.labels],
             self._out_ext[self.labels],
             self._out_coast[self.labels],

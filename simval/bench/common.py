@@ -1,4 +1,4 @@
-"""Shared benchmark helpers: repeated timing with medians, and table printing."""
+"""Shared benchmark helpers: repeated timing with medians, table printing, JSON output and machine facts."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,17 @@ def _cell(v: object) -> str:
     if isinstance(v, float):
         return f"{v:.3f}" if math.isfinite(v) else "n/a"
     return str(v)
+
+
+def write_json(path: Path | None, payload: dict) -> None:
+    """Write a benchmark's results (creating parent folders) when --json was given."""
+    if path is None:
+        return
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    print(f"wrote {path}")
 
 
 def cpu_model() -> str:

@@ -122,8 +122,7 @@ def main(args: argparse.Namespace) -> int:
 
     from perception.core.classes import CLASS_NAMES
     from perception.core.types import Detections
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
     from simval.detection_eval import EvalFrames, detect_frames, open_runs
 
     torch.set_num_threads(args.threads)

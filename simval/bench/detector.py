@@ -169,8 +169,7 @@ def main(args: argparse.Namespace) -> int:
     import torch
 
     from perception.detection.config import CONFIGS
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
 
     unknown = [c for c in args.configs if c not in CONFIGS]
     if unknown:

@@ -142,8 +142,7 @@ def _encodings(images: list, repeats: int = 5) -> list[list]:
 def main(args) -> int:
     import statistics
 
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
     from simval.datasets.generate import GenerateConfig, generate
 
     frames_total = args.sequences * args.frames

@@ -74,16 +74,11 @@ def _time(fn, repeats: int):
     return time_call(fn, repeats=repeats, warmup=1)
 
 
-def main(args) -> int:
-    import torch
-
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+def time_detection(args) -> tuple[list, dict, float, float]:
+    """``evaluate_detection`` on the synthetic set, beside the per-frame reference matching on a slice (scaled).
+    -> (table rows, JSON figures, reference seconds scaled to the full set, median seconds)."""
     from simval.metrics.detection import evaluate_detection, match_detections, reference_match
-    from simval.metrics.kitti_eval import KITTI_MOT_CLASSES, evaluate_kitti_tracking, identity_metrics
-    from simval.paths import shared_data_dir
 
-    torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
     data = synthetic_detection_set(args.frames, args.boxes, rng)
     n_gt, n_det = len(data.gt_boxes), len(data.det_boxes)
@@ -124,69 +119,87 @@ def main(args) -> int:
             float("nan"),
         ],
     ]
-    payload = {
-        "machine": machine_info(),
-        "detection": {
-            "frames": args.frames,
-            "truth_boxes": n_gt,
-            "detections": n_det,
-            "median_s": det_t.median_s,
-            "min_s": det_t.min_s,
-            "max_s": det_t.max_s,
-            "repeats": det_t.repeats,
-            "cpu_s_one_run": det_cpu_s,
-            "reference_scaled_s": ref_full_s,
-            "speedup_vs_reference": ref_full_s / det_t.median_s,
-            "context_python_kitti_eval_s_per_300_boxes": PYTHON_KITTI_EVAL_S_PER_300_BOXES,
-            "car_ap40_3d_moderate": result.ap("Car", "3d", "moderate"),
-        },
+    figures = {
+        "frames": args.frames,
+        "truth_boxes": n_gt,
+        "detections": n_det,
+        "median_s": det_t.median_s,
+        "min_s": det_t.min_s,
+        "max_s": det_t.max_s,
+        "repeats": det_t.repeats,
+        "cpu_s_one_run": det_cpu_s,
+        "reference_scaled_s": ref_full_s,
+        "speedup_vs_reference": ref_full_s / det_t.median_s,
+        "context_python_kitti_eval_s_per_300_boxes": PYTHON_KITTI_EVAL_S_PER_300_BOXES,
+        "car_ap40_3d_moderate": result.ap("Car", "3d", "moderate"),
     }
+    return rows, figures, ref_full_s, det_t.median_s
 
+
+def time_tracking(kt, tracks, repeats: int) -> tuple[list, dict]:
+    """AB3DMOT's KITTI evaluation of its own val tracks, and CLEAR MOT / IDF1 / HOTA of them. -> (rows, figures)."""
+    from perception.data.kitti_format import read_seqmap, read_tracking_labels
+    from simval.metrics.kitti_eval import (
+        KITTI_MOT_CLASSES,
+        evaluate_kitti_tracking,
+        identity_metrics,
+        kitti_mot_sequence,
+    )
+
+    args_t = (kt / "label_02", tracks, kt / "evaluate_tracking.seqmap.val", 0.25)
+    trk_t = _time(lambda: evaluate_kitti_tracking(*args_t), repeats)
+    cpu0 = time.process_time()
+    report = evaluate_kitti_tracking(*args_t)
+    trk_cpu_s = time.process_time() - cpu0
+    rows = [
+        ["tracking: AB3DMOT eval (3 classes)", "KITTI val, 11 seqs", trk_t.median_s, trk_t.min_s, trk_t.max_s],
+        ["tracking: AB3DMOT eval, CPU time of one run", "same", trk_cpu_s, float("nan"), float("nan")],
+    ]
+    seqs = read_seqmap(kt / "evaluate_tracking.seqmap.val")
+    gts = {n: read_tracking_labels(kt / "label_02" / f"{n}.txt") for n, _ in seqs}
+    trks = {n: read_tracking_labels(tracks / f"{n}.txt") for n, _ in seqs}
+
+    def ident():
+        for cls in KITTI_MOT_CLASSES:
+            prepared = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
+            identity_metrics(prepared, 0.25, report.per_class[cls].best.threshold)
+
+    id_t = _time(ident, repeats)
+    rows.append(["tracking: CLEAR MOT + IDF1 + HOTA", "KITTI val, 3 classes", id_t.median_s, id_t.min_s, id_t.max_s])
+    figures = {
+        "ab3dmot_eval_median_s": trk_t.median_s,
+        "ab3dmot_eval_cpu_s_one_run": trk_cpu_s,
+        "identity_hota_median_s": id_t.median_s,
+        "repeats": trk_t.repeats,
+        "samota": {c: r.samota for c, r in report.per_class.items()},
+        "mota": {c: r.best.mota for c, r in report.per_class.items()},
+    }
+    return rows, figures
+
+
+def main(args) -> int:
+    import torch
+
+    from simval.bench.common import machine_info, print_table, write_json
+    from simval.paths import shared_data_dir
+
+    torch.set_num_threads(1)
+    rows, detection, ref_full_s, det_median_s = time_detection(args)
+    payload = {"machine": machine_info(), "detection": detection}
     kt = shared_data_dir() / "kitti_tracking"
     tracks = kt / "ab3dmot_reference_output" / "tracks_pointrcnn_val_H1"
     if args.skip_tracking:
         pass
     elif tracks.is_dir():
-        args_t = (kt / "label_02", tracks, kt / "evaluate_tracking.seqmap.val", 0.25)
-        trk_t = _time(lambda: evaluate_kitti_tracking(*args_t), args.repeats)
-        cpu0 = time.process_time()
-        report = evaluate_kitti_tracking(*args_t)
-        trk_cpu_s = time.process_time() - cpu0
-        rows.append(
-            ["tracking: AB3DMOT eval (3 classes)", "KITTI val, 11 seqs", trk_t.median_s, trk_t.min_s, trk_t.max_s]
-        )
-        rows.append(["tracking: AB3DMOT eval, CPU time of one run", "same", trk_cpu_s, float("nan"), float("nan")])
-        from perception.data.kitti_format import read_seqmap, read_tracking_labels
-        from simval.metrics.kitti_eval import kitti_mot_sequence
-
-        seqs = read_seqmap(kt / "evaluate_tracking.seqmap.val")
-        gts = {n: read_tracking_labels(kt / "label_02" / f"{n}.txt") for n, _ in seqs}
-        trks = {n: read_tracking_labels(tracks / f"{n}.txt") for n, _ in seqs}
-
-        def ident():
-            for cls in KITTI_MOT_CLASSES:
-                prepared = [kitti_mot_sequence(gts[n], trks[n], cls, nf) for n, nf in seqs]
-                identity_metrics(prepared, 0.25, report.per_class[cls].best.threshold)
-
-        id_t = _time(ident, args.repeats)
-        rows.append(
-            ["tracking: CLEAR MOT + IDF1 + HOTA", "KITTI val, 3 classes", id_t.median_s, id_t.min_s, id_t.max_s]
-        )
-        payload["tracking"] = {
-            "ab3dmot_eval_median_s": trk_t.median_s,
-            "ab3dmot_eval_cpu_s_one_run": trk_cpu_s,
-            "identity_hota_median_s": id_t.median_s,
-            "repeats": trk_t.repeats,
-            "samota": {c: r.samota for c, r in report.per_class.items()},
-            "mota": {c: r.best.mota for c, r in report.per_class.items()},
-        }
+        tracking_rows, payload["tracking"] = time_tracking(kt, tracks, args.repeats)
+        rows += tracking_rows
     else:
         print(f"{tracks} not found: tracking timing skipped")
     print_table(
         "Scoring harness (median of repeats, 1 thread)", ["task", "size", "median s", "min s", "max s"], rows, 140
     )
     print(
-        f"detection: {ref_full_s / det_t.median_s:.0f}x faster than the per-frame reference (scaled); "
+        f"detection: {ref_full_s / det_median_s:.0f}x faster than the per-frame reference (scaled); "
         f"context: a common Python KITTI evaluator takes ~{PYTHON_KITTI_EVAL_S_PER_300_BOXES:.0f} s for 300 boxes"
     )
     write_json(args.json, payload)

@@ -131,8 +131,7 @@ def env_steps(env_id: str, steps: int, repeats: int) -> dict:
 def main(args) -> int:
     import torch
 
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
     from simval.world import load_scenario
 
     torch.set_num_threads(1)

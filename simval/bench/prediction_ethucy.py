@@ -1,6 +1,7 @@
 """``simval bench prediction-ethucy``: RTMCT on the ETH/UCY leave-one-scene-out test scenes (Social-GAN protocol,
 8 observed / 12 predicted steps at 2.5 Hz), best-of-K ADE/FDE per scene and averaged, with constant velocity computed
-in the same run and the published Social-GAN and constant-velocity figures beside."""
+in the same run and the published Social-GAN and constant-velocity figures beside. A progress bar per scene follows
+the loading, the predicted windows (most of the time) and the scoring."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 NAME = "prediction-ethucy"
 HELP = "RTMCT vs constant velocity and Social-GAN on ETH/UCY (best-of-K ADE/FDE per scene)"
 KS = (1, 3, 5, 10, 20)
+PREDICT_CHUNK = 512  # windows per progress step (predict_samples' own batch size: the same batches, the same results)
 
 # Published best-of-20 ADE/FDE (m): Social-GAN 20V-20 (sgan MODEL_ZOO.md); deterministic CV under the same protocol.
 SOCIAL_GAN = {
@@ -40,7 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1)
 
 
-def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generator) -> dict:
+def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generator, progress=None) -> dict:
+    """Best-of-K ADE/FDE of RTMCT and the baselines on one test scene; ``progress``: a ``rich.progress.Progress``
+    that gets a task for the scene (loading, then the predicted windows, then scoring)."""
     from perception.prediction.baselines import constant_velocity, constant_velocity_sampled
     from perception.prediction.ethucy import load_split
     from perception.prediction.predictor import load_model
@@ -48,12 +52,23 @@ def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generat
     from simval.metrics.prediction import PredictionEvaluator
     from simval.paths import shared_data_dir
 
+    task = progress.add_task(f"{split}: loading", total=None) if progress is not None else None
     model = load_model(weights)
     samples = load_split(model.cfg, shared_data_dir() / "eth_ucy", split, "test")
     if max_samples and len(samples) > max_samples:
         samples = samples.subset(np.sort(rng.permutation(len(samples))[:max_samples]))
     T = model.cfg.pred_len
-    trajs, scores = predict_samples(model, samples)  # normalised frame: errors are frame-independent
+    parts = []
+    if task is not None:
+        progress.update(task, description=f"{split}: RTMCT", total=len(samples), completed=0)
+    for i in range(0, len(samples), PREDICT_CHUNK):  # normalised frame: errors are frame-independent
+        chunk = samples.subset(np.arange(i, min(i + PREDICT_CHUNK, len(samples))))
+        parts.append(predict_samples(model, chunk))
+        if task is not None:
+            progress.advance(task, len(chunk))
+    trajs, scores = (np.concatenate([p[k] for p in parts]) for k in (0, 1))
+    if task is not None:
+        progress.update(task, description=f"{split}: baselines and scores")
     cv = constant_velocity(samples.obs, T)
     cvs, cvs_scores = constant_velocity_sampled(samples.obs, T, 20, rng)
     labels = np.zeros(len(samples), dtype=np.int64)
@@ -67,21 +82,39 @@ def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generat
         ev.add(t, s, samples.fut, labels, dt=model.cfg.dt)
         res = ev.result()
         out[name] = {k: [res.get("all", T, k).min_ade, res.get("all", T, k).min_fde] for k in KS}
+    if task is not None:
+        progress.update(task, description=f"{split}: done")
     return out
 
 
 def main(args) -> int:
     import torch
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
 
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     results = {}
-    for split in args.splits:
-        path = Path(args.weights_dir) / f"{split}.pt"
-        results[split] = evaluate_split(split, path, args.max_samples, rng)
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("windows"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, transient=False) as progress:
+        for split in args.splits:
+            path = Path(args.weights_dir) / f"{split}.pt"
+            results[split] = evaluate_split(split, path, args.max_samples, rng, progress)
     avg = {
         name: {k: np.mean([results[s][name][k] for s in args.splits], axis=0).tolist() for k in KS}
         for name in ("rtmct", "cv", "cv_sampled")

@@ -49,8 +49,7 @@ def main(args) -> int:
     from perception.prediction.predictor import load_model
     from perception.prediction.preprocess import to_world
     from perception.prediction.train import predict_samples
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
     from simval.datasets.trajectories import load_samples
     from simval.metrics.prediction import PredictionEvaluator
 

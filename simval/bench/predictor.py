@@ -43,7 +43,8 @@ def make_frame(cfg, n: int, rng: np.random.Generator):
     return hist, labels, robot
 
 
-def main(args) -> int:
+def load_variants(weights_path) -> tuple:
+    """(weights path, model config, {name: Predictor}) of the models timed."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -52,12 +53,8 @@ def main(args) -> int:
     from perception.prediction.config import SIM
     from perception.prediction.model import RTMCT
     from perception.prediction.predictor import Predictor, load_model
-    from perception.prediction.preprocess import build_agent_batch
-    from simval.bench.common import machine_info, print_table, time_calls_interleaved
-    from simval.commands.bench import write_json
 
-    pipeline_threads = torch.get_num_threads()  # torch's default, what `simval run` uses (one per core)
-    weights = Path(args.weights)
+    weights = Path(weights_path)
     if weights.is_file():
         model = load_model(weights)
     else:  # latency does not depend on the weights' values
@@ -79,38 +76,57 @@ def main(args) -> int:
             torch.manual_seed(0)
             other = RTMCT(replace(cfg, d_model=d, num_heads=h, ffn_dim=f))
             variants[f"d_model {d} / {h} heads / FFN {f}"] = Predictor(other, top_k=5, threads=None)
-    rows, out = [], {}
+    return weights, cfg, variants
+
+
+def time_frame(cfg, variants: dict, n: int, rng: np.random.Generator, repeats: int) -> dict:
+    """One frame of ``n`` agents: per variant, the total, pre-processing and forward timings and the batch it used."""
+    import torch
+
+    from perception.prediction.preprocess import build_agent_batch
+    from simval.bench.common import time_calls_interleaved
+
     robot_cls = np.array([cfg.robot_slot])
+    hist, labels, robot = make_frame(cfg, n, rng)
+    slots = np.array([cfg.class_slot(int(c)) for c in labels])
+    batches = {fast: build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast) for fast in (1, 0)}
+    calls = {}
+    for name, pred in variants.items():
+        b = batches[pred.fast]
+        inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
+        forward = pred.model.forward_fast if pred.fast else pred.model.forward_reference
+
+        def full(hist=hist, labels=labels, robot=robot, pred=pred):
+            return pred.predict(hist, labels, robot_history=robot)
+
+        def pre(hist=hist, slots=slots, robot=robot, fast=pred.fast):
+            return build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast)
+
+        def fwd(inputs=inputs, forward=forward):
+            with torch.inference_mode():
+                forward(*inputs)
+
+        calls.update({f"{name}/total": full, f"{name}/pre": pre, f"{name}/forward": fwd})
+    timings = time_calls_interleaved(calls, repeats=repeats, warmup=3)
+    return {
+        name: (*(timings[f"{name}/{part}"] for part in ("total", "pre", "forward")), batches[variants[name].fast])
+        for name in variants
+    }
+
+
+def main(args) -> int:
+    import torch
+
+    from simval.bench.common import machine_info, print_table, write_json
+
+    pipeline_threads = torch.get_num_threads()  # torch's default, what `simval run` uses (one per core)
+    weights, cfg, variants = load_variants(args.weights)
+    rows, out = [], {}
     for threads in args.threads:
         torch.set_num_threads(threads)
         rng = np.random.default_rng(args.seed)  # the same frames for every thread count
         for n in args.agents:
-            hist, labels, robot = make_frame(cfg, n, rng)
-            slots = np.array([cfg.class_slot(int(c)) for c in labels])
-            batches = {
-                fast: build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast) for fast in (1, 0)
-            }
-            calls = {}
-            for name, pred in variants.items():
-                b = batches[pred.fast]
-                inputs = [torch.as_tensor(a) for a in (b.obs, b.cls, b.nbr, b.nbr_cls, b.nbr_mask)]
-                forward = pred.model.forward_fast if pred.fast else pred.model.forward_reference
-
-                def full(hist=hist, labels=labels, robot=robot, pred=pred):
-                    return pred.predict(hist, labels, robot_history=robot)
-
-                def pre(hist=hist, slots=slots, robot=robot, fast=pred.fast):
-                    return build_agent_batch(cfg, hist, slots, robot[None], robot_cls, compact=fast)
-
-                def fwd(inputs=inputs, forward=forward):
-                    with torch.inference_mode():
-                        forward(*inputs)
-
-                calls.update({f"{name}/total": full, f"{name}/pre": pre, f"{name}/forward": fwd})
-            timings = time_calls_interleaved(calls, repeats=args.repeats, warmup=3)
-            for name in variants:
-                total, pre, fwd = (timings[f"{name}/{part}"] for part in ("total", "pre", "forward"))
-                b = batches[variants[name].fast]
+            for name, (total, pre, fwd, b) in time_frame(cfg, variants, n, rng, args.repeats).items():
                 rows.append(
                     [name, threads, n, total.median_ms, total.cpu_median_ms, pre.cpu_median_ms, fwd.median_ms]
                     + [fwd.cpu_median_ms, total.min_s * 1e3, total.max_s * 1e3]
@@ -135,30 +151,8 @@ def main(args) -> int:
         rows,
         width=170,
     )
-    speedup: dict = {}
-    for threads in args.threads:
-        res = out[str(threads)]
-        for n in args.agents:
-            fast, ref = res["shipped"][n], res["shipped, reference path"][n]
-            speedup.setdefault(str(threads), {})[n] = {
-                "total": ref["total_ms"] / fast["total_ms"],
-                "total_cpu": ref["total_cpu_ms"] / fast["total_cpu_ms"],
-            }
-            ratio = ref["total_ms"] / fast["total_ms"]
-            print(
-                f"{threads} thread(s), {n} agents: fast path {fast['total_ms']:.2f} ms "
-                f"(CPU {fast['total_cpu_ms']:.2f}), reference path {ref['total_ms']:.2f} ms: x{ratio:.2f}"
-            )
-    goal = {}
-    for threads in args.threads:
-        ms = out[str(threads)][PIPELINE].get(50, {}).get("total_ms")
-        if ms is not None:
-            goal[str(threads)] = ms
-            where = "the pipeline's process setting" if threads == pipeline_threads else "another process setting"
-            print(
-                f"50 agents as the pipeline calls it (Predictor: 1 thread during the call), process at {threads} "
-                f"thread(s) ({where}): {ms:.2f} ms (goal <= {GOAL_MS} ms): {'met' if ms <= GOAL_MS else 'NOT met'}"
-            )
+    speedup = print_speedups(args.threads, args.agents, out)
+    goal = print_goal(args.threads, out, pipeline_threads)
     write_json(
         args.json,
         {
@@ -176,3 +170,37 @@ def main(args) -> int:
         },
     )
     return 0
+
+
+def print_speedups(thread_counts, agent_counts, out: dict) -> dict:
+    """Fast path against the reference path of the shipped model, printed and returned by thread count and agents."""
+    speedup: dict = {}
+    for threads in thread_counts:
+        res = out[str(threads)]
+        for n in agent_counts:
+            fast, ref = res["shipped"][n], res["shipped, reference path"][n]
+            speedup.setdefault(str(threads), {})[n] = {
+                "total": ref["total_ms"] / fast["total_ms"],
+                "total_cpu": ref["total_cpu_ms"] / fast["total_cpu_ms"],
+            }
+            ratio = ref["total_ms"] / fast["total_ms"]
+            print(
+                f"{threads} thread(s), {n} agents: fast path {fast['total_ms']:.2f} ms "
+                f"(CPU {fast['total_cpu_ms']:.2f}), reference path {ref['total_ms']:.2f} ms: x{ratio:.2f}"
+            )
+    return speedup
+
+
+def print_goal(thread_counts, out: dict, pipeline_threads: int) -> dict:
+    """The 50-agent latency as the pipeline calls it against ``GOAL_MS``, by process thread setting."""
+    goal = {}
+    for threads in thread_counts:
+        ms = out[str(threads)][PIPELINE].get(50, {}).get("total_ms")
+        if ms is not None:
+            goal[str(threads)] = ms
+            where = "the pipeline's process setting" if threads == pipeline_threads else "another process setting"
+            print(
+                f"50 agents as the pipeline calls it (Predictor: 1 thread during the call), process at {threads} "
+                f"thread(s) ({where}): {ms:.2f} ms (goal <= {GOAL_MS} ms): {'met' if ms <= GOAL_MS else 'NOT met'}"
+            )
+    return goal

@@ -65,66 +65,62 @@ def _scenario(name: str, agents: int):
     return sc
 
 
-def main(args) -> int:
-    if args.cores > 0:
-        cpus = sorted(os.sched_getaffinity(0))[: args.cores]
+def pin_cores(cores: int) -> None:
+    """Pin the process to its first ``cores`` CPUs and llvmpipe to as many threads (0: leave both alone)."""
+    if cores > 0:
+        cpus = sorted(os.sched_getaffinity(0))[:cores]
         os.sched_setaffinity(0, set(cpus))
-        os.environ.setdefault("LP_NUM_THREADS", str(args.cores))  # llvmpipe threads, read when GL starts
+        os.environ.setdefault("LP_NUM_THREADS", str(cores))  # llvmpipe threads, read when GL starts
+
+
+def time_rows(world, rig, args) -> tuple[dict[str, dict], int]:
+    """Every timed row on ``world`` with ``rig``, in table order, and the points of one more distorted sweep."""
     import numpy as np
 
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
-    from simval.sensors.lidar import Lidar, LidarConfig
+    from simval.sensors.lidar import Lidar
     from simval.sensors.raycast import cast_rays, cast_rays_loop
-    from simval.sensors.rig import SensorRig, SensorRigConfig
     from simval.sensors.visibility import camera_visibility, camera_visibility_reference
-    from simval.world import World
 
-    sc = _scenario(args.scenario, args.agents)
-    world = World(sc, seed=args.seed)
-    world.step(0.5)  # let the agents spread from their spawn state
     rows: dict[str, dict] = {}
-    with SensorRig(world, SensorRigConfig(seed=args.seed)) as rig:
-        rng = np.random.default_rng(args.seed)
-        site = rig.config.lidar_site
-        pose = lambda: world.site_pose(site)  # noqa: E731
-        lidar = rig.lidar
-        snapshot = Lidar(replace(lidar.config, slices=1))
+    rng = np.random.default_rng(args.seed)
+    site = rig.config.lidar_site
+    pose = lambda: world.site_pose(site)  # noqa: E731
+    lidar = rig.lidar
+    snapshot = Lidar(replace(lidar.config, slices=1))
 
-        rows["lidar sweep, snapshot, mj_multiRay"] = _timed(
-            lambda: snapshot.sweep(rig.scene, pose, rng, cast=cast_rays), args.repeats
-        )
-        rows["lidar sweep, snapshot"] = _timed(
-            lambda: snapshot.sweep(rig.scene, pose, rng, cast=rig.caster), args.repeats
-        )
-        rows["lidar sweep, snapshot, per-ray mj_ray loop"] = _timed(
-            lambda: snapshot.sweep(rig.scene, pose, rng, cast=cast_rays_loop), args.loop_repeats, warmup=0
-        )
-        rows["world.step 0.1 s in 10 slices"] = _timed(
-            lambda: [world.step(lidar.config.period / lidar.config.slices) for _ in range(lidar.config.slices)],
-            args.repeats,
-        )
-        rows["lidar sweep, motion distortion"] = _timed(lambda: rig.sweep(world, rng), args.repeats)
-        cam_pose = lambda: world.site_pose(rig.config.camera_site)  # noqa: E731
-        rows["camera RGB 640x480"] = _timed(lambda: rig.camera.render_rgb(world.data, cam_pose(), rng), args.repeats)
-        truth = world.truth()
-        depth = rig.camera.scene_depth  # of the RGB render just timed (the world has not moved since)
-        rows["camera visibility truth"] = _timed(
-            lambda: camera_visibility(rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids, depth),
-            args.repeats,
-        )
-        rows["camera visibility truth, segmentation reference"] = _timed(
-            lambda: camera_visibility_reference(
-                rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids
-            ),
-            args.repeats,
-        )
-        rig.config = replace(rig.config, visibility=False)
-        rows["sensor frame (LiDAR + camera)"] = _timed(lambda: rig.capture(world), args.repeats)
-        rig.config = replace(rig.config, visibility=True)
-        rows["sensor frame + visibility truth"] = _timed(lambda: rig.capture(world), args.repeats)
-        points = len(rig.sweep(world, rng).points)
+    rows["lidar sweep, snapshot, mj_multiRay"] = _timed(
+        lambda: snapshot.sweep(rig.scene, pose, rng, cast=cast_rays), args.repeats
+    )
+    rows["lidar sweep, snapshot"] = _timed(lambda: snapshot.sweep(rig.scene, pose, rng, cast=rig.caster), args.repeats)
+    rows["lidar sweep, snapshot, per-ray mj_ray loop"] = _timed(
+        lambda: snapshot.sweep(rig.scene, pose, rng, cast=cast_rays_loop), args.loop_repeats, warmup=0
+    )
+    rows["world.step 0.1 s in 10 slices"] = _timed(
+        lambda: [world.step(lidar.config.period / lidar.config.slices) for _ in range(lidar.config.slices)],
+        args.repeats,
+    )
+    rows["lidar sweep, motion distortion"] = _timed(lambda: rig.sweep(world, rng), args.repeats)
+    cam_pose = lambda: world.site_pose(rig.config.camera_site)  # noqa: E731
+    rows["camera RGB 640x480"] = _timed(lambda: rig.camera.render_rgb(world.data, cam_pose(), rng), args.repeats)
+    truth = world.truth()
+    depth = rig.camera.scene_depth  # of the RGB render just timed (the world has not moved since)
+    rows["camera visibility truth"] = _timed(
+        lambda: camera_visibility(rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids, depth),
+        args.repeats,
+    )
+    rows["camera visibility truth, segmentation reference"] = _timed(
+        lambda: camera_visibility_reference(rig.camera, world.data, cam_pose(), world.geom_agent_ids, truth.track_ids),
+        args.repeats,
+    )
+    rig.config = replace(rig.config, visibility=False)
+    rows["sensor frame (LiDAR + camera)"] = _timed(lambda: rig.capture(world), args.repeats)
+    rig.config = replace(rig.config, visibility=True)
+    rows["sensor frame + visibility truth"] = _timed(lambda: rig.capture(world), args.repeats)
+    return rows, len(rig.sweep(world, rng).points)
 
+
+def table_rows(rows: dict[str, dict]) -> list[list]:
+    """Targets, speed-ups against the per-ray loop and rates added to each row (in place); the printed table."""
     loop = rows["lidar sweep, snapshot, per-ray mj_ray loop"]
     table = []
     for name, r in rows.items():
@@ -146,6 +142,23 @@ def main(args) -> int:
             "-" if target is None else f"{target:.1f}", ok(r["meets_target_wall"]), ok(r["meets_target_cpu"]),
             "-" if not snapshot_row else f"{r['loop_over_this_wall']:.1f}x / {r['loop_over_this_cpu']:.1f}x",
         ])  # fmt: skip
+    return table
+
+
+def main(args) -> int:
+    pin_cores(args.cores)
+    from simval.bench.common import machine_info, print_table, write_json
+    from simval.sensors.lidar import LidarConfig
+    from simval.sensors.rig import SensorRig, SensorRigConfig
+    from simval.world import World
+
+    sc = _scenario(args.scenario, args.agents)
+    world = World(sc, seed=args.seed)
+    world.step(0.5)  # let the agents spread from their spawn state
+    with SensorRig(world, SensorRigConfig(seed=args.seed)) as rig:
+        rows, points = time_rows(world, rig, args)
+    lidar = rig.lidar
+    table = table_rows(rows)
     print_table(
         f"sensors: {sc.name} ({sc.map}), {sc.num_agents} agents, {world.model.ngeom} geoms, "
         f"{lidar.num_rays} rays/sweep, {points} points, cores={args.cores or 'all'}",

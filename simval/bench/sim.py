@@ -108,8 +108,7 @@ def measure(n: int, seconds: float, repeats: int, lazy: bool) -> dict:
 
 
 def main(args) -> int:
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
 
     if min(args.agents) < 0 or args.seconds <= 0 or args.repeats < 1:
         raise ValueError("--agents must be >= 0, --seconds > 0 and --repeats >= 1")

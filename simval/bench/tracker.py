@@ -74,8 +74,7 @@ def main(args) -> int:
     import torch
 
     from perception.tracking import ReferenceTracker, Tracker, paper_diou_config
-    from simval.bench.common import machine_info, print_table
-    from simval.commands.bench import write_json
+    from simval.bench.common import machine_info, print_table, write_json
 
     torch.set_num_threads(1)
     cfg = paper_diou_config()

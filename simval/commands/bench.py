@@ -1,7 +1,7 @@
 """``simval bench NAME``: benchmarks that print tables (medians of repeated runs) and optionally write JSON.
 
 Each benchmark is a module of ``simval.bench`` exposing ``NAME``, ``HELP``, ``add_arguments(parser)``, ``main(args)``.
-Every benchmark accepts ``--json PATH``.
+Every benchmark accepts ``--json PATH`` (written by ``simval.bench.common.write_json``).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from simval.bench import (
     sensors,
     sim,
     tracker,
-    tracking_kitti,
+    tracking_kitti_command,
     train_detector,
 )
 
@@ -36,7 +36,7 @@ BENCH_MODULES: tuple = (
     predictor,
     sensors,
     tracker,
-    tracking_kitti,
+    tracking_kitti_command,
     train_detector,
     sim,
 )
@@ -51,14 +51,3 @@ def add_parser(sub) -> None:
         module.add_arguments(p)
         p.set_defaults(func=module.main)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
-
-
-def write_json(path: Path | None, payload: dict) -> None:
-    """Write a benchmark's results (creating parent folders) when --json was given."""
-    if path is None:
-        return
-    import json
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, default=float) + "\n")
-    print(f"wrote {path}")

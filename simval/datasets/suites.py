@@ -31,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from simval.io.tables import TomlTable, read_toml
 from simval.paths import SCENES_DIR
 from simval.sensors.camera import LIGHTING_PRESETS, CalibrationError, CameraConfig, ImageNoise
 from simval.sensors.lidar import LidarConfig, LidarNoise
 from simval.sensors.rig import SensorRigConfig
-from simval.world.scenario import TomlTable, parse_scenario, read_toml
+from simval.world.scenario import parse_scenario
 
 SUITES_DIR = SCENES_DIR / "suites"
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from perception.core.numbers import is_finite_number
+from simval.io.tables import TomlTable
 from simval.sensors.camera import LIGHTING_PRESETS, CalibrationError, CameraConfig, ImageNoise
 from simval.sensors.lidar import LidarConfig, LidarNoise, os1_128_config, vlp16_config
 from simval.sensors.rig import SensorRigConfig
@@ -42,72 +42,10 @@ from simval.sensors.rig import SensorRigConfig
 LIDAR_MODELS = {"rs16": LidarConfig, "vlp16": vlp16_config, "os1_128": os1_128_config}  # preset constructors
 
 
-class _Reader:
-    """Typed reads from one table; ``done()`` rejects keys nobody read."""
-
-    def __init__(self, source: str, path: str, table):
-        if not isinstance(table, dict):
-            raise ValueError(f"{source}: {path}: expected a table, got {table!r}")
-        self.source, self.path, self.table, self.read = source, path, table, set()
-
-    def error(self, key: str, msg: str) -> ValueError:
-        return ValueError(f"{self.source}: {self.path}.{key}: {msg}")
-
-    def _get(self, key, default):
-        self.read.add(key)
-        return self.table.get(key, default)
-
-    def number(self, key: str, default: float) -> float:
-        v = self._get(key, default)
-        if not is_finite_number(v):
-            raise self.error(key, f"expected a finite number, got {v!r}")
-        return float(v)
-
-    def integer(self, key: str, default: int) -> int:
-        v = self._get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(key, f"expected an integer, got {v!r}")
-        return v
-
-    def boolean(self, key: str, default: bool) -> bool:
-        v = self._get(key, default)
-        if not isinstance(v, bool):
-            raise self.error(key, f"expected true or false, got {v!r}")
-        return v
-
-    def choice(self, key: str, default: str, options) -> str:
-        v = self._get(key, default)
-        if not isinstance(v, str) or v not in options:
-            raise self.error(key, f"{v!r} is not one of {', '.join(sorted(options))}")
-        return v
-
-    def vec3(self, key: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
-        v = self._get(key, default)
-        ok = isinstance(v, list | tuple) and len(v) == 3
-        if not ok or not all(is_finite_number(x) for x in v):
-            raise self.error(key, f"expected 3 finite numbers, got {v!r}")
-        return (float(v[0]), float(v[1]), float(v[2]))
-
-    def sub(self, key: str) -> _Reader:
-        return _Reader(self.source, f"{self.path}.{key}", self._get(key, {}))
-
-    def done(self) -> None:
-        unknown = sorted(set(self.table) - self.read)
-        if unknown:
-            raise self.error(unknown[0], f"unknown key (known: {', '.join(sorted(self.read))})")
-
-    def build(self, key: str, fn, *args, **kw):
-        """Call a config constructor, re-raising its ValueError with the table's path."""
-        try:
-            return fn(*args, **kw)
-        except ValueError as exc:
-            raise self.error(key, str(exc)) from None
-
-
 def rig_config_from_table(table: dict, source: str = "<scenario>") -> SensorRigConfig:
     """``SensorRigConfig`` from a scenario's ``[sensors]`` table (a dict from tomllib)."""
-    t = _Reader(source, "sensors", table)
-    lt, ct = t.sub("lidar"), t.sub("camera")
+    t = TomlTable(source, "sensors", table)
+    lt, ct = t.section("lidar"), t.section("camera")
 
     model = lt.choice("model", "rs16", LIDAR_MODELS)
     base = LIDAR_MODELS[model]()
@@ -132,7 +70,7 @@ def rig_config_from_table(table: dict, source: str = "<scenario>") -> SensorRigC
         deskew=lt.boolean("deskew", base.deskew),
         noise=noise,
     )
-    lt.done()
+    lt.finish()
 
     camera = None
     if ct.boolean("enabled", True):
@@ -142,11 +80,11 @@ def rig_config_from_table(table: dict, source: str = "<scenario>") -> SensorRigC
             "exposure", ImageNoise, exposure=ct.number("exposure", 1.0), read_sigma=ct.number("read_sigma", 0.0)
         )
         calib = CalibrationError(
-            rotation_deg=ct.vec3("calibration_rotation_deg", (0.0, 0.0, 0.0)),
-            translation_m=ct.vec3("calibration_translation_m", (0.0, 0.0, 0.0)),
+            rotation_deg=ct.vector("calibration_rotation_deg", 3, (0.0, 0.0, 0.0)),
+            translation_m=ct.vector("calibration_translation_m", 3, (0.0, 0.0, 0.0)),
         )
         camera = CameraConfig(lighting=lighting, noise=image_noise, calibration_error=calib)
-    ct.done()
+    ct.finish()
 
     config = SensorRigConfig(
         lidar=lidar,
@@ -155,5 +93,5 @@ def rig_config_from_table(table: dict, source: str = "<scenario>") -> SensorRigC
         visibility=t.boolean("visibility", True),
         seed=t.integer("seed", 0),
     )
-    t.done()
+    t.finish()
     return config

@@ -217,6 +217,28 @@ def _unit(az: np.ndarray, el: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass
+class _Draws:
+    """The noise of one sweep, drawn for every ray before casting."""
+
+    jitter: np.ndarray  # (R, 2) rad, azimuth and elevation of each beam's true direction
+    range_eps: np.ndarray  # (R,) m
+    drop_u: np.ndarray  # (R,) uniform draws of the dropout
+    inten_eps: np.ndarray | None  # (R,) intensity noise, None without
+
+
+@dataclass
+class _Hits:
+    """What every ray of one sweep hit."""
+
+    dist: np.ndarray  # (R,) m
+    geom: np.ndarray  # (R,) int32 geom id, -1 for no hit
+    normal: np.ndarray  # (R, 3) surface normal, world frame
+    d_world: np.ndarray  # (R, 3) true beam directions, world frame
+    slice_of: np.ndarray  # (R,) slice each ray was cast in
+    poses: list  # per slice, (4, 4) world-from-LiDAR; the last is the sweep's reference
+
+
 class Lidar:
     """A spinning LiDAR: the firing table is built once; ``sweep`` casts one rotation."""
 
@@ -268,19 +290,34 @@ class Lidar:
         Random draws come from ``rng`` in a fixed order, so one seed gives the same bytes. ``cast`` is the ray caster
         (``cast_rays_loop`` gives the per-ray reference of the same sweep).
         """
-        cfg, noise = self.config, self.config.noise
-        n = self.num_rays
-        # Draws first, for every ray, independent of what is hit.
+        draws = self._draw(rng)
+        true_dirs = self.dirs  # (R, 3) where each beam really goes (jittered), LiDAR frame
+        if self.config.noise.angle_sigma_deg > 0:
+            true_dirs = _unit(self.azimuth + draws.jitter[:, 0], self.elevation + draws.jitter[:, 1])
+        hits = self._cast(scene, pose, true_dirs, advance, cast)
+        return self._measure(scene, hits, draws)
+
+    def _draw(self, rng: np.random.Generator) -> _Draws:
+        """The noise draws, first and for every ray, independent of what is hit."""
+        noise, n = self.config.noise, self.num_rays
         jitter = rng.standard_normal((n, 2))
         jitter *= np.deg2rad(noise.angle_sigma_deg)
         range_eps = rng.standard_normal(n)
         range_eps *= noise.range_sigma
         drop_u = rng.random(n)
         inten_eps = rng.standard_normal(n) * noise.intensity_sigma if noise.intensity_sigma > 0 else None
+        return _Draws(jitter, range_eps, drop_u, inten_eps)
 
-        true_dirs = self.dirs  # (R, 3) where each beam really goes (jittered), LiDAR frame
-        if noise.angle_sigma_deg > 0:
-            true_dirs = _unit(self.azimuth + jitter[:, 0], self.elevation + jitter[:, 1])
+    def _cast(
+        self,
+        scene: RaycastScene,
+        pose: Callable[[], np.ndarray],
+        true_dirs: np.ndarray,
+        advance: Callable[[float], object] | None,
+        cast: Callable,
+    ) -> _Hits:
+        """Every ray cast, slice by slice as the world advances (or once, for a snapshot)."""
+        cfg, n = self.config, self.num_rays
         slices = cfg.slices if advance is not None else 1
         bounds = self.slice_bounds(slices)
         dist = np.empty(n)
@@ -316,13 +353,19 @@ class Lidar:
             dist, geom, normal = cast.cast_static(origins, bounds[: n_cast + 1], d_world, cfg.max_range, ai, ei)
             answers = cast.cast_moving_slices(origins, bounds[: n_cast + 1], d_world, cfg.max_range, frames, ai, ei)
             cast.merge(dist, geom, normal, answers)
-        ref = poses[-1]
+        return _Hits(dist, geom, normal, d_world, slice_of, poses)
 
-        # the measurement model, on the rays that hit something in range (in place, the same operations in the same
-        # order as the plain expressions, so that the bytes stay pinned by tests/sensors/test_sweep_bytes.py)
+    def _measure(self, scene: RaycastScene, hits: _Hits, draws: _Draws) -> LidarSweep:
+        """The measurement model on the rays that hit something in range: range noise, dropout, intensity, points
+        along the nominal directions (deskewed if configured)."""
+        cfg, noise = self.config, self.config.noise
+        dist, geom, normal, d_world, poses = hits.dist, hits.geom, hits.normal, hits.d_world, hits.poses
+        ref = poses[-1]
+        # in place, the same operations in the same order as the plain expressions, so that the bytes stay pinned by
+        # tests/sensors/test_sweep_bytes.py
         hit = np.flatnonzero((geom >= 0) & (dist >= cfg.min_range))  # (H,)
         d_hit, g_hit = dist[hit], geom[hit]
-        r_meas = d_hit + range_eps[hit]
+        r_meas = d_hit + draws.range_eps[hit]
         cos_inc = np.einsum("ni,ni->n", np.take(d_world, hit, axis=0), np.take(normal, hit, axis=0))
         np.abs(cos_inc, out=cos_inc)  # beam vs surface normal, world frame
         refl_cos = scene.geom_reflectivity[g_hit] * cos_inc  # (H,) reflectivity times cos(incidence)
@@ -338,18 +381,18 @@ class Lidar:
             p_drop += noise.drop_rate
         else:
             p_drop = noise.drop_rate
-        keep = (drop_u[hit] >= p_drop) & (r_meas > 0)
+        keep = (draws.drop_u[hit] >= p_drop) & (r_meas > 0)
         idx = hit[keep]  # (N,) kept rays, in firing order
 
         local = np.take(self.dirs, idx, axis=0)
         local *= r_meas[keep][:, None]  # (N, 3) reported: nominal direction times measured range
         if cfg.deskew and len(poses) > 1:
-            P = np.stack(poses)[slice_of[idx]]  # (N, 4, 4) LiDAR pose at each point's firing slice
+            P = np.stack(poses)[hits.slice_of[idx]]  # (N, 4, 4) LiDAR pose at each point's firing slice
             world = np.einsum("nij,nj->ni", P[:, :3, :3], local) + P[:, :3, 3]
             local = (world - ref[:3, 3]) @ ref[:3, :3]
         intensity = refl_cos[keep] * np.exp(-noise.attenuation * d_hit[keep])
         if noise.intensity_sigma > 0:
-            intensity = intensity + inten_eps[idx]
+            intensity = intensity + draws.inten_eps[idx]
         points = np.empty((len(idx), 5), dtype=np.float32)
         points[:, :3] = local
         points[:, 3] = np.clip(intensity, 0.0, 1.0)
@@ -361,5 +404,5 @@ class Lidar:
             agent_ids=scene.geom_agent_ids[g],
             rings=self.ring[idx].copy(),
             ref_pose=ref,
-            num_rays=n,
+            num_rays=self.num_rays,
         )

@@ -53,6 +53,10 @@ class SensorRigConfig:
             return self.camera
         return replace(self.camera, noise=ImageNoise(exposure=self.camera.noise.exposure, read_sigma=0.0))
 
+    def build(self, world: SensorWorld) -> SensorRig:
+        """The rig of this config on ``world`` (how ``simval.world.Simulation`` attaches it)."""
+        return SensorRig(world, self)
+
 
 def robot_exclusion(model: mujoco.MjModel, robot_body_ids) -> tuple[tuple[int, ...], int]:
     """(geomgroup, bodyexclude) that keep the rays off the robot's own geoms.

@@ -1,9 +1,13 @@
-"""The simulated world: scenario files, MjSpec scene assembly, agent behaviours, the wheelchair and ground truth."""
+"""The simulated world: scenario files, the physical world (MjSpec scene, stepping, readouts), the behaviours that drive
+the agents, the wheelchair, the robot's contacts and the ground truth. Layout: docs/world.md."""
 
+from simval.world.contacts import CollisionEvent
+from simval.world.physics import ROBOT_ID, STATIC_ID
 from simval.world.robot import DiffDrive, WheelchairConfig, mount_matrix
 from simval.world.scenario import AgentGroup, Behaviour, Region, RobotSpec, Scenario, load_scenario, parse_scenario
 from simval.world.simulation import Simulation
-from simval.world.world import ROBOT_ID, STATIC_ID, AgentInfo, CollisionEvent, World
+from simval.world.truth import AgentInfo
+from simval.world.world import World
 
 __all__ = [
     "AgentGroup",

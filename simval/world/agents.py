@@ -50,8 +50,16 @@ class AgentState:
     group: np.ndarray  # (N,) group index for walkers in groups, -1 otherwise
     path_index: np.ndarray  # (N,) index into `paths` for path followers, -1 otherwise
     s: np.ndarray  # (N,) m, arc position on the path
+    # motion between behaviour updates (set by the behaviours, applied by the world's integration)
+    yaw_rate: np.ndarray  # (N,) rad/s, walkers' heading change (0 for the others)
+    path_speed: np.ndarray  # (N,) m/s, path followers' speed along their path (0 for the others)
+    gait_phase: np.ndarray  # (N,) rad, phase of the limb swing (pedestrians)
     paths: list[Path] = field(default_factory=list)
     looks: list[ProxyLook] = field(default_factory=list)
+
+    def has(self, behaviour: Behaviour) -> np.ndarray:
+        """(N,) bool: the agents with ``behaviour``."""
+        return np.array([b is behaviour for b in self.behaviour], dtype=bool)
 
 
 def _colour(rng: np.random.Generator, base: tuple[float, float, float], jitter: float = 0.04):
@@ -181,6 +189,9 @@ def sample_agents(
         group=np.full(n, -1),
         path_index=np.full(n, -1),
         s=np.zeros(n),
+        yaw_rate=np.zeros(n),
+        path_speed=np.zeros(n),
+        gait_phase=np.zeros(n),
         looks=looks,
     )
     placer = Placer(rng, obstacles, scenario.robot.start[:2], scenario)
@@ -230,6 +241,8 @@ def sample_agents(
                 d = st.goal[a] - st.pos[a]
                 st.yaw[a] = math.atan2(d[1], d[0])
                 st.vel[a] = st.speed_pref[a] * np.array([math.cos(st.yaw[a]), math.sin(st.yaw[a])])
+    st.path_speed = np.where(st.has(Behaviour.PATH), st.speed_pref, 0.0)  # followers start at their cruise speed
+    st.gait_phase = rng.uniform(0, 2 * np.pi, n)
     return st
 
 

@@ -1,4 +1,5 @@
-"""Scenario files: TOML mapped onto frozen dataclasses, with errors that name the file, the field and the value.
+"""Scenario files: TOML mapped onto frozen dataclasses (read with ``simval.io.tables.TomlTable``), with errors that name
+the file, the field and the value.
 
 A scenario is a map, a duration, the sensor and physics rates, the robot's start / goal / initial command and groups of
 agents (counts with spawn and goal regions, or explicit positions). Example (``scenes/scenarios/default.toml``)::
@@ -21,13 +22,12 @@ agents (counts with spawn and goal regions, or explicit positions). Example (``s
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
 from perception.core.classes import ObjectClass, class_from_name
-from perception.core.numbers import is_finite_number
+from simval.io.tables import TomlTable, read_toml
 from simval.paths import SCENES_DIR
 
 MAPS_DIR = SCENES_DIR / "maps"
@@ -156,139 +156,6 @@ GROUP_KEYS = (
 REGION_KEYS = ("center", "size")
 
 
-class TomlTable:
-    """Reads one TOML table, checking types and ranges, and rejects keys nobody read."""
-
-    def __init__(self, file: str, path: str, table: object, keys: tuple[str, ...] | None = None):
-        self.file, self.path = file, path
-        if not isinstance(table, dict):
-            raise self.error("", f"expected a table, got {table!r}")
-        self.table = table
-        self.read: set[str] = set()
-        if keys is not None:  # unknown keys first: a misspelt key is a clearer message than the missing one
-            unknown = sorted(set(table) - set(keys))
-            if unknown:
-                raise self.error(
-                    unknown[0], f"unknown key (value {table[unknown[0]]!r}); known keys: {', '.join(keys)}"
-                )
-
-    def error(self, key: str, problem: str) -> ValueError:
-        where = f"{self.path}.{key}" if self.path and key else (self.path or key or "<top level>")
-        return ValueError(f"{self.file}: {where}: {problem}")
-
-    def _take(self, key: str):
-        self.read.add(key)
-        return self.table.get(key)
-
-    def has(self, key: str) -> bool:
-        return key in self.table
-
-    def number(
-        self,
-        key: str,
-        default: float | None = None,
-        lo: float | None = None,
-        hi: float | None = None,
-        lo_open: bool = False,
-    ) -> float:
-        value = self._take(key)
-        if value is None:
-            if default is None:
-                raise self.error(key, "missing (a number is required)")
-            return float(default)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"expected a number, got {value!r}")
-        if not is_finite_number(value):
-            raise self.error(key, f"must be finite, got {value!r}")
-        value = float(value)
-        if lo is not None and (value < lo or (lo_open and value == lo)):
-            raise self.error(key, f"must be {'>' if lo_open else '>='} {lo}, got {value!r}")
-        if hi is not None and value > hi:
-            raise self.error(key, f"must be <= {hi}, got {value!r}")
-        return value
-
-    def integer(self, key: str, default: int | None = None, lo: int | None = None, hi: int | None = None) -> int:
-        value = self._take(key)
-        if value is None:
-            if default is None:
-                raise self.error(key, "missing (an integer is required)")
-            return default
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"expected an integer, got {value!r}")
-        if lo is not None and value < lo:
-            raise self.error(key, f"must be >= {lo}, got {value!r}")
-        if hi is not None and value > hi:
-            raise self.error(key, f"must be <= {hi}, got {value!r}")
-        return value
-
-    def string(self, key: str, default: str | None = None) -> str:
-        value = self._take(key)
-        if value is None:
-            if default is None:
-                raise self.error(key, "missing (a string is required)")
-            return default
-        if not isinstance(value, str):
-            raise self.error(key, f"expected a string, got {value!r}")
-        return value
-
-    def boolean(self, key: str, default: bool) -> bool:
-        value = self._take(key)
-        if value is None:
-            return default
-        if not isinstance(value, bool):
-            raise self.error(key, f"expected true or false, got {value!r}")
-        return value
-
-    def vector(self, key: str, n: int, default: tuple[float, ...] | None = None, value=None) -> tuple[float, ...]:
-        if value is None:
-            value = self._take(key)
-        if value is None:
-            if default is None:
-                raise self.error(key, f"missing (a list of {n} numbers is required)")
-            return tuple(default)
-        ok = isinstance(value, list) and len(value) == n
-        ok = ok and all(is_finite_number(v) for v in value)
-        if not ok:
-            raise self.error(key, f"expected a list of {n} finite numbers, got {value!r}")
-        return tuple(float(v) for v in value)
-
-    def vectors(self, key: str, sizes: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
-        """A list of points, each with one of the allowed ``sizes`` of numbers."""
-        value = self._take(key)
-        if value is None:
-            return ()
-        if not isinstance(value, list):
-            raise self.error(key, f"expected a list of points, got {value!r}")
-        out = []
-        for i, item in enumerate(value):
-            n = len(item) if isinstance(item, list) and len(item) in sizes else sizes[0]
-            out.append(self.vector(f"{key}[{i}]", n, value=item if isinstance(item, list) else [item]))
-        return tuple(out)
-
-    def sub(self, key: str, keys: tuple[str, ...] | None = None) -> TomlTable | None:
-        value = self._take(key)
-        if value is None:
-            return None
-        return TomlTable(self.file, f"{self.path}.{key}" if self.path else key, value, keys)
-
-    def subs(self, key: str, keys: tuple[str, ...] | None = None) -> list[TomlTable]:
-        value = self._take(key)
-        if value is None:
-            return []
-        if not isinstance(value, list):
-            raise self.error(key, f"expected an array of tables ([[{key}]]), got {value!r}")
-        prefix = f"{self.path}.{key}" if self.path else key
-        return [TomlTable(self.file, f"{prefix}[{i}]", v, keys) for i, v in enumerate(value)]
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.table) - self.read)
-        if unknown:
-            raise self.error(
-                unknown[0],
-                f"unknown key (value {self.table[unknown[0]]!r}); known keys: {', '.join(sorted(self.read))}",
-            )
-
-
 def _region(t: TomlTable | None) -> Region | None:
     if t is None:
         return None
@@ -334,8 +201,8 @@ def _agent_group(t: TomlTable) -> AgentGroup:
         count = t.integer("count", len(positions), lo=0)
         if count != len(positions):
             raise t.error("count", f"is {count} but {len(positions)} positions are listed")
-    else:
-        count = t.integer("count", lo=0, hi=5000)
+    else:  # a path group without a count is one agent; a spawn region needs its count
+        count = t.integer("count", 1 if behaviour is Behaviour.PATH else None, lo=0, hi=5000)
     t.finish()
 
     if speed[0] < 0 or speed[0] > speed[1] or speed[1] > MAX_SPEED[cls]:
@@ -366,6 +233,32 @@ def _agent_group(t: TomlTable) -> AgentGroup:
     if behaviour is Behaviour.WALK and goal is None and not goals:
         goal = spawn
     return AgentGroup(cls, behaviour, count, spawn, goal, positions, goals, path, loop, speed, group_size)
+
+
+def check_on_floor(sc: Scenario, bounds: tuple[float, float, float, float]) -> None:
+    """Every position ``sc`` names (robot start and goal, regions, positions, goals, paths) must lie on the map's floor
+    ``bounds`` (x0, x1, y0, y1 m). Raises ValueError naming the file, the field and the value."""
+    x0, x1, y0, y1 = bounds
+
+    def check(field: str, points) -> None:
+        for p in points:
+            if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+                raise ValueError(
+                    f"{sc.source}: {field}: {[float(v) for v in p]} lies outside the map {sc.map!r} "
+                    f"(x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] m)"
+                )
+
+    check("robot.start", [sc.robot.start[:2]])
+    check("robot.goal", [sc.robot.goal])
+    for i, g in enumerate(sc.agents):
+        for name, region in (("spawn", g.spawn), ("goal", g.goal)):
+            if region is not None:
+                (rx, ry), (sx, sy) = region.center, region.size
+                corners = [(rx + a * sx / 2, ry + b * sy / 2) for a in (-1, 1) for b in (-1, 1)]
+                check(f"agents[{i}].{name}", corners)
+        check(f"agents[{i}].positions", [p[:2] for p in g.positions])
+        check(f"agents[{i}].goals", g.goals)
+        check(f"agents[{i}].path", g.path)
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario") -> Scenario:
@@ -401,11 +294,12 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
         rt.finish()
     agents = tuple(_agent_group(a) for a in t.subs("agents", GROUP_KEYS))
     sensors = None
-    if t.has("sensors"):  # parsed (and its errors worded) by simval.sensors.config
+    if t.has("sensors"):
+        # the file's [sensors] table belongs to the rig: its reader (and its messages) are simval.sensors.config's;
+        # the one place this package reaches the sensors, and only for reading files that carry the table
         from simval.sensors.config import rig_config_from_table
 
-        t.read.add("sensors")
-        sensors = rig_config_from_table(t.table["sensors"], source)
+        sensors = rig_config_from_table(t.take("sensors"), source)
     t.finish()
     return Scenario(
         map=map_name,
@@ -428,24 +322,3 @@ def load_scenario(path: str | Path) -> Scenario:
     if not p.suffix and not p.exists():
         p = SCENES_DIR / "scenarios" / f"{p.name}.toml"
     return parse_scenario(read_toml(p, "scenario"), source=str(p), name=p.stem)
-
-
-def read_toml(path: Path, what: str) -> dict:
-    """The TOML document of a ``what`` file (scenario, suite); a missing file or bad TOML names the file."""
-    if path.is_dir():
-        raise ValueError(f"{path}: is a directory, not a {what} file")
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} file {path} not found")
-    raw = path.read_bytes()
-    if b"\x00" in raw:
-        raise ValueError(f"{path}: a binary file, not a {what} TOML file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start})") from None
-    try:
-        return tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    except RecursionError:
-        raise ValueError(f"{path}: not valid TOML: arrays or tables nested too deeply") from None

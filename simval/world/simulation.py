@@ -1,7 +1,9 @@
 """A ``Simulation`` steps a ``World`` at the scenario's sensor rate and returns one ``Frame`` and ``Truth`` per frame.
 
 Without a sensor rig the frame has no points and no images (ground-truth perception); with one, the rig runs its sweep
-(advancing the world through the frame period itself) and fills the frame and the visibility fields of the truth.
+(advancing the world through the frame period itself) and fills the frame and the visibility fields of the truth. The
+rig is attached from outside: anything with ``capture(world)`` and ``close()``, or a config whose ``build(world)``
+makes one; the world does not know the sensors.
 """
 
 from __future__ import annotations
@@ -24,18 +26,22 @@ class Rig(Protocol):
     def close(self) -> None: ...
 
 
-class Simulation:
-    """``sensors`` (a ``simval.sensors.rig.SensorRigConfig``) builds the LiDAR + camera rig on this world; ``rig``
-    takes one already built. Close the simulation (or use ``with``) to release the rig's renderer."""
+class RigConfig(Protocol):
+    def build(self, world: World) -> Rig:
+        """The rig on ``world``."""
+        ...
 
-    def __init__(self, scenario: Scenario, seed: int | None = None, rig: Rig | None = None, sensors=None):
+
+class Simulation:
+    """``sensors`` (a rig config such as ``simval.sensors.rig.SensorRigConfig``) builds its rig on this world;
+    ``rig`` takes one already built. Close the simulation (or use ``with``) to release the rig's renderer."""
+
+    def __init__(
+        self, scenario: Scenario, seed: int | None = None, rig: Rig | None = None, sensors: RigConfig | None = None
+    ):
         self.scenario = scenario
         self.world = World(scenario, seed=seed)
-        self.rig = rig
-        if sensors is not None:
-            from simval.sensors.rig import SensorRig
-
-            self.rig = SensorRig(self.world, sensors)
+        self.rig = rig if sensors is None else sensors.build(self.world)
         self.frame_index = 0
 
     def close(self) -> None:

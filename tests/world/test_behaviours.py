@@ -162,10 +162,10 @@ def test_cyclist_yields_to_a_pedestrian_on_its_path(scenario):
     top = 0.0
     for _ in range(150):
         world.step(0.1)
-        top = max(top, world._path_speed[1])
+        top = max(top, world.state.path_speed[1])
     truth = world.truth()
     assert top == pytest.approx(4.0, abs=0.05)  # cruised at its speed first
-    assert world._path_speed[1] == 0.0  # then stopped
+    assert world.state.path_speed[1] == 0.0  # then stopped
     ped, cyc = bev_corners(truth.boxes_world)
     gap = ped[:, 0].min() - cyc[:, 0].max()
     assert 0.3 < gap < 3.0
@@ -207,7 +207,7 @@ def test_limbs_swing_when_walking_only(default_world):
     hips = []
     for _ in range(5):
         world.step(0.1)
-        hips.append(world.data.qpos[world._limb_qpos[:, 0][world._limb_qpos[:, 0] >= 0]].copy())
+        hips.append(world.data.qpos[world.physics.limb_qpos[:, 0][world.physics.limb_qpos[:, 0] >= 0]].copy())
     hips = np.array(hips)  # (T, pedestrians)
     walking = np.array([a.behaviour.value == "walk" for a in world.agents if a.cls == 0])
     assert np.ptp(hips[:, walking], axis=0).min() > 0.05

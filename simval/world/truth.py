@@ -1,0 +1,107 @@
+"""Ground truth read from the agent state: boxes, velocities, and the history sampled at every sensor frame.
+
+Each box is the one ``Physics.measure_boxes`` measured from the proxy's own geoms, carried by the agent's root pose.
+The sensor rig fills ``num_points``, ``visible`` and ``occlusion``; here they are zeros.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from perception.core.boxes import transform_boxes, wrap_angle
+from perception.core.classes import ObjectClass
+from perception.core.types import Truth
+from simval.world.agents import AgentState
+from simval.world.physics import BoxGeometry
+from simval.world.scenario import Behaviour
+from simval.world.scene import agent_prefix
+
+
+@dataclass(frozen=True)
+class AgentInfo:
+    track_id: int
+    cls: ObjectClass
+    size: tuple[float, float, float]  # m (l, w, h) of the ground-truth box
+    body: str  # name of the mocap root body, "agent_{track_id}/root"
+    behaviour: Behaviour
+
+
+def agent_infos(state: AgentState, boxes: BoxGeometry) -> list[AgentInfo]:
+    """What stays fixed about every agent, in track-id order."""
+    return [
+        AgentInfo(
+            int(tid),
+            ObjectClass(int(c)),
+            tuple(float(v) for v in boxes.size[a]),
+            agent_prefix(int(tid)) + "root",
+            state.behaviour[a],
+        )
+        for a, (tid, c) in enumerate(zip(state.track_id, state.cls, strict=True))
+    ]
+
+
+class GroundTruth:
+    """Boxes and velocities of the agents now, and their history (``sample`` once per sensor frame)."""
+
+    def __init__(self, state: AgentState, boxes: BoxGeometry):
+        self.state, self.boxes = state, boxes
+        self._hist_t: list[float] = []
+        self._hist: list[np.ndarray] = []  # per sample, (N, 3) x, y, yaw of the box centres
+        self._hist_cache: dict[int, np.ndarray] | None = None
+        self._robot_hist: list[tuple[float, float, float, float]] = []
+
+    def boxes_world(self) -> np.ndarray:
+        """(N, 7) boxes in the world frame."""
+        st = self.state
+        c, s = np.cos(st.yaw), np.sin(st.yaw)
+        off = self.boxes.offset
+        boxes = np.empty((len(st.yaw), 7))
+        boxes[:, 0] = st.pos[:, 0] + c * off[:, 0] - s * off[:, 1]
+        boxes[:, 1] = st.pos[:, 1] + s * off[:, 0] + c * off[:, 1]
+        boxes[:, 2] = off[:, 2]
+        boxes[:, 3:6] = self.boxes.size
+        boxes[:, 6] = wrap_angle(st.yaw)
+        return boxes
+
+    def truth(self, ego_pose: np.ndarray, time: float) -> Truth:
+        """Truth at ``time``: boxes in the ego frame of ``ego_pose`` (4, 4) world-from-ego, and in the world."""
+        boxes_world = self.boxes_world()
+        n = len(boxes_world)
+        vel = np.zeros((n, 3))
+        vel[:, :2] = self.state.vel
+        return Truth(
+            boxes=transform_boxes(boxes_world, np.linalg.inv(ego_pose)),
+            labels=self.state.cls.astype(np.int64),
+            track_ids=self.state.track_id.copy(),
+            boxes_world=boxes_world,
+            velocities=vel,
+            num_points=np.zeros(n, dtype=np.int64),
+            visible=np.zeros(n),
+            occlusion=np.zeros(n, dtype=np.int64),
+            ego_pose=ego_pose,
+            timestamp=time,
+        )
+
+    def sample(self, time: float, robot_pose: tuple[float, float, float]) -> None:
+        """Append the box centres and the robot's (x, y, yaw) at ``time`` to the history."""
+        boxes = self.boxes_world()
+        self._hist_t.append(time)
+        self._hist.append(np.stack([boxes[:, 0], boxes[:, 1], boxes[:, 6]], axis=1))
+        self._robot_hist.append((time, *robot_pose))
+        self._hist_cache = None
+
+    def history(self) -> dict[int, np.ndarray]:
+        """Per track id, (T, 4) arrays of (time, x, y, yaw) of the box centre at every sample."""
+        if self._hist_cache is None:
+            t = np.asarray(self._hist_t)[:, None]  # (T, 1)
+            h = np.stack(self._hist)  # (T, N, 3)
+            self._hist_cache = {
+                int(tid): np.concatenate([t, h[:, a]], axis=1) for a, tid in enumerate(self.state.track_id)
+            }
+        return self._hist_cache
+
+    def robot_history(self) -> np.ndarray:
+        """(T, 4) (time, x, y, yaw) of the wheelchair base at every sample."""
+        return np.array(self._robot_hist)
