@@ -7,10 +7,10 @@ import argparse
 import sys
 
 from simval import __version__
-from simval.commands import bench, generate, preview, run, score, train
+from simval.commands import bench, generate, preview, run, score, sweep, train
 
 # Commands in the order `simval --help` lists them. Add a module here to add a command.
-COMMAND_MODULES = (run, preview, generate, score, train, bench)
+COMMAND_MODULES = (run, sweep, preview, generate, score, train, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,6 +10,10 @@ gymnasium environments use to reach their speed.
 
 The oracle modes feed the truth boxes that the sensors could see: at least ``oracle_min_points`` LiDAR points (or
 camera visibility) and within ``oracle_range`` metres of the LiDAR.
+
+Planner: any ``simval.planner.Planner`` (``reset(scenario, seed)`` once, then ``plan(observation)`` every frame); the
+built-in ``SamplingPlanner`` with ``LoopConfig.planner`` by default. ``LoopConfig.planner`` also holds the robot's
+radius and goal tolerance, which the loop and the scores use whichever planner drives.
 """
 
 from __future__ import annotations
@@ -24,7 +28,18 @@ from perception.core.types import Detections, Frame, Truth
 from perception.pipeline import PerceptionMode, Pipeline, PipelineConfig, PipelineOutput
 from perception.pipeline import build_pipeline as build_from_weights
 from simval.paths import WEIGHTS_DIR
-from simval.planner import CostToGo, Plan, PlannerConfig, SamplingPlanner, forecast_from
+from simval.planner import (
+    Command,
+    CostToGo,
+    Observation,
+    Plan,
+    Planner,
+    PlannerConfig,
+    RobotState,
+    SamplingPlanner,
+    forecast_from,
+)
+from simval.planner.sampling import rollout
 from simval.world import Scenario, Simulation, World
 from simval.world.social_force import Obstacles
 
@@ -36,7 +51,7 @@ CAMERA_SITE = "robot/camera"
 @dataclass(frozen=True)
 class LoopConfig:
     perception: PipelineConfig = field(default_factory=PipelineConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # the built-in planner; robot radius, goal tolerance
     frames: int | None = None  # sensor frames to run; None: the scenario's duration
     sensors: bool = True  # False: no LiDAR or camera (oracle modes only)
     camera_every: int = 10  # frames between camera renders; 1: every frame; 0: no camera
@@ -127,6 +142,27 @@ def costmap_for(world: World, goal, resolution: float, inflation: float) -> Cost
     return CostToGo.build(ob, goal, bounds, resolution=resolution, inflation=inflation)
 
 
+def camera_config(scenario: Scenario):
+    """The camera of the scenario's ``[sensors.camera]`` table (lighting, exposure, noise), else the default one."""
+    from simval.sensors.camera import CameraConfig
+
+    rig = scenario.sensors
+    return rig.camera if rig is not None and rig.camera is not None else CameraConfig()
+
+
+def as_plan(command: Command | Plan, robot: np.ndarray, config: PlannerConfig) -> Plan:
+    """A planner's answer as a ``Plan`` for the records: a ``Plan`` as it is; a bare command with the rollout of that
+    command over the configured horizon (what the report draws) and no cost terms."""
+    if isinstance(command, Plan):
+        return command
+    v, omega = float(command.v), float(command.omega)
+    if not (np.isfinite(v) and np.isfinite(omega)):
+        raise ValueError(f"planner returned a non-finite command (v={v}, omega={omega})")
+    steps = max(1, int(round(config.horizon / config.rollout_dt)))
+    path = rollout(robot[:3], np.array([v]), np.array([omega]), steps, config.rollout_dt)[0]
+    return Plan(v=v, omega=omega, feasible=True, costs={}, rollout=path, min_clearance=float("nan"))
+
+
 class ClosedLoop:
     """One run of a scenario. Build, then ``run()`` (or ``step()`` frame by frame); ``close()`` frees the renderers."""
 
@@ -137,18 +173,19 @@ class ClosedLoop:
         seed: int | None = None,
         pipeline: Pipeline | None = None,
         costmaps: dict | None = None,
+        planner: Planner | None = None,
     ):
         """``pipeline``: reuse one (it is reset); ``costmaps``: a dict kept by the caller across runs, holding the
-        cost-to-go maps by static obstacles and goal, so a map is built once."""
+        cost-to-go maps by static obstacles and goal, so a map is built once; ``planner``: what drives the robot
+        (reset here with the scenario and the world's seed; default ``SamplingPlanner(config.planner)``)."""
         self.scenario = scenario
         self.config = cfg = config or LoopConfig()
         rig_cfg = None
         if cfg.sensors:
-            from simval.sensors.camera import CameraConfig
             from simval.sensors.rig import SensorRigConfig
 
             rig_cfg = SensorRigConfig(
-                camera=CameraConfig() if cfg.camera_every == 1 else None,
+                camera=camera_config(scenario) if cfg.camera_every == 1 else None,
                 seed=scenario.seed if seed is None else int(seed),
             )
         self.sim = Simulation(scenario, seed=seed, sensors=rig_cfg)
@@ -159,7 +196,8 @@ class ClosedLoop:
             self.notes = [f"perception mode: {pipeline.config.mode.value}"]
         self.pipeline = pipeline
         pipeline.reset()
-        self.planner = SamplingPlanner(cfg.planner)
+        self.planner = planner if planner is not None else SamplingPlanner(cfg.planner)
+        self.planner.reset(scenario, self.world.seed)
         self.goal = np.asarray(scenario.robot.goal, dtype=np.float64)
         ob = self.world.static_obstacles  # the map's own; parked cars are tracked and routed around locally
         key = (
@@ -175,9 +213,9 @@ class ClosedLoop:
         self.costmap = costmaps[key]  # cost-to-go to the goal around the static obstacles
         self.camera = None  # the camera of the periodic snapshots (the rig renders when camera_every == 1)
         if cfg.sensors and cfg.camera_every > 1:
-            from simval.sensors.camera import Camera, CameraConfig
+            from simval.sensors.camera import Camera
 
-            self.camera = Camera(self.world.model, CameraConfig())
+            self.camera = Camera(self.world.model, camera_config(scenario))
         self.records: list[FrameRecord] = []
         self.last_frame: Frame | None = None  # the full frame of the last step (records keep only some)
         self.reached_goal = False
@@ -234,6 +272,27 @@ class ClosedLoop:
         pc = cfg.planner
         return self.costmap.with_blockers(blockers, xy, cfg.local_window, pc.robot_radius + pc.discomfort_distance)
 
+    def observe(self, out: PipelineOutput) -> Observation:
+        """The planner's observation of the current frame from the pipeline's outputs."""
+        r, pc = self.world.robot, self.config.planner
+        return Observation(
+            time=float(self.world.time),
+            robot=RobotState(float(r.x), float(r.y), float(r.yaw), float(r.v), float(r.omega)),
+            goal=self.goal,
+            tracks=out.tracks,
+            predictions=out.predictions,
+            forecast=forecast_from(out.tracks, out.predictions),
+            cost_to_go=self.local_costmap(out.tracks, (r.x, r.y)),
+            obstacles=self.world.obstacles,
+            goal_tolerance=pc.goal_tolerance,
+            robot_radius=pc.robot_radius,
+        )
+
+    def at_goal(self) -> bool:
+        """The robot is within the goal tolerance (``LoopConfig.planner.goal_tolerance``) of its goal."""
+        r = self.world.robot
+        return float(np.hypot(self.goal[0] - r.x, self.goal[1] - r.y)) <= self.config.planner.goal_tolerance
+
     def perceive(self) -> tuple[Frame, Truth, Detections, PipelineOutput, float]:
         """Advance one frame, observe it and run the pipeline: (frame, truth, oracle input, outputs, sensor ms)."""
         cfg = self.config
@@ -251,12 +310,9 @@ class ClosedLoop:
         frame, truth, oracle, out, sensor_ms = self.perceive()
         robot = self.robot_state()  # at the frame's time, where the plan starts
         t2 = time.perf_counter()
-        r = self.world.robot
-        forecast = forecast_from(out.tracks, out.predictions)
-        costmap = self.local_costmap(out.tracks, (r.x, r.y))
-        plan = self.planner.plan((r.x, r.y, r.yaw), (r.v, r.omega), self.goal, forecast, self.world.obstacles, costmap)
+        plan = as_plan(self.planner.plan(self.observe(out)), robot, cfg.planner)
         t3 = time.perf_counter()
-        if self.planner.reached((r.x, r.y), self.goal):
+        if self.at_goal():
             if not self.reached_goal:
                 self.reached_goal, self.goal_time = True, float(self.world.time)
             self.world.set_robot_command(0.0, 0.0)

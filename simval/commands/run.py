@@ -1,7 +1,9 @@
 """``simval run [SCENARIO]``: the main job. The closed loop (world, LiDAR + camera, perception pipeline, avoidance
 planner) on a scenario (default: ``default``) with the shipped weights; a progress bar; tables of detection,
 tracking, prediction, navigation and latency; a report (``report.json``, ``report.md``, figures), a ground-truth BEV
-(``bev.png``), a short ``summary.json`` and a rerun recording, in ``--out`` (default ``runs/latest``).
+(``bev.png``), a short ``summary.json`` and a rerun recording, in a new folder ``runs/<scenario>-<timestamp>/``
+(``runs/latest`` points to the newest) or in ``--out DIR``, which must be empty unless ``--overwrite``
+(``simval.commands.run_outputs``): no run replaces another silently.
 
 Perception modes (``--perception``): ``oracle`` (default: truth boxes into the tracker and predictor), ``noisy-oracle``
 (truth with noise, misses and false positives), ``full`` (the shipped UniMT weights on the sensor frames; without
@@ -24,7 +26,6 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_SCENARIO = "default"
-DEFAULT_OUT = Path("runs/latest")
 MODES = ("oracle", "noisy-oracle", "full")
 
 
@@ -41,13 +42,29 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--perception", choices=MODES, default="oracle", help="perception mode (default: oracle)")
     p.add_argument(
+        "--planner",
+        default=None,
+        metavar="MODULE:CLASS",
+        help="the planner driving the robot: module:Class or path/to/file.py:Class, built with no arguments "
+        "(default: the built-in simval.planner:SamplingPlanner; see docs/closed_loop.md, planner API)",
+    )
+    p.add_argument(
         "--frames",
         type=int,
         default=None,
         metavar="N",
         help="frames to run (default: to the goal or the end of the scenario)",
     )
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default runs/latest)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output folder, refused if not empty (default: a new runs/<scenario>-<timestamp>/, linked as runs/latest)",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="allow a non-empty --out: the earlier run's outputs there are removed"
+    )
     p.add_argument(
         "--record", type=Path, default=None, metavar="PATH.rrd", help="rerun recording (default OUT/recording.rrd)"
     )
@@ -116,6 +133,7 @@ def run_and_report(
     gates: tuple[str, ...] = (),
     sensors: bool = True,
     comparisons: tuple[str, ...] = (),
+    planner: str | None = None,
 ):
     """Run the closed loop, write the report into ``out``; return (summary dict, RunScores, failed gate messages)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -146,8 +164,12 @@ def run_and_report(
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
+    from simval.planner import DEFAULT_PLANNER, load_planner
+
+    planner_name = planner or DEFAULT_PLANNER
+    driver = load_planner(planner) if planner else None  # a bad name is refused before the run
     t0 = time.perf_counter()
-    with ClosedLoop(scenario, cfg, seed=seed) as loop:
+    with ClosedLoop(scenario, cfg, seed=seed, planner=driver) as loop:
         if progress:
             for note in loop.notes:
                 print(f"note: {note}")
@@ -181,6 +203,7 @@ def run_and_report(
         "map": scenario.map,
         "seed": world.seed,
         "perception": mode.value,
+        "planner": planner_name,
         "frames": len(result.records),
         "sim_time_s": round(world.time, 6),
         "wall_time_s": round(result.wall_s, 3),
@@ -226,27 +249,49 @@ def _print_tables(summary: dict, scores) -> None:
 
 
 def main(args) -> int:
+    from simval.commands.run_outputs import (
+        check_explicit_out,
+        new_run_dir,
+        point_latest,
+        remove_if_empty,
+        remove_stale_outputs,
+    )
     from simval.world import load_scenario
 
     scenario = load_scenario(args.scenario)
-    record = None if args.no_record else (args.record or args.out / "recording.rrd")
-    summary, scores, failed = run_and_report(
-        scenario,
-        args.frames,
-        args.out,
-        seed=args.seed,
-        perception=args.perception,
-        record=record,
-        camera_every=args.camera_every,
-        gates=tuple(args.fail_under),
-        sensors=not args.no_sensors,
-        comparisons=tuple(args.gate),
-    )
+    if args.out is not None:
+        check_explicit_out(args.out, args.overwrite)
+    out = args.out if args.out is not None else new_run_dir(scenario.name)
+    record = None if args.no_record else (args.record or out / "recording.rrd")
+    try:
+        summary, scores, failed = run_and_report(
+            scenario,
+            args.frames,
+            out,
+            seed=args.seed,
+            perception=args.perception,
+            record=record,
+            camera_every=args.camera_every,
+            gates=tuple(args.fail_under),
+            sensors=not args.no_sensors,
+            comparisons=tuple(args.gate),
+            planner=args.planner,
+        )
+    except BaseException:
+        if args.out is None:
+            remove_if_empty(out)  # a run refused before it started leaves no folder behind
+        raise
+    latest = point_latest(out) if args.out is None else None
+    if args.overwrite and args.out is not None:
+        for path in remove_stale_outputs(out, recorded_here=record == out / "recording.rrd"):
+            print(f"removed {path} of the earlier run (this run recorded none there)")
     _print_tables(summary, scores)
-    for note in json.loads((args.out / "report.json").read_text())["notes"]:
+    for note in json.loads((out / "report.json").read_text())["notes"]:
         if "UNTRAINED" in note or "no RTMCT" in note:
             print(f"note: {note}")  # repeated under the tables: it qualifies the scores above
-    print(f"wrote report.md, report.json, figures, bev.png and summary.json in {args.out}")
+    print(f"wrote report.md, report.json, figures, bev.png and summary.json in {out}")
+    if latest is not None:
+        print(f"{latest} points to {out}")
     if record is not None:
         print(f"wrote the rerun recording {record} (open it with: rerun {record})")
     for msg in failed:

@@ -1,108 +1,119 @@
 """Observation types of the wheelchair environments. Each is two methods, as in HighwayEnv: ``space()`` gives the
-gymnasium space, ``observe(env)`` fills it from the environment's current state. Positions are in the robot's base
-frame (x forward, y left), metres."""
+gymnasium spaces, ``observe(state)`` fills them from an ``EnvState``. Positions are in the robot's base frame
+(x forward, y left), metres, unless noted.
+
+Every space is bounded and float32 (or MultiBinary / uint8), so ``FlattenObservation`` gives one float32 vector.
+Values outside a bound are clipped to it; the bounds are the limits of what a map can hold, not typical ranges.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import math
 
 import numpy as np
 from gymnasium import spaces
 
 from perception.core.classes import NUM_CLASSES
+from simval.envs.state import EnvState, to_robot_frame
 
-if TYPE_CHECKING:
-    from simval.envs.wheelchair import WheelchairEnv
+WORLD_LIMIT = 100.0  # m, |x| and |y| of world positions (every map lies within +-40 m)
+RELATIVE_LIMIT = 2.0 * math.sqrt(2.0) * WORLD_LIMIT  # m, the largest offset between two points within WORLD_LIMIT
 
 
-def to_robot_frame(xy: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """(..., 2) world xy, pose (x, y, yaw) -> (..., 2) in the robot frame."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    d = np.asarray(xy, dtype=np.float64) - pose[:2]
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+def _box(low, high) -> spaces.Box:
+    return spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32)
+
+
+def _clip(value: np.ndarray, box: spaces.Box) -> np.ndarray:
+    return np.clip(np.asarray(value, np.float32), box.low, box.high)
 
 
 class RobotObservation:
-    """``robot`` (5,) [x m, y m, yaw rad, v m/s, omega rad/s] in the world frame; ``goal`` (3,) [dx, dy, distance] m
-    in the robot frame."""
+    """``robot`` (5,) [x m, y m, yaw rad, v m/s, omega rad/s] in the world frame: x, y in +-WORLD_LIMIT, yaw in
+    [-pi, pi], v and omega within the wheelchair's limits; ``goal`` (3,) [dx m, dy m, distance m] in the robot frame,
+    dx, dy in +-RELATIVE_LIMIT, distance in [0, RELATIVE_LIMIT]."""
+
+    def __init__(self, max_speed: float, max_reverse: float, max_omega: float):
+        w, r = WORLD_LIMIT, RELATIVE_LIMIT
+        self.robot = _box([-w, -w, -math.pi, -max_reverse, -max_omega], [w, w, math.pi, max_speed, max_omega])
+        self.goal = _box([-r, -r, 0.0], [r, r, r])
 
     def space(self) -> dict[str, spaces.Space]:
-        return {
-            "robot": spaces.Box(-np.inf, np.inf, (5,), np.float32),
-            "goal": spaces.Box(-np.inf, np.inf, (3,), np.float32),
-        }
+        return {"robot": self.robot, "goal": self.goal}
 
-    def observe(self, env: WheelchairEnv) -> dict[str, np.ndarray]:
-        r = env.loop.world.robot
-        pose = np.array([r.x, r.y, r.yaw])
-        g = to_robot_frame(env.loop.goal, pose)
+    def observe(self, state: EnvState) -> dict[str, np.ndarray]:
+        x, y, yaw, v, omega = state.robot
+        g = to_robot_frame(state.goal, state.robot[:3])
+        wrapped = math.atan2(math.sin(yaw), math.cos(yaw))
         return {
-            "robot": np.array([r.x, r.y, r.yaw, r.v, r.omega], dtype=np.float32),
-            "goal": np.array([g[0], g[1], np.hypot(*g)], dtype=np.float32),
+            "robot": _clip([x, y, wrapped, v, omega], self.robot),
+            "goal": _clip([g[0], g[1], math.hypot(g[0], g[1])], self.goal),
         }
 
 
 class PredictionObservation:
-    """The ``max_agents`` nearest tracked agents: ``trajs`` (M, K, T, 2) predicted positions (robot frame),
-    ``scores`` (M, K) mode probabilities, ``classes`` (M,) ObjectClass, ``mask`` (M,) 1 where a slot holds an agent."""
+    """The ``max_agents`` (M) tracked agents nearest the robot, nearest first: ``trajs`` (M, K, T, 2) their
+    predicted positions (robot frame, +-RELATIVE_LIMIT) at T steps of ``dt`` after now (the shipped predictor:
+    12 steps of 0.1 s, 0.1 .. 1.2 s ahead), ``scores`` (M, K) mode probabilities in [0, 1], ``classes`` (M, 3)
+    one-hot ObjectClass (Pedestrian, Car, Cyclist), ``mask`` (M,) 1 where a slot holds an agent (empty slots: 0)."""
 
     def __init__(self, max_agents: int, num_modes: int, pred_len: int):
         self.M, self.K, self.T = max_agents, num_modes, pred_len
 
     def space(self) -> dict[str, spaces.Space]:
-        M, K, T = self.M, self.K, self.T
+        M, K = self.M, self.K
         return {
-            "trajs": spaces.Box(-np.inf, np.inf, (M, K, T, 2), np.float32),
+            "trajs": spaces.Box(-RELATIVE_LIMIT, RELATIVE_LIMIT, (M, self.K, self.T, 2), np.float32),
             "scores": spaces.Box(0.0, 1.0, (M, K), np.float32),
-            "classes": spaces.Box(0, NUM_CLASSES - 1, (M,), np.int64),
+            "classes": spaces.MultiBinary((M, NUM_CLASSES)),
             "mask": spaces.MultiBinary(M),
         }
 
-    def observe(self, env: WheelchairEnv) -> dict[str, np.ndarray]:
+    def observe(self, state: EnvState) -> dict[str, np.ndarray]:
         M, K, T = self.M, self.K, self.T
         out = {
             "trajs": np.zeros((M, K, T, 2), np.float32),
             "scores": np.zeros((M, K), np.float32),
-            "classes": np.zeros(M, np.int64),
+            "classes": np.zeros((M, NUM_CLASSES), np.int8),
             "mask": np.zeros(M, np.int8),
         }
-        pred, tracks = env.output.predictions, env.output.tracks
+        pred, tracks = state.output.predictions, state.output.tracks
         if len(pred) == 0:
             return out
-        r = env.loop.world.robot
-        pose = np.array([r.x, r.y, r.yaw])
-        order = np.argsort(np.hypot(tracks.boxes[:, 0] - r.x, tracks.boxes[:, 1] - r.y), kind="stable")[:M]
+        x, y = state.robot[:2]
+        order = np.argsort(np.hypot(tracks.boxes[:, 0] - x, tracks.boxes[:, 1] - y), kind="stable")[:M]
         n, k, t = len(order), min(K, pred.trajs.shape[1]), min(T, pred.trajs.shape[2])
-        out["trajs"][:n, :k, :t] = to_robot_frame(pred.trajs[order, :k, :t], pose)
+        xy = to_robot_frame(pred.trajs[order, :k, :t], state.robot[:3])  # (n, k, t, 2)
+        out["trajs"][:n, :k, :t] = np.clip(xy, -RELATIVE_LIMIT, RELATIVE_LIMIT)
         out["scores"][:n, :k] = np.clip(pred.scores[order, :k], 0.0, 1.0)
-        out["classes"][:n] = pred.labels[order]
+        out["classes"][np.arange(n), pred.labels[order]] = 1
         out["mask"][:n] = 1
         return out
 
 
 class LidarObservation:
-    """``lidar`` (P, 4) [x, y, z, intensity] of the last sweep in the LiDAR frame, the first ``max_points`` after a
-    seeded shuffle, zero-padded; ``lidar_mask`` (P,) 1 for real points."""
+    """``lidar`` (P, 4) [x, y, z, intensity] of the last sweep in the LiDAR frame (x, y, z in +-max_range m,
+    intensity in [0, 1]), the first ``max_points`` after a seeded shuffle, zero-padded; ``lidar_mask`` (P,) 1 for real
+    points."""
 
-    def __init__(self, max_points: int):
+    def __init__(self, max_points: int, max_range: float):
         self.P = max_points
+        m = max_range
+        self.lidar = _box(np.tile([-m, -m, -m, 0.0], (self.P, 1)), np.tile([m, m, m, 1.0], (self.P, 1)))
 
     def space(self) -> dict[str, spaces.Space]:
-        return {
-            "lidar": spaces.Box(-np.inf, np.inf, (self.P, 4), np.float32),
-            "lidar_mask": spaces.MultiBinary(self.P),
-        }
+        return {"lidar": self.lidar, "lidar_mask": spaces.MultiBinary(self.P)}
 
-    def observe(self, env: WheelchairEnv) -> dict[str, np.ndarray]:
-        pts = env.frame.points
+    def observe(self, state: EnvState) -> dict[str, np.ndarray]:
+        pts = state.frame.points
         lidar = np.zeros((self.P, 4), np.float32)
         mask = np.zeros(self.P, np.int8)
         if len(pts) > self.P:
-            idx = np.random.default_rng([env.world_seed, env.steps]).choice(len(pts), self.P, replace=False)
+            idx = np.random.default_rng([state.world_seed, state.step]).choice(len(pts), self.P, replace=False)
             pts = pts[np.sort(idx)]
         lidar[: len(pts)] = pts[:, :4]
         mask[: len(pts)] = 1
-        return {"lidar": lidar, "lidar_mask": mask}
+        return {"lidar": _clip(lidar, self.lidar), "lidar_mask": mask}
 
 
 class CameraObservation:
@@ -114,8 +125,8 @@ class CameraObservation:
     def space(self) -> dict[str, spaces.Space]:
         return {"camera": spaces.Box(0, 255, (self.H, self.W, 3), np.uint8)}
 
-    def observe(self, env: WheelchairEnv) -> dict[str, np.ndarray]:
-        images = env.frame.images
+    def observe(self, state: EnvState) -> dict[str, np.ndarray]:
+        images = state.frame.images
         if not images:
             return {"camera": np.zeros((self.H, self.W, 3), np.uint8)}
-        return {"camera": np.ascontiguousarray(images[0], dtype=np.uint8)}
+        return {"camera": np.array(images[0], dtype=np.uint8)}

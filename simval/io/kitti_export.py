@@ -1,7 +1,7 @@
 """Export of (Frame, Truth) sequences to the KITTI object and KITTI tracking layouts.
 
 So that KITTI tools (OpenPCDet, mmdetection3d, AB3DMOT, the KITTI devkits) read our data. The files read back through
-``perception.data.kitti_format`` (the same readers used for the real KITTI data), which the tests check to 1e-4.
+``perception.data.kitti_format`` (the same readers used for the real KITTI data), which the tests check.
 
 Object layout (one KITTI "frame" per (sequence, frame); ``mapping.txt`` says which)::
 
@@ -17,15 +17,31 @@ Tracking layout (one KITTI sequence per native sequence)::
     OUT/label_02/0000.txt (frame track_id type trunc occ alpha x1 y1 x2 y2 h w l x y z ry),
     OUT/oxts/0000.txt (poses as GPS/IMU packets; IMU = LiDAR frame)
 
-Tracker output (``write_tracking_output``, 18 columns: the tracking label columns and a score) writes every float as
-its shortest exact decimal (``repr``), so re-scoring the file reproduces the in-memory evaluation bit for bit: the
-AB3DMOT evaluation thresholds at the per-track mean scores themselves, and six decimals (``write_tracking_labels``)
-move it: AB3DMOT's sequence 0015 cyclists with probability scores score 98.57 sAMOTA in memory, 64.80 re-read.
+Which objects (``camera_objects``): those whose box centre lies in front of the camera and whose silhouette (the
+projected 3-D box) overlaps the image, the KITTI convention of labelling the camera's field of view. Of those, the
+objects with fewer than ``KittiExportConfig.min_points`` LiDAR returns or farther than ``max_range`` become
+``DontCare`` lines (the KITTI devkit's "regions in which objects have not been labeled, for example because they
+have been too far away from the laser scanner"), or are left out (``Unseen.DROP``). DontCare lines carry the 2-D box
+and the devkit's placeholders: ``-1 -1 -10`` for truncation, occlusion and alpha, and (h w l, x y z, ry) =
+(-1 -1 -1, -1000 -1000 -1000, -10) in object labels, (-1000 -1000 -1000, -10 -1 -1, -1) and track id -1 in tracking
+labels, as in KITTI's own files.
 
-Which objects: those whose centre lies in front of the camera and whose projected box overlaps the image (the KITTI
-convention: labels cover the camera field of view). Our camera frame is already rectified, so R0_rect is identity and
-P2 = [K | 0]. Truncation is 1 - (clipped 2D box area / unclipped area) for object labels, and that value binned to
-0 (< 0.1), 1 (< 0.5), 2 for tracking labels; occlusion is Truth.occlusion (0..2).
+Fields: the 2-D box (``Box2D.VISIBLE``, the default) is the extent of the box's silhouette inside the image: the box
+cut at the camera's near plane, projected, and cut at the image border ([0, W-1] x [0, H-1], the pixel centres of
+the border pixels, as KITTI clips). It is the silhouette of the 3-D box, not of the agent's mesh: the truth carries
+no per-object pixel mask, so the box is not shrunk to the rendered pixels nor cut by occluders. ``Box2D.PROJECTED``
+gives the extent of the 8 projected corners clipped to the image. Truncation is the fraction of the silhouette's area
+outside the image (KITTI: "truncated refers to the object leaving image boundaries"), a float in [0, 1] in object
+labels and binned to 0 (< ``TRUNCATION_LEVELS[0]``), 1 (< ``TRUNCATION_LEVELS[1]``) or 2 in tracking labels.
+Occlusion is ``Truth.occlusion``: the visible fraction of the agent's pixels in camera 0 (visibility truth) binned
+to 0 / 1 / 2, and 3 (KITTI's "unknown") when the truth has no occlusion levels. ``alpha = ry - atan2(x, z)``.
+Our camera frame is already rectified, so R0_rect is identity and P2 = [K | 0].
+
+Every float is written as its shortest exact decimal (``repr``), so a file reads back to the same doubles.
+Tracker output (``write_tracking_output``, 18 columns: the tracking label columns and a score) is written the same
+way, so re-scoring the file reproduces the in-memory evaluation bit for bit: the AB3DMOT evaluation thresholds at
+the per-track mean scores themselves, and six decimals (``perception.data.kitti_format.write_tracking_labels``) move
+it: AB3DMOT's sequence 0015 cyclists with probability scores score 98.57 sAMOTA in memory, 64.80 re-read.
 """
 
 from __future__ import annotations
@@ -33,6 +49,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
@@ -40,17 +57,57 @@ import numpy as np
 from perception.core.boxes import corners_3d, wrap_angle
 from perception.core.classes import CLASS_NAMES
 from perception.core.types import CameraCalib, Frame, Truth
-from perception.data.kitti_format import (
-    EARTH_RADIUS,
-    KittiCalib,
-    KittiLabels,
-    lidar_to_cam_boxes,
-    write_tracking_labels,
-)
+from perception.data.kitti_format import EARTH_RADIUS, KittiCalib, KittiLabels, lidar_to_cam_boxes
 from simval.io.native import atomic_write, encode_image
 
-MIN_DEPTH = 0.1  # m, corners closer to the camera plane are clamped there before projection
+MIN_DEPTH = 0.1  # m, the camera's near plane: the part of a box closer than this is cut off before projection
 OXTS_ORIGIN = (49.011, 8.4165, 112.0)  # lat (deg), lon (deg), alt (m) of the first pose (Karlsruhe, as KITTI)
+# truncated fraction below which a tracking label is level 0, 1 (else 2): on KITTI's tracking ground truth (21
+# training sequences, 47,247 objects) these reproduce its levels for 96.4% of the objects (0.1 / 0.5: 88.6%)
+TRUNCATION_LEVELS = (0.5, 0.95)
+UNKNOWN_OCCLUSION = 3  # KITTI's occlusion level "unknown"
+BOX_EDGES = np.array([(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)])
+# DontCare placeholders, columns (truncation, occlusion, alpha, h, w, l, x, y, z, ry), as in KITTI's files
+DONTCARE_OBJECT = (-1.0, -1, -10.0, -1.0, -1.0, -1.0, -1000.0, -1000.0, -1000.0, -10.0)
+DONTCARE_TRACKING = (-1.0, -1, -10.0, -1000.0, -1000.0, -1000.0, -10.0, -1.0, -1.0, -1.0)
+
+
+class Unseen(Enum):
+    """What the objects in view that are not labelled (no LiDAR return, out of range) become."""
+
+    DONTCARE = "dontcare"  # a DontCare line over their 2-D box
+    DROP = "drop"  # nothing
+
+
+class Box2D(Enum):
+    """Which 2-D box a label gets."""
+
+    VISIBLE = "visible"  # the silhouette of the box in front of the camera, cut at the image border
+    PROJECTED = "projected"  # the extent of the 8 projected corners, clipped to the image
+
+
+@dataclass(frozen=True)
+class KittiExportConfig:
+    min_points: int = 1  # LiDAR returns an object needs to be labelled
+    # m, horizontal distance from the LiDAR beyond which objects are not labelled: at 50 m the 16-beam sensor's 2 deg
+    # between rings is 1.75 m, more than a pedestrian's height, so an object there gets one ring at most
+    max_range: float = 50.0
+    unseen: Unseen = Unseen.DONTCARE
+    box2d: Box2D = Box2D.VISIBLE
+
+    def __post_init__(self) -> None:
+        for name, kind in (("unseen", Unseen), ("box2d", Box2D)):
+            value = getattr(self, name)
+            if not isinstance(value, kind):
+                try:
+                    object.__setattr__(self, name, kind(value))
+                except ValueError:
+                    choices = ", ".join(repr(k.value) for k in kind)
+                    raise ValueError(f"KittiExportConfig.{name}: expected one of {choices}, got {value!r}") from None
+        if self.min_points < 0:
+            raise ValueError(f"KittiExportConfig.min_points: must be >= 0, got {self.min_points}")
+        if not self.max_range > 0:
+            raise ValueError(f"KittiExportConfig.max_range: must be > 0 m, got {self.max_range}")
 
 
 @dataclass(frozen=True)
@@ -58,10 +115,90 @@ class CameraObjects:
     """Objects of one frame inside the camera's view, in KITTI terms."""
 
     index: np.ndarray  # (M,) rows of the Truth they come from
+    labelled: np.ndarray  # (M,) bool: an ordinary label; False: DontCare
     boxes_cam: np.ndarray  # (M, 7) [x, y, z, h, w, l, ry] camera frame, bottom centre
-    bbox2d: np.ndarray  # (M, 4) [x1, y1, x2, y2] pixels, clipped to the image
-    truncation: np.ndarray  # (M,) in [0, 1]
+    bbox2d: np.ndarray  # (M, 4) [x1, y1, x2, y2] pixels, inside the image
+    truncation: np.ndarray  # (M,) in [0, 1]: fraction of the silhouette outside the image
     alpha: np.ndarray  # (M,) rad
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# silhouettes: convex polygons in the image
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """(P, 2) points -> (H, 2) their convex hull, counter-clockwise (Andrew's monotone chain)."""
+    pts = np.unique(np.asarray(points, dtype=np.float64), axis=0)  # sorted by x, then y
+    if len(pts) < 3:
+        return pts
+
+    def turns_left(o, a, b) -> bool:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]) > 0
+
+    def half(seq) -> list:
+        out: list = []
+        for p in seq:
+            while len(out) >= 2 and not turns_left(out[-2], out[-1], p):
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.array(half(pts) + half(pts[::-1]))
+
+
+def clip_polygon(poly: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    """A convex polygon (P, 2) cut to the rectangle [x0, x1] x [y0, y1] (Sutherland-Hodgman); (0, 2) if outside."""
+    out = np.asarray(poly, dtype=np.float64)
+    for axis, bound, keep_below in ((0, x0, False), (0, x1, True), (1, y0, False), (1, y1, True)):
+        if not len(out):
+            break
+        d = out[:, axis] - bound
+        inside = d <= 0 if keep_below else d >= 0
+        res = []
+        for i in range(len(out)):
+            j = (i + 1) % len(out)
+            if inside[i]:
+                res.append(out[i])
+            if inside[i] != inside[j]:
+                p = out[i] + d[i] / (d[i] - d[j]) * (out[j] - out[i])
+                p[axis] = bound  # exactly on the border
+                res.append(p)
+        out = np.array(res).reshape(-1, 2)
+    return out
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    """Area of a simple polygon (P, 2) (shoelace)."""
+    if len(poly) < 3:
+        return 0.0
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def front_vertices(corners_cam: np.ndarray, near: float = MIN_DEPTH) -> np.ndarray:
+    """(8, 3) box corners in the camera frame -> the vertices of the box's part with z >= ``near``: the corners in
+    front and the points where the box's edges cross the plane z = near. (0, 3) if the box is behind it."""
+    z = corners_cam[:, 2]
+    pts = [corners_cam[z >= near]]
+    a, b = corners_cam[BOX_EDGES[:, 0]], corners_cam[BOX_EDGES[:, 1]]
+    cross = (a[:, 2] - near) * (b[:, 2] - near) < 0
+    if cross.any():
+        t = (near - a[cross, 2]) / (b[cross, 2] - a[cross, 2])
+        pts.append(a[cross] + t[:, None] * (b[cross] - a[cross]))
+    return np.concatenate(pts)
+
+
+def silhouette(corners_cam: np.ndarray, intrinsics: np.ndarray, near: float = MIN_DEPTH) -> np.ndarray:
+    """(8, 3) box corners in the camera frame -> (H, 2) pixel polygon of the projected box (cut at ``near``)."""
+    pts = front_vertices(corners_cam, near)
+    if not len(pts):
+        return np.zeros((0, 2))
+    uvw = pts @ np.asarray(intrinsics, dtype=np.float64).T
+    return convex_hull(uvw[:, :2] / uvw[:, 2:3])
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# labels
 
 
 def kitti_calib(calib: CameraCalib) -> KittiCalib:
@@ -89,44 +226,118 @@ def calib_text(calib: CameraCalib) -> str:
     return "\n".join(lines) + "\n"
 
 
-def camera_objects(truth: Truth, calib: CameraCalib) -> CameraObjects:
-    """Select the truth objects in the camera's view and compute their KITTI fields."""
+def _truth_column(truth: Truth, name: str, n: int, default) -> np.ndarray:
+    values = np.asarray(getattr(truth, name))
+    if len(values) == n:
+        return values
+    if len(values) == 0 and default is not None:
+        return np.full(n, default)
+    raise ValueError(f"Truth.{name}: has {len(values)} entries for {n} boxes")
+
+
+def camera_objects(truth: Truth, calib: CameraCalib, config: KittiExportConfig | None = None) -> CameraObjects:
+    """Select the truth objects in the camera's view and compute their KITTI fields (module doc)."""
+    cfg = config or KittiExportConfig()
     n = len(truth)
     boxes = np.asarray(truth.boxes, dtype=np.float64).reshape(n, 7)
-    kc = kitti_calib(calib)
-    cam = lidar_to_cam_boxes(boxes, kc)  # (N, 7)
-    centre_cam = np.c_[boxes[:, :3], np.ones(n)] @ np.asarray(calib.lidar2cam).T  # (N, 4)
-    corners = corners_3d(boxes).reshape(-1, 3)  # (N*8, 3)
-    proj = np.c_[corners, np.ones(len(corners))] @ calib.lidar2img.T  # (N*8, 4)
-    depth = np.maximum(proj[:, 2], MIN_DEPTH)
-    uv = (proj[:, :2] / depth[:, None]).reshape(n, 8, 2)
-    lo, hi = uv.min(axis=1), uv.max(axis=1)  # (N, 2)
-    full = np.c_[lo, hi]
-    clipped = full.copy()
-    clipped[:, [0, 2]] = np.clip(full[:, [0, 2]], 0, calib.width - 1)
-    clipped[:, [1, 3]] = np.clip(full[:, [1, 3]], 0, calib.height - 1)
-    area_full = np.prod(np.maximum(full[:, 2:] - full[:, :2], 1e-9), axis=1)
-    area_clip = np.prod(np.maximum(clipped[:, 2:] - clipped[:, :2], 0.0), axis=1)
-    keep = (centre_cam[:, 2] > MIN_DEPTH) & (area_clip > 0)
-    idx = np.flatnonzero(keep)
+    num_points = _truth_column(truth, "num_points", n, None)
+    cam = lidar_to_cam_boxes(boxes, kitti_calib(calib))  # (N, 7)
+    lidar2cam = np.asarray(calib.lidar2cam, dtype=np.float64)
+    corners = corners_3d(boxes) @ lidar2cam[:3, :3].T + lidar2cam[:3, 3]  # (N, 8, 3) camera frame
+    centre_depth = boxes[:, :3] @ lidar2cam[2, :3] + lidar2cam[2, 3]
+    x1, y1 = calib.width - 1.0, calib.height - 1.0
+    rows, bbox, trunc = [], [], []
+    for i in np.flatnonzero(centre_depth > MIN_DEPTH):
+        hull = silhouette(corners[i], calib.intrinsics)
+        inside = clip_polygon(hull, 0.0, 0.0, x1, y1)
+        area_in = polygon_area(inside)
+        if area_in <= 0:
+            continue
+        if cfg.box2d is Box2D.VISIBLE:
+            box = np.r_[inside.min(axis=0), inside.max(axis=0)]
+        else:
+            uvw = corners[i] @ np.asarray(calib.intrinsics, dtype=np.float64).T
+            uv = uvw[:, :2] / np.maximum(uvw[:, 2:3], MIN_DEPTH)
+            box = np.clip(np.r_[uv.min(axis=0), uv.max(axis=0)], 0.0, [x1, y1, x1, y1])
+        rows.append(i)
+        bbox.append(box)
+        trunc.append(float(np.clip(1.0 - area_in / polygon_area(hull), 0.0, 1.0)))
+    idx = np.array(rows, dtype=np.int64)
+    bbox2d, truncation = np.array(bbox, dtype=np.float64).reshape(-1, 4), np.array(trunc, dtype=np.float64)
+    labelled = (num_points[idx] >= cfg.min_points) & (np.hypot(boxes[idx, 0], boxes[idx, 1]) <= cfg.max_range)
+    if cfg.unseen is Unseen.DROP:
+        idx, labelled, bbox2d, truncation = idx[labelled], labelled[labelled], bbox2d[labelled], truncation[labelled]
     alpha = wrap_angle(cam[idx, 6] - np.arctan2(cam[idx, 0], cam[idx, 2]))
-    trunc = np.clip(1.0 - area_clip[idx] / area_full[idx], 0.0, 1.0)
-    return CameraObjects(idx, cam[idx], clipped[idx], trunc, alpha)
+    return CameraObjects(idx, labelled, cam[idx], bbox2d, truncation, alpha)
 
 
-def object_label_text(truth: Truth, objs: CameraObjects) -> str:
+def truncation_level(truncation: np.ndarray) -> np.ndarray:
+    """Truncated fraction (N,) -> KITTI tracking truncation level 0, 1, 2."""
+    return np.searchsorted(np.asarray(TRUNCATION_LEVELS), np.asarray(truncation), side="right").astype(np.int64)
+
+
+def kitti_labels(truth: Truth, objs: CameraObjects, frame: int = 0, tracking: bool = False) -> KittiLabels:
+    """The KITTI labels of one frame's ``objs`` (DontCare rows with the layout's placeholders); tracking labels have
+    track ids and truncation levels."""
+    m = len(objs.index)
+    occlusion = _truth_column(truth, "occlusion", len(truth), UNKNOWN_OCCLUSION)[objs.index].astype(np.int64)
+    labels = KittiLabels(
+        frame=np.full(m, frame, dtype=np.int64),
+        track_id=np.asarray(truth.track_ids, dtype=np.int64)[objs.index] if tracking else np.full(m, -1),
+        type_name=np.array([CLASS_NAMES[int(c)] for c in np.asarray(truth.labels)[objs.index]], dtype="<U14"),
+        truncation=truncation_level(objs.truncation).astype(np.float64) if tracking else objs.truncation.copy(),
+        occlusion=occlusion,
+        alpha=objs.alpha.copy(),
+        bbox2d=objs.bbox2d.copy(),
+        boxes_cam=objs.boxes_cam.copy(),
+        score=np.full(m, math.nan),
+    )
+    dc = ~objs.labelled
+    if dc.any():
+        trunc, occ, alpha, *box = DONTCARE_TRACKING if tracking else DONTCARE_OBJECT
+        h, w, length, x, y, z, ry = box
+        labels.type_name[dc] = "DontCare"
+        labels.track_id[dc] = -1
+        labels.truncation[dc] = trunc
+        labels.occlusion[dc] = occ
+        labels.alpha[dc] = alpha
+        labels.boxes_cam[dc] = (x, y, z, h, w, length, ry)
+    return labels
+
+
+def _exact(v) -> str:
+    """The shortest decimal that reads back (``float``) to the same double."""
+    return repr(float(v))
+
+
+def label_lines(labels: KittiLabels, tracking: bool, truncation_levels: bool | None = None) -> list[str]:
+    """KITTI label lines, floats exact, the score column only where finite. Tracking lines lead with frame and track
+    id; ``truncation_levels`` (default: ``tracking``) writes truncation as an integer, as the tracking devkits parse
+    the levels of the ground truth."""
+    levels = tracking if truncation_levels is None else truncation_levels
     lines = []
-    for j, i in enumerate(objs.index):
-        x, y, z, h, w, length, ry = objs.boxes_cam[j]
-        cols = [
-            CLASS_NAMES[int(truth.labels[i])],
-            f"{objs.truncation[j]:.4f}",
-            f"{int(truth.occlusion[i])}",
-            f"{objs.alpha[j]:.6f}",
-            *(f"{v:.4f}" for v in objs.bbox2d[j]),
-            *(f"{v:.6f}" for v in (h, w, length, x, y, z, ry)),
-        ]
+    for i in range(len(labels)):
+        x, y, z, h, w, length, ry = labels.boxes_cam[i]
+        trunc = str(int(labels.truncation[i])) if levels else _exact(labels.truncation[i])
+        cols = [str(labels.type_name[i]), trunc, str(int(labels.occlusion[i])), _exact(labels.alpha[i])]
+        cols += [_exact(v) for v in (*labels.bbox2d[i], h, w, length, x, y, z, ry)]
+        if tracking:
+            cols = [str(int(labels.frame[i])), str(int(labels.track_id[i]))] + cols
+        if math.isfinite(labels.score[i]):
+            cols.append(_exact(labels.score[i]))
         lines.append(" ".join(cols))
+    return lines
+
+
+def object_label_text(labels: KittiLabels) -> str:
+    """A KITTI object label file (``label_2``)."""
+    lines = label_lines(labels, tracking=False)
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def tracking_label_text(labels: KittiLabels) -> str:
+    """A KITTI tracking label file (``label_02``): truncation as levels."""
+    lines = label_lines(labels, tracking=True)
     return "\n".join(lines) + ("\n" if lines else "")
 
 
@@ -139,7 +350,9 @@ def _check_frame(frame: Frame, what: str) -> None:
         raise ValueError(f"{what}: KITTI export needs a camera (calibration and image); the frame has none")
 
 
-def export_object(items: Iterable[tuple[Frame, Truth]], out: Path | str, start: int = 0) -> list[str]:
+def export_object(
+    items: Iterable[tuple[Frame, Truth]], out: Path | str, start: int = 0, config: KittiExportConfig | None = None
+) -> list[str]:
     """Write (Frame, Truth) pairs in the KITTI object layout under ``out``; returns the frame ids written.
 
     Ids count from ``start``; ``mapping.txt`` lists ``id sequence frame_index`` for each.
@@ -152,11 +365,11 @@ def export_object(items: Iterable[tuple[Frame, Truth]], out: Path | str, start: 
         fid = f"{k:06d}"
         _check_frame(frame, f"frame {fid} ({frame.sequence}:{frame.frame_index})")
         calib = frame.cameras[0]
-        objs = camera_objects(truth, calib)
+        labels = kitti_labels(truth, camera_objects(truth, calib, config))
         atomic_write(out / "velodyne" / f"{fid}.bin", velodyne_bytes(frame))
         atomic_write(out / "image_2" / f"{fid}.png", encode_image(frame.images[0], "png"))
         atomic_write(out / "calib" / f"{fid}.txt", calib_text(calib).encode())
-        atomic_write(out / "label_2" / f"{fid}.txt", object_label_text(truth, objs).encode())
+        atomic_write(out / "label_2" / f"{fid}.txt", object_label_text(labels).encode())
         ids.append(fid)
         mapping.append(f"{fid} {frame.sequence or '-'} {frame.frame_index}")
     atomic_write(out / "ImageSets" / "train.txt", ("\n".join(ids) + "\n").encode())
@@ -164,37 +377,20 @@ def export_object(items: Iterable[tuple[Frame, Truth]], out: Path | str, start: 
     return ids
 
 
-def tracking_labels(truths: list[Truth], calib: CameraCalib) -> KittiLabels:
+def concat_labels(parts: list[KittiLabels]) -> KittiLabels:
+    """The labels of several frames as one ``KittiLabels``, in the given order."""
+    names = ("frame", "track_id", "type_name", "truncation", "occlusion", "alpha", "bbox2d", "boxes_cam", "score")
+    if not parts:
+        raise ValueError("concat_labels: no labels to concatenate")
+    return KittiLabels(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
+
+
+def tracking_labels(truths: list[Truth], calib: CameraCalib, config: KittiExportConfig | None = None) -> KittiLabels:
     """KITTI tracking labels (all frames of a sequence) of the objects in the camera's view."""
-    rows = []
-    for f, truth in enumerate(truths):
-        objs = camera_objects(truth, calib)
-        for j, i in enumerate(objs.index):
-            level = 0 if objs.truncation[j] < 0.1 else 1 if objs.truncation[j] < 0.5 else 2
-            rows.append(
-                (
-                    f,
-                    int(truth.track_ids[i]),
-                    CLASS_NAMES[int(truth.labels[i])],
-                    level,
-                    int(truth.occlusion[i]),
-                    objs.alpha[j],
-                    objs.bbox2d[j],
-                    objs.boxes_cam[j],
-                )
-            )
-    m = len(rows)
-    return KittiLabels(
-        frame=np.array([r[0] for r in rows], dtype=np.int64),
-        track_id=np.array([r[1] for r in rows], dtype=np.int64),
-        type_name=np.array([r[2] for r in rows], dtype="<U14"),
-        truncation=np.array([r[3] for r in rows], dtype=np.float64),
-        occlusion=np.array([r[4] for r in rows], dtype=np.int64),
-        alpha=np.array([r[5] for r in rows], dtype=np.float64),
-        bbox2d=np.array([r[6] for r in rows], dtype=np.float64).reshape(m, 4),
-        boxes_cam=np.array([r[7] for r in rows], dtype=np.float64).reshape(m, 7),
-        score=np.full(m, math.nan),
-    )
+    parts = [kitti_labels(t, camera_objects(t, calib, config), frame=f, tracking=True) for f, t in enumerate(truths)]
+    if not parts:  # no frames: no labels
+        return kitti_labels(Truth(), camera_objects(Truth(), calib, config), tracking=True)
+    return concat_labels(parts)
 
 
 def oxts_text(ego_poses: np.ndarray) -> str:
@@ -225,7 +421,12 @@ def oxts_text(ego_poses: np.ndarray) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
-def export_tracking(sequences: Iterable[Iterable[tuple[Frame, Truth]]], out: Path | str, start: int = 0) -> list[str]:
+def export_tracking(
+    sequences: Iterable[Iterable[tuple[Frame, Truth]]],
+    out: Path | str,
+    start: int = 0,
+    config: KittiExportConfig | None = None,
+) -> list[str]:
     """Write each sequence of (Frame, Truth) pairs as one KITTI tracking sequence; returns the sequence ids."""
     out = Path(out)
     for d in ("velodyne", "image_02", "calib", "label_02", "oxts"):
@@ -246,17 +447,12 @@ def export_tracking(sequences: Iterable[Iterable[tuple[Frame, Truth]]], out: Pat
         if calib is None:
             raise ValueError(f"sequence {sid}: no frames to export")
         atomic_write(out / "calib" / f"{sid}.txt", calib_text(calib).encode())
-        tmp = out / "label_02" / f".{sid}.txt.tmp"
-        write_tracking_labels(tmp, tracking_labels(truths, calib))
-        tmp.replace(out / "label_02" / f"{sid}.txt")
+        atomic_write(
+            out / "label_02" / f"{sid}.txt", tracking_label_text(tracking_labels(truths, calib, config)).encode()
+        )
         atomic_write(out / "oxts" / f"{sid}.txt", oxts_text(np.stack(poses)).encode())
         ids.append(sid)
     return ids
-
-
-def _exact(v) -> str:
-    """The shortest decimal that reads back (``float``) to the same double."""
-    return repr(float(v))
 
 
 def tracking_output_text(labels: KittiLabels) -> str:
@@ -264,22 +460,7 @@ def tracking_output_text(labels: KittiLabels) -> str:
 
     ``frame track_id type truncation occlusion alpha x1 y1 x2 y2 h w l x y z ry [score]``.
     """
-    lines = []
-    for i in range(len(labels)):
-        x, y, z, h, w, length, ry = labels.boxes_cam[i]
-        cols = [
-            str(int(labels.frame[i])),
-            str(int(labels.track_id[i])),
-            str(labels.type_name[i]),
-            _exact(labels.truncation[i]),
-            str(int(labels.occlusion[i])),
-            _exact(labels.alpha[i]),
-            *(_exact(v) for v in labels.bbox2d[i]),
-            *(_exact(v) for v in (h, w, length, x, y, z, ry)),
-        ]
-        if math.isfinite(labels.score[i]):
-            cols.append(_exact(labels.score[i]))
-        lines.append(" ".join(cols))
+    lines = label_lines(labels, tracking=True, truncation_levels=False)
     return "\n".join(lines) + ("\n" if lines else "")
 
 

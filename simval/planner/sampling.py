@@ -8,7 +8,8 @@ the mode's score (its probability), so an unlikely mode counts for little. Rollo
 whose probability of touching an agent within ``hard_horizon`` exceeds ``max_collision_prob``, are infeasible.
 
 ``intrusion_cost`` is vectorised over (samples, agents, modes, steps); ``intrusion_cost_reference`` is the same sum
-written as loops, for the tests.
+written as loops, for the tests. ``SamplingPlanner.plan_motion`` reads as its steps: the dynamic window, the rollouts,
+``goal_terms``, ``static_terms``, ``agent_terms``, then ``choose``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from perception.core.boxes import wrap_angle
+from simval.planner.api import Observation
 from simval.planner.costmap import CostToGo
 from simval.planner.forecast import AgentForecast
 from simval.planner.obstacles import obstacle_distance, rect_distance
@@ -143,11 +145,33 @@ def near_agents(forecast: AgentForecast, xy: np.ndarray, reach: float) -> AgentF
     return AgentForecast(f.trajs[keep], f.scores[keep], f.half_sizes[keep], f.yaws[keep], f.labels[keep], f.dt)
 
 
+@dataclass(frozen=True)
+class GoalTerms:
+    """Unweighted goal-seeking costs of each sample, (S,) each."""
+
+    progress: np.ndarray  # approach on the cost-to-go over the horizon, per v_max * horizon (negative: closer)
+    heading: np.ndarray  # heading error to the goal, per pi rad
+    speed: np.ndarray  # shortfall from the capped cruise speed, per v_max
+
+
+@dataclass(frozen=True)
+class AgentTerms:
+    """Costs and risks of each sample with respect to the agents' forecast, (S,) each."""
+
+    intrusion: np.ndarray  # discounted expected intrusion (unweighted)
+    risk: np.ndarray  # largest summed mode probability of contact within the hard horizon
+    min_clearance: np.ndarray  # m, smallest clearance to the agents' most likely modes (inf with no agents)
+
+
 class SamplingPlanner:
-    """Stateless apart from its config: ``plan()`` maps robot state, goal, forecast and map to a command."""
+    """The built-in planner (``simval.planner.api.Planner``). Stateless apart from its config: ``plan(observation)``
+    maps the robot state, the goal, the forecast and the map to a command; ``plan_motion`` takes them one by one."""
 
     def __init__(self, config: PlannerConfig | None = None):
         self.config = config or PlannerConfig()
+
+    def reset(self, scenario, seed: int) -> None:
+        """Nothing to reset: the planner keeps no state between control periods."""
 
     def window(self, v0: float, omega0: float) -> tuple[np.ndarray, np.ndarray]:
         """(S,) v and omega samples of the dynamic window around the current command (always including a stop)."""
@@ -162,7 +186,15 @@ class SamplingPlanner:
         w = np.concatenate([w, [0.0, ws[0], ws[-1]]])
         return v, w
 
-    def plan(
+    def plan(self, observation, velocity=None, goal=None, forecast=None, obstacles=None, costmap=None) -> Plan:
+        """The protocol's ``plan(observation: Observation)``. Called with a pose instead (``plan(pose, velocity,
+        goal, forecast, obstacles, costmap)``) it is ``plan_motion``."""
+        if isinstance(observation, Observation):
+            o = observation
+            return self.plan_motion(o.robot.pose, o.robot.velocity, o.goal, o.forecast, o.obstacles, o.cost_to_go)
+        return self.plan_motion(observation, velocity, goal, forecast, obstacles, costmap)
+
+    def plan_motion(
         self,
         pose,
         velocity,
@@ -184,14 +216,42 @@ class SamplingPlanner:
         obstacles = obstacles if obstacles is not None else Obstacles.empty()
 
         v, w = self.window(float(velocity[0]), float(velocity[1]))
-        goal_dist0 = float(np.linalg.norm(goal - pose[:2]))
-        v_cap = c.v_max * min(1.0, goal_dist0 / c.slow_down_distance)
         steps = max(1, int(round(c.horizon / c.rollout_dt)))
         traj = rollout(pose, v, w, steps, c.rollout_dt)  # (S, T + 1, 3)
         times = np.arange(steps + 1) * c.rollout_dt
-        # progress: approach to the goal, measured at the closest point of the rollout so a rollout through the goal
-        # is not charged for overshooting it; heading: at the rollout's end, or at its closest point to the goal when
-        # it passes within 2 m of it (a rollout through the goal is not charged for pointing away from it afterwards)
+        goal_terms = self.goal_terms(pose, goal, v, traj, costmap)
+        reach = c.v_max * c.horizon + c.robot_radius + c.static_margin  # m, farthest a rollout point can matter
+        static_hit, static = self.static_terms(pose, traj, obstacles, reach)
+        agents = self.agent_terms(traj, times, near_agents(forecast, pose[:2], reach + c.discomfort_distance))
+        feasible = ~static_hit & (agents.risk <= c.max_collision_prob)
+
+        terms = {
+            "progress": c.w_progress * goal_terms.progress,
+            "heading": c.w_heading * goal_terms.heading,
+            "speed": c.w_speed * goal_terms.speed,
+            "static": c.w_static * static,
+            "intrusion": c.w_intrusion * agents.intrusion,
+        }
+        i = self.choose(terms, feasible, static_hit, agents.risk, v)
+        return Plan(
+            v=float(v[i]),
+            omega=float(w[i]),
+            feasible=bool(feasible.any()),
+            costs={k: float(val[i]) for k, val in terms.items()},
+            rollout=traj[i],
+            min_clearance=float(agents.min_clearance[i]),
+            candidates=traj,
+        )
+
+    def goal_terms(self, pose, goal, v, traj, costmap: CostToGo | None) -> GoalTerms:
+        """Progress: approach to the goal, measured at the closest point of the rollout so that a rollout through the
+        goal is not charged for overshooting it. Heading: at the rollout's end, or at its closest point to the goal
+        when it passes within 2 m of it (a rollout through the goal is not charged for pointing away from it
+        afterwards). Speed: below the cruise speed, capped in proportion to the goal distance near the goal."""
+        c = self.config
+        steps = traj.shape[1] - 1
+        goal_dist0 = float(np.linalg.norm(goal - pose[:2]))
+        v_cap = c.v_max * min(1.0, goal_dist0 / c.slow_down_distance)
         gdist = np.linalg.norm(traj[..., :2] - goal, axis=-1)  # (S, T + 1)
         if costmap is None:
             togo, togo0 = gdist, goal_dist0
@@ -207,50 +267,40 @@ class SamplingPlanner:
         heading = np.abs(wrap_angle(to_goal - ref[:, 2])) / np.pi
         heading = np.where(gdist.min(axis=1) < c.goal_tolerance, 0.0, heading)
         speed = np.abs(v_cap - v) / c.v_max
+        return GoalTerms(progress, heading, speed)
 
-        reach = c.v_max * c.horizon + c.robot_radius + c.static_margin  # m, farthest a rollout point can matter
+    def static_terms(self, pose, traj, obstacles: Obstacles, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        """(S,) bool: the rollout touches a static obstacle; (S,) mean clearance violation below ``static_margin``."""
+        c = self.config
         sclear = obstacle_distance(near_obstacles(obstacles, pose[:2], reach), traj[..., :2]) - c.robot_radius
-        forecast = near_agents(forecast, pose[:2], reach + c.discomfort_distance)
         static_hit = (sclear <= 0.0).any(axis=1)
         static = np.clip(1.0 - sclear / c.static_margin, 0.0, None).mean(axis=1)
+        return static_hit, static
 
-        feasible = ~static_hit
-        risk = np.zeros(len(v))  # largest summed mode probability of contact within the hard horizon
-        intrusion = np.zeros(len(v))
-        min_clear = np.full(len(v), np.inf)
-        if len(forecast):
-            clear = agent_clearance(traj[..., :2], forecast, times, c.robot_radius)  # (S, M, K, T + 1)
-            weights = c.time_discount**times * c.rollout_dt
-            intrusion = intrusion_cost(clear, forecast.scores, weights, c.discomfort_distance)
-            contact = np.einsum("smkt,mk->smt", (clear <= 0.0).astype(np.float64), forecast.scores)  # (S, M, T + 1)
-            hard = times <= c.hard_horizon
-            risk = contact[..., hard].max(axis=(1, 2), initial=0.0)
-            feasible &= risk <= c.max_collision_prob
-            best_mode = forecast.scores.argmax(axis=1)
-            clear_best = np.take_along_axis(clear, best_mode[None, :, None, None], axis=2)[:, :, 0]  # (S, M, T + 1)
-            min_clear = clear_best.min(axis=(1, 2))
+    def agent_terms(self, traj, times, forecast: AgentForecast) -> AgentTerms:
+        """Intrusion, contact risk and clearance of each rollout against the agents' predicted modes."""
+        c = self.config
+        S = len(traj)
+        if not len(forecast):
+            return AgentTerms(np.zeros(S), np.zeros(S), np.full(S, np.inf))
+        clear = agent_clearance(traj[..., :2], forecast, times, c.robot_radius)  # (S, M, K, T + 1)
+        weights = c.time_discount**times * c.rollout_dt
+        intrusion = intrusion_cost(clear, forecast.scores, weights, c.discomfort_distance)
+        contact = np.einsum("smkt,mk->smt", (clear <= 0.0).astype(np.float64), forecast.scores)  # (S, M, T + 1)
+        hard = times <= c.hard_horizon
+        risk = contact[..., hard].max(axis=(1, 2), initial=0.0)
+        best_mode = forecast.scores.argmax(axis=1)
+        clear_best = np.take_along_axis(clear, best_mode[None, :, None, None], axis=2)[:, :, 0]  # (S, M, T + 1)
+        return AgentTerms(intrusion, risk, clear_best.min(axis=(1, 2)))
 
-        terms = {
-            "progress": c.w_progress * progress,
-            "heading": c.w_heading * heading,
-            "speed": c.w_speed * speed,
-            "static": c.w_static * static,
-            "intrusion": c.w_intrusion * intrusion,
-        }
-        total = sum(terms.values())
+    @staticmethod
+    def choose(terms: dict[str, np.ndarray], feasible, static_hit, risk, v) -> int:
+        """The cheapest feasible sample; when nothing is safe, the smallest risk of contact soon, then the least
+        intrusion, preferring slow ones."""
         if feasible.any():
-            i = int(np.argmin(np.where(feasible, total, np.inf)))
-        else:  # nothing is safe: the smallest risk of contact soon, then the least intrusion, preferring slow ones
-            i = int(np.argmin(10.0 * static_hit + 5.0 * risk + terms["intrusion"] + 0.1 * v))
-        return Plan(
-            v=float(v[i]),
-            omega=float(w[i]),
-            feasible=bool(feasible.any()),
-            costs={k: float(val[i]) for k, val in terms.items()},
-            rollout=traj[i],
-            min_clearance=float(min_clear[i]),
-            candidates=traj,
-        )
+            total = sum(terms.values())
+            return int(np.argmin(np.where(feasible, total, np.inf)))
+        return int(np.argmin(10.0 * static_hit + 5.0 * risk + terms["intrusion"] + 0.1 * v))
 
     def reached(self, pose, goal) -> bool:
         return float(np.hypot(goal[0] - pose[0], goal[1] - pose[1])) <= self.config.goal_tolerance

@@ -10,7 +10,9 @@ within ``oracle_range`` of the LiDAR, the same set the oracle modes are given.
 - prediction: minADE_K / minFDE_K / miss rate of the tracks matched to a truth agent in their frame (centre distance
   <= ``match_distance``) against that agent's true future, by horizon, ``simval.metrics.prediction``;
 - navigation: success, collisions (the simulator's contact onsets), time to goal, path length, minimum separation and
-  discomfort time, ``simval.metrics.navigation``; discs: the planner's robot radius, agents sqrt(l w) / 2;
+  discomfort time, ``simval.metrics.navigation``; ``min_separation`` is the signed clearance between the robot's
+  footprint and the agents' truth boxes (``simval.report.clearance``: negative = the boxes overlap by that depth),
+  ``discomfort_time`` uses discs (the planner's robot radius, agents sqrt(l w) / 2) as CrowdNav;
 - latency: per-stage median and 90th percentile (ms) of the pipeline, the planner and the sensors.
 
 ``flat()`` gives the names used by ``--fail-under`` (``det.mAP``, ``nav.collisions``, ...).
@@ -30,6 +32,7 @@ from simval.metrics.detection import DetectionSet, RangeFilter, evaluate_detecti
 from simval.metrics.navigation import NavigationConfig, navigation_metrics
 from simval.metrics.prediction import DEFAULT_KS, PredictionEvaluator
 from simval.metrics.tracking import clear_mot, frames_from_boxes, hota
+from simval.report.clearance import footprint_clearances
 
 TRACK_MIN_IOU = 0.25  # 3D IoU of a track-truth match (AB3DMOT's KITTI setting)
 
@@ -210,13 +213,17 @@ def navigation_scores(result: LoopResult, scores: RunScores) -> None:
         agent_radii=radii,
         collisions=flags,
     )
+    clearance = footprint_clearances(
+        robot, (world.wheelchair.length, world.wheelchair.width), [hist[i] for i in ids], [a.size for a in world.agents]
+    )  # (F, A) m, the footprint against the truth boxes
+    present = np.isfinite(clearance)
     scores.navigation = {
         "success": float(nav.success),
         "reached_goal": float(nav.reached_goal),
         "collisions": int(len(world.collisions)),
         "time_to_goal": nav.time_to_goal,
         "path_length": nav.path_length,
-        "min_separation": nav.min_separation,
+        "min_separation": float(clearance[present].min()) if present.any() else float("inf"),
         "discomfort_time": nav.discomfort_time,
         "duration": nav.duration,
         "infeasible_plans": int(sum(not r.plan.feasible for r in result.records)),

@@ -30,6 +30,28 @@ def _clean(v):
     return v
 
 
+def separation_definition(result: LoopResult) -> str:
+    """What ``nav.min_separation`` measures (below the navigation table)."""
+    wc = result.world.wheelchair
+    return (
+        f"min_separation: clearance between the robot's footprint ({wc.length:g} x {wc.width:g} m) and the agents' "
+        "truth boxes, negative where they overlap (by that depth). The boxes enclose the bodies, so the bodies were "
+        "at least this far apart; collisions counts the simulator's contacts of the bodies themselves."
+    )
+
+
+def separation_caveats(scores: RunScores) -> list[str]:
+    """A note when ``nav.min_separation`` is negative beside zero collisions, else none."""
+    nav = scores.navigation
+    sep = nav.get("min_separation", math.inf)
+    if not (math.isfinite(sep) and sep < 0 and nav.get("collisions", 0) == 0):
+        return []
+    return [
+        f"nav.min_separation = {sep:.3f} m with no collision: an agent's box overlapped the robot's footprint by "
+        f"{-sep:.3f} m where the shapes inside them (limbs, wheels, casters) did not touch"
+    ]
+
+
 def report_payload(result: LoopResult, scores: RunScores, gates: list[str] | None = None) -> dict:
     sc = result.scenario
     return _clean(
@@ -44,7 +66,7 @@ def report_payload(result: LoopResult, scores: RunScores, gates: list[str] | Non
                 "agents": sc.num_agents,
             },
             "perception": result.config.perception.mode.value,
-            "notes": result.notes,
+            "notes": result.notes + separation_caveats(scores),
             "scores": scores.as_dict(),
             "metrics": scores.flat(),
             "gates_failed": gates or [],
@@ -79,6 +101,8 @@ def write_markdown(path: Path, result: LoopResult, scores: RunScores, gates: lis
     if gates:
         lines += ["**Gates failed:**", ""] + [f"- {g}" for g in gates] + [""]
     lines += _table("Navigation", scores.navigation)
+    lines += [separation_definition(result), ""]
+    lines += [f"**Note:** {n}.\n" for n in separation_caveats(scores)]
     lines += _table("Detection (AP_R40 3D moderate, %)", scores.detection)
     lines += _table("Tracking (3D IoU 0.25)", scores.tracking)
     lines += _table("Prediction (matched tracks, metres)", scores.prediction)

@@ -37,6 +37,8 @@ def test_export_then_load_gives_the_same_frames(tmp_path, items):
         np.testing.assert_allclose(f2.cameras[0].lidar2img, frame.cameras[0].lidar2img, atol=1e-6)
         np.testing.assert_array_equal(f2.points[:, :4], frame.points[:, :4])
         np.testing.assert_array_equal(f2.images[0], frame.images[0])
-        kept = camera_objects(truth, frame.cameras[0]).index
+        objs = camera_objects(truth, frame.cameras[0])
+        kept = objs.index[objs.labelled]  # DontCare lines (no LiDAR return, out of range) load as no box
+        assert len(kept) > 0
         np.testing.assert_allclose(t2.boxes[:, :6], truth.boxes[kept, :6], atol=1e-4)
         assert np.abs(wrap_angle(t2.boxes[:, 6] - truth.boxes[kept, 6])).max() < 1e-4

@@ -5,7 +5,15 @@ import pytest
 
 from perception.prediction.baselines import constant_velocity
 from perception.prediction.config import ETH_UCY
-from perception.prediction.ethucy import SceneTracks, frame_step, load_split, read_scene, scene_samples, split_files, window_starts
+from perception.prediction.ethucy import (
+    SceneTracks,
+    frame_step,
+    load_split,
+    read_scene,
+    scene_samples,
+    split_files,
+    window_starts,
+)
 from perception.prediction.metrics import summarize
 
 
