@@ -41,28 +41,14 @@ def _manifest(root: Path) -> list[dict]:
     return out
 
 
-def evaluate_run(run: Path, frames, test: Path) -> dict:
-    """Test-split figures of a run's ``best.pt``, cached in ``run/test_eval.json`` (valid while best.pt and the test
-    folder are unchanged)."""
-    from perception.detection.checkpoint import read_weights
-    from perception.detection.detector import Detector
+def evaluate_run(run: Path, frames) -> dict:
+    """Test-split figures of a run's ``best.pt`` (its detections cached beside it: ``best.dets.npz``)."""
     from simval.bench.detection import evaluate_model
-    from simval.detection_eval import detect_frames
+    from simval.detection_eval import cached_detections
 
-    cache = run / "test_eval.json"
-    key = {"best_mtime_ns": (run / "best.pt").stat().st_mtime_ns, "test": str(test)}
-    if cache.is_file():
-        blob = json.loads(cache.read_text())
-        if blob.get("key") == key:
-            return blob["figures"]
-    cfg, state, meta = read_weights(run / "best.pt")
-    det = Detector(cfg)
-    det.model.load_state_dict(state)
-    truths, dets = detect_frames(det, frames, lidar_only=not cfg.use_camera)
+    truths, dets, cfg, meta = cached_detections(run / "best.pt", frames)
     res = evaluate_model(truths, dets, cfg.classes)
-    figures = {k: v for k, v in res.items() if k != "result"} | {"step": meta.get("step")}
-    cache.write_text(json.dumps({"key": key, "figures": figures}, default=float) + "\n")
-    return figures
+    return {k: v for k, v in res.items() if k != "result"} | {"step": meta.get("step")}
 
 
 def plot_curves(runs: list[Path], path: Path) -> None:
@@ -118,7 +104,7 @@ def main() -> int:
     frames = EvalFrames(open_runs(args.test), 1)
     table: dict[str, dict] = {}
     for run in [*args.fusion, *args.lidar]:
-        table[str(run)] = evaluate_run(run, frames, args.test)
+        table[str(run)] = evaluate_run(run, frames)
         print(run, {k: round(v, 1) for k, v in table[str(run)]["overall"].items() if k.endswith(("map", "bev_ap"))})
 
     def spread(runs):

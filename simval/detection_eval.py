@@ -120,3 +120,46 @@ def make_evaluator(sequences: list[NativeSequence], stride: int, classes: tuple[
         return summary(score(truths, dets, classes), classes)
 
     return evaluate
+
+
+def _pack(dets: list[Detections]) -> dict[str, np.ndarray]:
+    n = np.array([len(d) for d in dets], dtype=np.int64)
+
+    def cat(key, shape):
+        return np.concatenate([getattr(d, key) for d in dets]) if dets else np.zeros(shape)
+
+    return {"counts": n, "boxes": cat("boxes", (0, 7)), "scores": cat("scores", (0,)), "labels": cat("labels", (0,))}
+
+
+def _unpack(blob) -> list[Detections]:
+    ends = np.cumsum(blob["counts"])
+    starts = ends - blob["counts"]
+    return [
+        Detections(boxes=blob["boxes"][a:b], scores=blob["scores"][a:b], labels=blob["labels"][a:b].astype(np.int64))
+        for a, b in zip(starts, ends, strict=True)
+    ]
+
+
+def cached_detections(weights: Path, frames: EvalFrames, progress=None) -> tuple[list, list, object, dict]:
+    """(truths, detections, config, meta) of a weights or checkpoint file on ``frames`` (AP decoding). The
+    detections are cached beside the file (``NAME.dets.npz``), valid while the file, the sequences and the stride
+    are unchanged."""
+    from perception.detection.checkpoint import read_weights
+    from perception.detection.detector import Detector
+
+    weights = Path(weights)
+    key = np.array(f"{weights.stat().st_mtime_ns}|{frames.stride}|" + "|".join(str(s.path) for s in frames.sequences))
+    cache = weights.with_suffix(".dets.npz")
+    truths = [s.truth(i) for s, i in frames.items()]
+    cfg, state, meta = read_weights(weights)
+    if cache.is_file():
+        with np.load(cache) as blob:
+            if str(blob["key"]) == str(key):
+                return truths, _unpack(blob), cfg, meta
+    det = Detector(cfg)
+    det.model.load_state_dict(state)
+    _, dets = detect_frames(det, frames, lidar_only=not cfg.use_camera, progress=progress)
+    tmp = cache.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, key=key, **_pack(dets))
+    tmp.replace(cache)
+    return truths, dets, cfg, meta

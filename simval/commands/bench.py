@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from simval.bench import (
+    ablations,
     detection,
     detector,
     generate,
@@ -38,6 +39,7 @@ BENCH_MODULES: tuple = (
     tracker,
     tracking_kitti_command,
     train_detector,
+    ablations,
     sim,
 )
 

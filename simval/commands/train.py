@@ -39,10 +39,19 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--config", default="wheelchair_cpu", help="UniMT config name (wheelchair_cpu, wheelchair, tiny)")
     p.add_argument("--lidar-only", action="store_true", help="the LiDAR-only ablation of the config")
+    p.add_argument("--no-l2i", action="store_true", help="ablation: without the MME's LiDAR-to-image branch")
+    p.add_argument("--no-i2l", action="store_true", help="ablation: without the MME's image-to-LiDAR branch")
+    p.add_argument(
+        "--fusion",
+        choices=("mda", "global", "bilinear"),
+        default=None,
+        help="ablation: the decoder's cross fusion (default the config's, MDA)",
+    )
+    p.add_argument("--single-scale", action="store_true", help="ablation: one image level in the decoder")
     p.add_argument(
         "--refine-references",
         action="store_true",
-        help="each decoder layer samples around the previous layer's box centres (a convergence aid; docs/detection.md)",
+        help="each decoder layer samples around the previous layer's box centres (convergence aid, docs/detection.md)",
     )
     p.add_argument(
         "--data",
@@ -66,12 +75,41 @@ def add_parser(sub) -> None:
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
+def variant_config(cfg, args: argparse.Namespace):
+    """The config with the command line's ablation and convergence-aid flags applied -> (config, names of the
+    changes, e.g. ["lidar_only", "refine"])."""
+    from perception.detection.config import Fusion, ablation
+
+    changes = []
+    kw: dict = {}
+    if args.no_l2i:
+        kw["l2i"] = False
+        changes.append("no_l2i")
+    if args.no_i2l:
+        kw["i2l"] = False
+        changes.append("no_i2l")
+    if args.fusion is not None and Fusion[args.fusion.upper()] is not cfg.decoder.fusion:
+        kw["fusion"] = Fusion[args.fusion.upper()]
+        changes.append(args.fusion)
+    if args.single_scale:
+        kw["multi_scale"] = False
+        changes.append("single_scale")
+    if args.lidar_only:
+        kw["lidar_only"] = True
+        changes.append("lidar_only")
+    cfg = ablation(cfg, **kw)
+    if args.refine_references:
+        cfg = dataclasses.replace(cfg, decoder=dataclasses.replace(cfg.decoder, refine_references=True)).validate()
+        changes.append("refine")
+    return cfg, changes
+
+
 def main(args: argparse.Namespace) -> int:
     import torch
 
     from perception.data.augment import GridMask
     from perception.data.detection import DetectionDataConfig, DetectionDataset
-    from perception.detection.config import CONFIGS, ablation
+    from perception.detection.config import CONFIGS
     from perception.detection.detector import Detector
     from perception.detection.train import TrainConfig, train
     from simval.bench.common import cpu_model
@@ -84,11 +122,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError("--device cuda: no CUDA device is available")
     if args.val_stride < 1:
         raise ValueError(f"--val-stride: must be >= 1, got {args.val_stride}")
-    cfg = CONFIGS[args.config]()
-    if args.lidar_only:
-        cfg = ablation(cfg, lidar_only=True)
-    if args.refine_references:
-        cfg = dataclasses.replace(cfg, decoder=dataclasses.replace(cfg.decoder, refine_references=True)).validate()
+    cfg, variant = variant_config(CONFIGS[args.config](), args)
     given = {f[2:].replace("-", "_"): getattr(args, f[2:].replace("-", "_")) for f, _, _ in TRAIN_FLAGS}
     tcfg = TrainConfig(**{k: v for k, v in given.items() if v is not None}).validate()
     train_seqs = open_runs(args.data)
@@ -102,7 +136,7 @@ def main(args: argparse.Namespace) -> int:
     evaluate = make_evaluator(val_seqs, args.val_stride, cfg.classes, not cfg.use_camera) if val_seqs else None
     detector = Detector(cfg, seed=tcfg.seed, device=args.device)
     meta = {
-        "config": cfg.name + ("+lidar_only" if args.lidar_only else "") + ("+refine" if args.refine_references else ""),
+        "config": cfg.name + "".join(f"+{v}" for v in variant),
         "data": [str(p) for p in args.data],
         "val": [str(p) for p in args.val or []],
         "train_frames": len(train_set),

@@ -146,7 +146,7 @@ def test_reference_refinement_samples_around_the_previous_layers_centres():
         det = Detector(c, seed=0)
         seen = []
         for layer in det.model.decoder.layers:
-            layer.cross.register_forward_pre_hook(lambda m, a: seen.append(a[2].detach().clone()))
+            layer.cross.register_forward_pre_hook(lambda m, a, seen=seen: seen.append(a[2].detach().clone()))
         frame, _ = synthetic_frame(np.random.default_rng(1), c.voxel.point_range, image_hw=c.image.image_hw)
         det.model.eval()
         with torch.no_grad():
