@@ -183,6 +183,141 @@ def _set_rng_state(state: dict, gen: torch.Generator) -> None:
     gen.set_state(state["generator"])
 
 
+@dataclass
+class _Position:
+    """Where a run stands: what a checkpoint restores."""
+
+    step: int = 0
+    epoch: int = 0
+    position: int = 0  # index into the epoch's order
+    best: dict = dataclasses.field(default_factory=lambda: {"value": -math.inf, "step": -1})
+    wall_before: float = 0.0  # seconds spent by earlier sessions of the run
+
+
+def _restore(ckpt_path: Path, detector: Detector, opt, cfg: TrainConfig, gen: torch.Generator) -> _Position:
+    """Model, optimiser, RNG and position of ``ckpt_path``; refused when it was trained with another config."""
+    blob = load_checkpoint(ckpt_path, detector.cfg)
+    saved, now = blob.get("train_config", {}), dataclasses.asdict(cfg)
+    if saved != now:
+        diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+        raise ValueError(f"{ckpt_path}: trained with another TrainConfig (differs in {', '.join(diff)})")
+    detector.model.load_state_dict(blob["model"])
+    opt.load_state_dict(blob["optimizer"])
+    _set_rng_state(blob["rng"], gen)
+    return _Position(blob["step"], blob["epoch"], blob["position"], blob["best"], blob.get("wall_s", 0.0))
+
+
+class _StepLog:
+    """``log.csv``: one row per logged step, appended (a resumed run continues the file)."""
+
+    def __init__(self, path: Path) -> None:
+        self.file = open(path, "a", newline="")  # noqa: SIM115 (closed by close())
+        self.writer: csv.DictWriter | None = None
+
+    def write(self, row: dict) -> None:
+        if self.writer is None:
+            self.writer = csv.DictWriter(self.file, fieldnames=list(row), extrasaction="ignore")
+            if self.file.tell() == 0:
+                self.writer.writeheader()
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+class _Bar:
+    """The rich progress bar of a run (nothing when ``enabled`` is false)."""
+
+    def __init__(self, enabled: bool, total: int, completed: int) -> None:
+        self.progress = None
+        if not enabled:
+            return
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.progress = Progress(
+            TextColumn("train UniMT"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+        )
+        self.progress.start()
+        self.task = self.progress.add_task("train", total=total, completed=completed, info="")
+
+    def update(self, step: int, loss: float, metric: str, last_eval: dict) -> None:
+        if self.progress is None:
+            return
+        shown = f"loss {loss:.3f}"
+        if last_eval:
+            shown += f"  val {metric} {last_eval.get(metric, float('nan')):.3f}"
+        self.progress.update(self.task, completed=step, info=shown)
+
+    def stop(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+class _Run:
+    """One training run's state and its outputs under ``out``: checkpoints, validations, the best weights."""
+
+    def __init__(self, detector: Detector, opt, gen: torch.Generator, out: Path, cfg: TrainConfig, meta: dict | None):
+        self.detector, self.opt, self.gen, self.out, self.cfg, self.meta = detector, opt, gen, out, cfg, meta or {}
+        self.at = _Position()
+        self.t_start = time.perf_counter()
+
+    def wall(self) -> float:
+        return self.at.wall_before + time.perf_counter() - self.t_start
+
+    def save(self) -> None:
+        at = self.at
+        save_checkpoint(
+            self.out / CHECKPOINT,
+            self.detector.cfg,
+            {
+                "model": self.detector.model.state_dict(),
+                "optimizer": self.opt.state_dict(),
+                "step": at.step,
+                "epoch": at.epoch,
+                "position": at.position,
+                "best": at.best,
+                "rng": _rng_state(self.gen),
+                "train_config": dataclasses.asdict(self.cfg),
+                "wall_s": self.wall(),
+            },
+        )
+
+    def export(self, extra: dict) -> None:
+        meta = {**self.meta, "step": self.at.step, **extra, "train_config": dataclasses.asdict(self.cfg)}
+        export_weights(self.out / BEST, self.detector.cfg, self.detector.model, meta)
+
+    def validate(self, evaluate: Callable[[Detector], dict[str, float]]) -> dict:
+        """Run ``evaluate``, append it to ``val.jsonl``, and export ``best.pt`` when ``select_metric`` improved."""
+        t0 = time.perf_counter()
+        result = evaluate(self.detector)
+        record = {
+            "step": self.at.step,
+            "wall_s": round(self.wall(), 1),
+            "eval_s": round(time.perf_counter() - t0, 1),
+            **result,
+        }
+        with open(self.out / EVAL_LOG, "a") as fh:
+            fh.write(json.dumps(record) + "\n")
+        value = float(result.get(self.cfg.select_metric, -math.inf))
+        if value > self.at.best["value"]:
+            self.at.best = {"value": value, "step": self.at.step}
+            self.export({"val": result})
+        return record
+
+
 def train(
     detector: Detector,
     train_set: DetectionDataset,
@@ -208,147 +343,46 @@ def train(
         raise ValueError(f"{ckpt_path}: a run is already there; pass resume to continue it or choose another --out")
     gen = torch.Generator().manual_seed(cfg.seed)
     torch.manual_seed(cfg.seed)
-    opt = make_optimizer(detector.model, cfg)
+    run = _Run(detector, make_optimizer(detector.model, cfg), gen, out, cfg, meta)
     classes = frame_classes(train_set)
-    step, epoch, pos, best, wall_before = 0, 0, 0, {"value": -math.inf, "step": -1}, 0.0
     if resume and ckpt_path.exists():
-        blob = load_checkpoint(ckpt_path, detector.cfg)
-        saved_cfg = blob.get("train_config", {})
-        if saved_cfg != dataclasses.asdict(cfg):
-            diff = [
-                k
-                for k in sorted(set(saved_cfg) | set(dataclasses.asdict(cfg)))
-                if saved_cfg.get(k) != dataclasses.asdict(cfg).get(k)
-            ]
-            raise ValueError(f"{ckpt_path}: trained with another TrainConfig (differs in {', '.join(diff)})")
-        detector.model.load_state_dict(blob["model"])
-        opt.load_state_dict(blob["optimizer"])
-        step, epoch, pos, best = blob["step"], blob["epoch"], blob["position"], blob["best"]
-        wall_before = blob.get("wall_s", 0.0)
-        _set_rng_state(blob["rng"], gen)
+        run.at = _restore(ckpt_path, detector, run.opt, cfg, gen)
     elif cfg.init_refs_from_data:
         init_reference_points(detector, train_set, cfg.seed)
-    order = epoch_order(train_set, classes, epoch, cfg)
-    log_fields: list[str] | None = None
-    log_file = open(out / LOG, "a", newline="")  # noqa: SIM115 (closed in finally)
-    writer = None
-    t_start = time.perf_counter()
-
-    def wall() -> float:
-        return wall_before + time.perf_counter() - t_start
-
-    def save(at_step: int) -> None:
-        save_checkpoint(
-            ckpt_path,
-            detector.cfg,
-            {
-                "model": detector.model.state_dict(),
-                "optimizer": opt.state_dict(),
-                "step": at_step,
-                "epoch": epoch,
-                "position": pos,
-                "best": best,
-                "rng": _rng_state(gen),
-                "train_config": dataclasses.asdict(cfg),
-                "wall_s": wall(),
-            },
-        )
-
-    def validate(at_step: int) -> dict:
-        nonlocal best
-        t0 = time.perf_counter()
-        result = evaluate(detector)
-        record = {"step": at_step, "wall_s": round(wall(), 1), "eval_s": round(time.perf_counter() - t0, 1), **result}
-        with open(out / EVAL_LOG, "a") as fh:
-            fh.write(json.dumps(record) + "\n")
-        value = float(result.get(cfg.select_metric, -math.inf))
-        if value > best["value"]:
-            best = {"value": value, "step": at_step}
-            export_weights(
-                out / BEST,
-                detector.cfg,
-                detector.model,
-                {**(meta or {}), "step": at_step, "val": result, "train_config": dataclasses.asdict(cfg)},
-            )
-        return record
-
-    bar = None
-    if progress:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        bar = Progress(
-            TextColumn("train UniMT"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-        )
-        bar.start()
-        task = bar.add_task("train", total=cfg.steps, completed=step, info="")
+    at = run.at
+    order = epoch_order(train_set, classes, at.epoch, cfg)
+    log = _StepLog(out / LOG)
+    bar = _Bar(progress, cfg.steps, at.step)
     last_eval: dict = {}
     smooth = None
     try:
-        while step < cfg.steps:
-            if pos + cfg.batch_size > len(order):
-                epoch, pos = epoch + 1, 0
-                order = epoch_order(train_set, classes, epoch, cfg)
-            train_set.set_epoch(epoch)
+        while at.step < cfg.steps:
+            if at.position + cfg.batch_size > len(order):
+                at.epoch, at.position = at.epoch + 1, 0
+                order = epoch_order(train_set, classes, at.epoch, cfg)
+            train_set.set_epoch(at.epoch)
             t0 = time.perf_counter()
-            samples = [train_set[int(k)] for k in order[pos : pos + cfg.batch_size]]
-            batch = collate_detection(samples)
+            batch = collate_detection([train_set[int(k)] for k in order[at.position : at.position + cfg.batch_size]])
             t1 = time.perf_counter()
-            row = train_step(detector, opt, batch, cfg, step, gen)
+            row = train_step(detector, run.opt, batch, cfg, at.step, gen)
             t2 = time.perf_counter()
-            pos += cfg.batch_size
-            step += 1
+            at.position += cfg.batch_size
+            at.step += 1
             smooth = row["loss"] if smooth is None else 0.98 * smooth + 0.02 * row["loss"]
-            if step % cfg.log_every == 0 or step == cfg.steps:
-                row = {
-                    "step": step,
-                    "epoch": epoch,
-                    "wall_s": round(wall(), 2),
-                    "data_s": round(t1 - t0, 4),
-                    "step_s": round(t2 - t1, 4),
-                    **row,
-                }
-                if writer is None:
-                    log_fields = list(row)
-                    writer = csv.DictWriter(log_file, fieldnames=log_fields, extrasaction="ignore")
-                    if log_file.tell() == 0:
-                        writer.writeheader()
-                writer.writerow(row)
-                log_file.flush()
-            if cfg.eval_every and evaluate is not None and step % cfg.eval_every == 0 and step < cfg.steps:
-                last_eval = validate(step)
-            if step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                save(step)
-            if bar is not None:
-                shown = f"loss {smooth:.3f}" + (
-                    f"  val {cfg.select_metric} {last_eval.get(cfg.select_metric, float('nan')):.3f}"
-                    if last_eval
-                    else ""
-                )
-                bar.update(task, completed=step, info=shown)
+            if at.step % cfg.log_every == 0 or at.step == cfg.steps:
+                timing = {"wall_s": round(run.wall(), 2), "data_s": round(t1 - t0, 4), "step_s": round(t2 - t1, 4)}
+                log.write({"step": at.step, "epoch": at.epoch, **timing, **row})
+            if cfg.eval_every and evaluate is not None and at.step % cfg.eval_every == 0 and at.step < cfg.steps:
+                last_eval = run.validate(evaluate)
+            if at.step % cfg.checkpoint_every == 0 or at.step == cfg.steps:
+                run.save()
+            bar.update(at.step, smooth, cfg.select_metric, last_eval)
         if evaluate is not None:
-            last_eval = validate(step)
-            save(step)
+            last_eval = run.validate(evaluate)
+            run.save()
     finally:
-        if bar is not None:
-            bar.stop()
-        log_file.close()
+        bar.stop()
+        log.close()
     if evaluate is None:  # no validation: the last weights are the ones shipped
-        export_weights(
-            out / BEST,
-            detector.cfg,
-            detector.model,
-            {**(meta or {}), "step": step, "train_config": dataclasses.asdict(cfg)},
-        )
-    return {"steps": step, "epochs": epoch + 1, "wall_s": wall(), "best": best, "last_eval": last_eval}
+        run.export({})
+    return {"steps": at.step, "epochs": at.epoch + 1, "wall_s": run.wall(), "best": at.best, "last_eval": last_eval}

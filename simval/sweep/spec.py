@@ -34,14 +34,10 @@ import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
+from simval.io.tables import TomlTable, read_toml
 from simval.paths import SCENES_DIR
 from simval.sweep.aggregate import SweepGate, parse_sweep_gate
 from simval.sweep.tasks import RECORD_POLICIES, Task
-
-try:  # the project's one typed-TOML reader
-    from simval.io.tables import TomlTable, read_toml
-except ImportError:  # pragma: no cover (older trees keep it in the scenario module)
-    from simval.world.scenario import TomlTable, read_toml
 
 SWEEPS_DIR = SCENES_DIR / "sweeps"
 SCENARIOS_DIR = SCENES_DIR / "scenarios"
