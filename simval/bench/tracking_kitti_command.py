@@ -80,6 +80,13 @@ def add_arguments(parser) -> None:
     )
     parser.add_argument("--cv-classes", nargs="+", choices=CLASS_KEYS, default=CLASS_KEYS, help="classes of --cv")
     parser.add_argument(
+        "--cv-criterion",
+        choices=("generalised", "single"),
+        default="generalised",
+        help="with --cv: choose by the mean sAMOTA over 3-D IoU 0.25 / 0.5 (and 0.7 for cars) under both scoring "
+        "rules (default), or by sAMOTA at --iou with means computed once (the earlier rule)",
+    )
+    parser.add_argument(
         "--cv-bootstrap",
         type=int,
         default=200,
@@ -182,10 +189,13 @@ def main_cv(args, root: Path) -> int:
     from simval.bench import tracking_kitti_cv as cv
     from simval.bench.common import machine_info, write_json
 
-    result = cv.run(root, args.iou, tuple(args.cv_classes), args.cv_leave_one_out, args.cv_bootstrap)
+    result = cv.run(
+        root, args.iou, tuple(args.cv_classes), args.cv_leave_one_out, args.cv_bootstrap, criterion=args.cv_criterion
+    )
     folds = [f["held_out"] for f in next(iter(result.values()))["folds"]]
     cv.print_report(result, len(folds))
-    write_json(args.json, {"iou": args.iou, "folds": folds, "classes": result, "machine": machine_info()})
+    payload = {"iou": args.iou, "criterion": args.cv_criterion, "folds": folds, "classes": result}
+    write_json(args.json, {**payload, "machine": machine_info()})
     return 0
 
 

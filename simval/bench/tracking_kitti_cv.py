@@ -9,10 +9,15 @@ is scored with a setting that saw it. Beside it: the choice on train alone (scor
 all of val, which is what ``kitti_config`` ships (a user running on other data would run that one); its val figure
 is in-sample and printed as such.
 
-Choices are made by sAMOTA with per-track means computed once (``evaluate_amota(stable_means=True)``). The reference
-evaluation re-averages the means every pass, and a rounding step then decides whether a long track survives the
-thresholds taken from its own mean: on KITTI val cyclists that alone moves a setting's sAMOTA by up to 24 points
-(docs/tracking.md), so choosing by it would choose by rounding. Every figure is reported under both rules.
+Choices are made by a criterion that generalises over localisation thresholds and scoring rules: the mean sAMOTA
+over the 3-D IoU thresholds of ``SELECTION_IOUS`` (0.25, 0.5, and 0.7 for cars, as KITTI's own benchmark) under both
+rules, per-track means computed once (``evaluate_amota(stable_means=True)``) and the reference's re-averaged means.
+A setting chosen at one threshold can lose at a stricter one (the earlier choice at 0.25 fell behind AB3DMOT's
+output at 0.5 and at Car 0.7). The reference's rule alone is not used: a rounding step decides there whether a long
+track survives the thresholds taken from its own mean (on KITTI val cyclists that moves a setting's sAMOTA by up to
+24 points, docs/tracking.md), and averaging it with the stable rule halves that noise. ``criterion="single"`` keeps
+the earlier rule (sAMOTA at the evaluation's IoU, means once) for comparison. Every figure is reported under both
+rules at every threshold, with MOTA, IDF1 and HOTA.
 
 Tracker outputs are cached per (class, setting, sequence) under ``runs/cache/tracking_kitti_cv`` (pickles named by a
 hash of the setting), so an interrupted search resumes and a second run only re-evaluates.
@@ -31,6 +36,9 @@ import numpy as np
 VAL_FOLDS = (("0001", "0012", "0016"), ("0006", "0013", "0018"), ("0008", "0014", "0019"), ("0010", "0015"))
 CACHE_DIR = Path("runs/cache/tracking_kitti_cv")
 RUN_OPTIONS = "lidar frame, world ego motion, detection 2D boxes, exact logits"  # as ``tracked_outputs`` runs
+# 3-D IoU thresholds of the selection criterion and of the report, per class (cars also at KITTI's 0.7)
+SELECTION_IOUS = {"car": (0.25, 0.5, 0.7), "pedestrian": (0.25, 0.5), "cyclist": (0.25, 0.5)}
+CRITERIA = ("generalised", "single")  # the mean over SELECTION_IOUS x both rules; or sAMOTA at one IoU, means once
 
 
 @dataclass(frozen=True)
@@ -133,12 +141,46 @@ def _samota(mot: dict, choice: dict[str, str], names: list[str], iou: float, sta
     return evaluate_amota(seqs, iou_threshold=iou, mode="3d", stable_means=stable_means).samota * 100
 
 
-def _best(mot: dict, cands: list[Candidate], names: list[str], iou: float) -> tuple[str, float, dict[str, float]]:
-    """The candidate of best sAMOTA (means computed once) over ``names`` (ties: the earlier in the list, AB3DMOT's
-    own first)."""
-    scores = {c.name: _samota(mot, dict.fromkeys(names, c.name), names, iou) for c in cands}
-    name = max(scores, key=lambda k: (scores[k], -[c.name for c in cands].index(k)))
+def selection_score(mot: dict, choice: dict[str, str], names: list[str], ious: tuple[float, ...]) -> float:
+    """The selection criterion: mean sAMOTA (%) over the thresholds ``ious`` and both scoring rules (NaN where the
+    class has no truth in ``names``)."""
+    values = [_samota(mot, choice, names, iou, stable) for iou in ious for stable in (True, False)]
+    return float("nan") if any(np.isnan(values)) else float(np.mean(values))
+
+
+def _best(mot: dict, cands: list[Candidate], names: list[str], ious: tuple[float, ...], single: bool = False):
+    """The candidate of best criterion over ``names`` (ties: the earlier in the list, AB3DMOT's own first) ->
+    (name, its score, {candidate: score}). ``single``: sAMOTA at ``ious[0]`` with means computed once."""
+
+    def score(c: Candidate) -> float:
+        choice = dict.fromkeys(names, c.name)
+        return _samota(mot, choice, names, ious[0]) if single else selection_score(mot, choice, names, ious)
+
+    scores = {c.name: score(c) for c in cands}
+    order = [c.name for c in cands]
+    name = max(scores, key=lambda k: (np.nan_to_num(scores[k], nan=-np.inf), -order.index(k)))
     return name, scores[name], scores
+
+
+def figures(mot_seqs: list, ious: tuple[float, ...]) -> dict:
+    """sAMOTA under both rules and the best-MOTA pass's MOTA at each IoU of ``ious``, plus IDF1 and HOTA (the tracks
+    of that pass at the first IoU) of one set of MotSequences: the report's row for one tracker."""
+    from simval.metrics.kitti_eval import identity_metrics
+    from simval.metrics.tracking import evaluate_amota
+
+    out: dict = {}
+    for iou in ious:
+        once = evaluate_amota(mot_seqs, iou_threshold=iou, mode="3d", stable_means=True)
+        ref = evaluate_amota(mot_seqs, iou_threshold=iou, mode="3d", stable_means=False)
+        out[f"{iou:g}"] = {
+            "samota": once.samota * 100,
+            "samota_reference": ref.samota * 100,
+            "mota": ref.best.mota * 100,
+        }
+        if iou == ious[0]:
+            counts, h = identity_metrics(mot_seqs, iou, min_track_score=ref.best.threshold)
+            out["idf1"], out["hota"] = counts.idf1 * 100, h.hota * 100
+    return out
 
 
 def cross_validate(
@@ -152,13 +194,21 @@ def cross_validate(
     baseline: dict | None = None,
     resamples: int = 0,
     seed: int = 0,
+    criterion: str = "generalised",
 ) -> dict:
     """The cross-validated val figure of one class, the per-fold choices, and the train-only and all-data choices.
     ``folds``: the partition of the val sequences (``VAL_FOLDS``, or one sequence per fold); ``cands`` default
-    ``candidates(key)``. Figures named ``*_samota`` use per-track means computed once (the rule choices are made
-    by), ``*_samota_reference`` the same outputs under the reference's re-averaging. ``baseline``: {val sequence
-    name: MotSequence} of another tracker (AB3DMOT's released output), compared with the held-out outputs by
-    ``paired_bootstrap`` with ``resamples`` draws."""
+    ``candidates(key)``; ``criterion``: ``generalised`` (mean sAMOTA over ``SELECTION_IOUS[key]`` and both rules) or
+    ``single`` (sAMOTA at ``iou``, means once). Figures named ``*_samota`` are at ``iou`` with per-track means
+    computed once, ``*_samota_reference`` the same outputs under the reference's re-averaging; ``report`` holds
+    every threshold (``figures``). ``baseline``: {val sequence name: MotSequence} of another tracker (AB3DMOT's
+    released output), scored the same way and compared with the held-out outputs by ``paired_bootstrap`` with
+    ``resamples`` draws."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion: {criterion!r} is not one of {', '.join(CRITERIA)}")
+    single = criterion == "single"
+    ious = (iou,) if single else SELECTION_IOUS[key]
+    report_ious = tuple(dict.fromkeys((iou, *SELECTION_IOUS[key])))
     cands = candidates(key) if cands is None else cands
     mot = tracked_outputs([*train, *val], key, cands, cache_dir)
     train_names, val_names = [s.name for s in train], [s.name for s in val]
@@ -167,43 +217,49 @@ def cross_validate(
     held_out, per_fold = {}, []
     for k, fold in enumerate(folds):
         selection = train_names + [n for n in val_names if n not in fold]
-        name, score, _ = _best(mot, cands, selection, iou)
+        name, score, _ = _best(mot, cands, selection, ious, single)
         held_out.update(dict.fromkeys(fold, name))
         fold_score = _samota(mot, dict.fromkeys(fold, name), list(fold), iou)
         per_fold.append(
-            {
-                "fold": k,
-                "held_out": list(fold),
-                "choice": name,
-                "selection_samota": score,
-                "held_out_samota": fold_score,
-            }
+            {"fold": k, "held_out": list(fold), "choice": name, "selection_score": score, "held_out_samota": fold_score}
         )
         print(f"{key} fold {k} {'/'.join(fold)}: {name!r} (train + other folds {score:.2f}, held out {fold_score:.2f})")
-    train_choice, train_score, _ = _best(mot, cands, train_names, iou)
-    all_choice, all_score, all_scores = _best(mot, cands, train_names + val_names, iou)
+    train_choice, train_score, _ = _best(mot, cands, train_names, ious, single)
+    all_choice, all_score, all_scores = _best(mot, cands, train_names + val_names, ious, single)
     val_of = {c.name: _samota(mot, dict.fromkeys(val_names, c.name), val_names, iou) for c in cands}
     val_ref = {c.name: _samota(mot, dict.fromkeys(val_names, c.name), val_names, iou, False) for c in cands}
+    ours = [mot[held_out[n], n] for n in val_names]
     bootstrap = None
     if baseline is not None and resamples > 0:
-        ours = [mot[held_out[n], n] for n in val_names]
         bootstrap = paired_bootstrap(ours, [baseline[n] for n in val_names], iou, resamples, seed)
+    report = {
+        "cv_val": figures(ours, report_ious),
+        "train_only": figures([mot[train_choice, n] for n in val_names], report_ious),
+        "ab3dmot_setting": figures([mot["ab3dmot", n] for n in val_names], report_ious)
+        if "ab3dmot" in val_of
+        else None,
+        "shipped_in_sample": figures([mot[all_choice, n] for n in val_names], report_ious),
+        "ab3dmot_output": None if baseline is None else figures([baseline[n] for n in val_names], report_ious),
+    }
     return {
+        "criterion": criterion,
+        "selection_ious": list(ious),
         "candidates": [c.name for c in cands],
         "folds": per_fold,
         "held_out_choice": held_out,
         "bootstrap_vs_baseline": bootstrap,
+        "report": report,
         "cv_val_samota": _samota(mot, held_out, val_names, iou),
         "cv_val_samota_reference": _samota(mot, held_out, val_names, iou, False),
         "train_only": {
             "choice": train_choice,
-            "train_samota": train_score,
+            "train_score": train_score,
             "val_samota": val_of[train_choice],
             "val_samota_reference": val_ref[train_choice],
         },
         "all_data": {
             "choice": all_choice,
-            "train_val_samota": all_score,
+            "train_val_score": all_score,
             "val_samota_in_sample": val_of[all_choice],
             "val_samota_in_sample_reference": val_ref[all_choice],
         },
@@ -211,7 +267,7 @@ def cross_validate(
         "ab3dmot_setting_val_samota_reference": val_ref.get("ab3dmot"),
         "val_samota_per_candidate_diagnostic": val_of,
         "val_samota_reference_per_candidate_diagnostic": val_ref,
-        "train_val_samota_per_candidate": all_scores,
+        "train_val_score_per_candidate": all_scores,
     }
 
 
@@ -246,13 +302,22 @@ def paired_bootstrap(ours: list, theirs: list, iou: float, resamples: int, seed:
     }
 
 
-def run(root: Path, iou: float, classes, leave_one_out: bool = False, resamples: int = 200, seed: int = 0) -> dict:
+def run(
+    root: Path,
+    iou: float,
+    classes,
+    leave_one_out: bool = False,
+    resamples: int = 200,
+    seed: int = 0,
+    criterion: str = "generalised",
+) -> dict:
     """``leave_one_out``: one val sequence per fold instead of ``VAL_FOLDS`` (a check of the fold split);
-    ``resamples``: draws of the paired bootstrap against AB3DMOT's released output (0: none)."""
+    ``resamples``: draws of the paired bootstrap against AB3DMOT's released output (0: none); ``criterion``: as
+    ``cross_validate``."""
     if resamples < 0:
         raise ValueError(f"--cv-bootstrap: {resamples} draws (need 0 for none, or more)")
     from perception.data.kitti_format import read_tracking_labels
-    from simval.bench.tracking_kitti import AB3DMOT, ab3dmot_output_scores, load_sequence, split_sequences
+    from simval.bench.tracking_kitti import ab3dmot_output_scores, ab3dmot_published, load_sequence, split_sequences
     from simval.metrics.kitti_eval import kitti_mot_sequence
 
     train = [load_sequence(root, n, nf) for n, nf in split_sequences(root, "train")]
@@ -266,8 +331,11 @@ def run(root: Path, iou: float, classes, leave_one_out: bool = False, resamples:
         baseline = None
         if released is not None:
             baseline = {s.name: kitti_mot_sequence(s.gt, files[s.name], key, s.num_frames) for s in val}
-        out[key] = cross_validate(train, val, key, iou, folds, baseline=baseline, resamples=resamples, seed=seed)
-        out[key]["ab3dmot_published"] = AB3DMOT[key]["samota"]
+        out[key] = cross_validate(
+            train, val, key, iou, folds, baseline=baseline, resamples=resamples, seed=seed, criterion=criterion
+        )
+        published = ab3dmot_published(iou)
+        out[key]["ab3dmot_published"] = None if published is None else published[key]["samota"]
         out[key]["ab3dmot_output_samota"] = None if released is None else released[key]["samota_stable"] * 100
     return out
 
@@ -280,9 +348,12 @@ def print_report(result: dict, num_folds: int = len(VAL_FOLDS)) -> None:
     def ab3dmot_once(r):
         return float("nan") if r["ab3dmot_output_samota"] is None else r["ab3dmot_output_samota"]
 
+    def nan_if_none(v):
+        return float("nan") if v is None else v
+
     rules = (
         ("per-track means computed once", "", "AB3DMOT's output", ab3dmot_once),
-        ("the reference's re-averaged means", "_reference", "AB3DMOT", lambda r: r["ab3dmot_published"]),
+        ("the reference's re-averaged means", "_reference", "AB3DMOT", lambda r: nan_if_none(r["ab3dmot_published"])),
     )
     for title, sfx, ab3dmot_name, ab3dmot in rules:
         columns = (
@@ -297,7 +368,7 @@ def print_report(result: dict, num_folds: int = len(VAL_FOLDS)) -> None:
             rows.append(("mean", *(float(np.mean([f(r) for r in result.values()])) for _, f in columns)))
         print_table(
             f"KITTI val sAMOTA (%), {title} ({num_folds}-fold cross-validation over sequences: train + the other "
-            "folds choose, by means computed once)",
+            f"folds choose, criterion {next(iter(result.values()))['criterion']})",
             ["class", *(name for name, _ in columns)],
             rows,
             width=140,
@@ -314,6 +385,54 @@ def print_report(result: dict, num_folds: int = len(VAL_FOLDS)) -> None:
             ["class", "5 %", "median", "95 %", "draws below 0"],
             [(k, b["p05"], b["median"], b["p95"], f"{100 * b['share_below_zero']:.0f} %") for k, b in boot.items()],
         )
+    print_thresholds(result)
     for key, r in result.items():
         print(f"{key}: " + "; ".join(f"fold {f['fold']} {f['choice']!r}" for f in r["folds"]))
         print(f"{key}: train-only {r['train_only']['choice']!r}; shipped (train + val) {r['all_data']['choice']!r}")
+
+
+THRESHOLD_ROWS = (
+    ("CV val", "cv_val"),
+    ("AB3DMOT's output", "ab3dmot_output"),
+    ("train-only choice", "train_only"),
+    ("shipped (in-sample)", "shipped_in_sample"),
+)
+
+
+def print_thresholds(result: dict) -> None:
+    """One table: every class at every threshold of ``SELECTION_IOUS``, sAMOTA under both rules and MOTA, IDF1 and
+    HOTA, for the cross-validated outputs beside AB3DMOT's released output scored identically; and the means over
+    classes at the thresholds all classes share."""
+    from simval.bench.common import print_table
+
+    rows = []
+    for key, r in result.items():
+        for label, name in THRESHOLD_ROWS:
+            f = r["report"].get(name)
+            if f is None:
+                continue
+            for thr, v in f.items():
+                if isinstance(v, dict):
+                    rows.append((key, label, thr, v["samota"], v["samota_reference"], v["mota"], f["idf1"], f["hota"]))
+    shared = [t for t in ("0.25", "0.5") if all(t in r["report"]["cv_val"] for r in result.values())]
+    for label, name in THRESHOLD_ROWS[:2]:
+        if len(result) > 1 and all(r["report"].get(name) for r in result.values()):
+            for thr in shared:
+                vals = [r["report"][name][thr] for r in result.values()]
+                rows.append(
+                    (
+                        "mean",
+                        label,
+                        thr,
+                        *(float(np.mean([v[k] for v in vals])) for k in ("samota", "samota_reference", "mota")),
+                        "",
+                        "",
+                    )
+                )
+    print_table(
+        "KITTI val at every 3-D IoU threshold: sAMOTA (means once / reference rule), MOTA (best pass, reference "
+        "rule), IDF1 and HOTA (that pass's tracks, no ignore rules, first threshold) (%)",
+        ["class", "tracker", "IoU", "sAMOTA once", "sAMOTA ref.", "MOTA", "IDF1", "HOTA"],
+        rows,
+        width=140,
+    )

@@ -152,28 +152,47 @@ def test_ab3dmot_ego_estimate_needs_the_camera_frame(kitti_root):
         tk.track_sequence(seq, ab3dmot_kitti_config(), (tk._class_of("car"),), ab3dmot_ego=True)
 
 
-def test_cross_validation_scores_each_val_sequence_with_a_choice_made_without_it(kitti_root, tmp_path):
-    """Two short val sequences as two folds, one train sequence, three candidates: each fold's choice is the best on
-    train + the other fold, the CV figure scores the held-out outputs together, and a second run reads the cache."""
+@pytest.mark.parametrize("criterion", ["generalised", "single"])
+def test_cross_validation_scores_each_val_sequence_with_a_choice_made_without_it(kitti_root, tmp_path, criterion):
+    """Two short val sequences as two folds, one train sequence, three candidates: each fold's choice is the best by
+    the criterion on train + the other fold, the CV figure scores the held-out outputs together, and a second run
+    reads the cache."""
     from simval.bench import tracking_kitti_cv as cv
 
     train = [tk.load_sequence(kitti_root, "0017", 145)]
     val = [tk.load_sequence(kitti_root, "0012", 78), tk.load_sequence(kitti_root, "0014", 106)]
     cands = cv.candidates("car")[:3]
     folds = (("0012",), ("0014",))
-    r = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path)
+    r = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path, criterion=criterion)
     assert len(list(tmp_path.rglob("*.pkl"))) == len(cands) * 3
     mot = cv.tracked_outputs([*train, *val], "car", cands, tmp_path)
     for f, (held,) in zip(r["folds"], folds, strict=True):
-        other = [n for (n,) in folds if n != held]
-        scores = {
-            c.name: cv._samota(mot, dict.fromkeys(["0017", *other], c.name), ["0017", *other], 0.25) for c in cands
-        }
-        assert scores[f["choice"]] == max(scores.values())
+        names = ["0017", *(n for (n,) in folds if n != held)]
+        if criterion == "single":
+            scores = {c.name: cv._samota(mot, dict.fromkeys(names, c.name), names, 0.25) for c in cands}
+        else:  # the mean over 0.25 / 0.5 / 0.7 and both rules
+            rules = [(t, st) for t in (0.25, 0.5, 0.7) for st in (True, False)]
+            per = {
+                c.name: [cv._samota(mot, dict.fromkeys(names, c.name), names, t, st) for t, st in rules] for c in cands
+            }
+            scores = {k: float(np.mean(v)) for k, v in per.items()}
+        assert scores[f["choice"]] == pytest.approx(max(scores.values()))
+        assert f["selection_score"] == pytest.approx(scores[f["choice"]])
     choice = {held: f["choice"] for f, (held,) in zip(r["folds"], folds, strict=True)}
     assert r["cv_val_samota"] == pytest.approx(cv._samota(mot, choice, ["0012", "0014"], 0.25))
-    again = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path)
+    # the report holds every threshold of the class, the held-out outputs scored at each
+    assert set(r["report"]["cv_val"]) == {"0.25", "0.5", "0.7", "idf1", "hota"}
+    assert r["report"]["cv_val"]["0.25"]["samota"] == pytest.approx(r["cv_val_samota"])
+    assert r["report"]["cv_val"]["0.7"]["samota"] <= r["report"]["cv_val"]["0.25"]["samota"] + 1e-9
+    again = cv.cross_validate(train, val, "car", 0.25, folds, cands, tmp_path, criterion=criterion)
     assert again["cv_val_samota"] == r["cv_val_samota"]
+
+
+def test_cross_validation_refuses_an_unknown_criterion(kitti_root, tmp_path):
+    from simval.bench import tracking_kitti_cv as cv
+
+    with pytest.raises(ValueError, match="criterion: 'best' is not one of generalised, single"):
+        cv.cross_validate([], [], "car", 0.25, (), [], tmp_path, criterion="best")
 
 
 def _one_track_sequence(n: int, offset: float = 0.0):
