@@ -68,9 +68,9 @@ def record_tracks(scenario_path: Path, seed: int, duration: float | None = None)
     )
 
 
-def load_samples(cfg: RTMCTConfig, folder: Path, stride: int = 2) -> TrajectorySamples:
-    """RTMCT samples of every sequence file in ``folder`` (``scene`` = file index, sorted)."""
-    files = sorted(Path(folder).glob("*.npz"))
+def load_samples(cfg: RTMCTConfig, folder: Path | list[Path], stride: int = 2) -> TrajectorySamples:
+    """RTMCT samples of every sequence file in ``folder`` (``scene`` = file index, sorted), or of the listed files."""
+    files = list(folder) if isinstance(folder, list) else sorted(Path(folder).glob("*.npz"))
     if not files:
         raise ValueError(f"no trajectory recordings (*.npz) in {folder}")
     parts = []
