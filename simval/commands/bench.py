@@ -14,6 +14,7 @@ from simval.bench import (
     detector,
     generate,
     metrics,
+    miscalibration,
     pipeline,
     prediction_ethucy,
     prediction_sim,
@@ -40,6 +41,7 @@ BENCH_MODULES: tuple = (
     tracking_kitti_command,
     train_detector,
     ablations,
+    miscalibration,
     sim,
 )
 
