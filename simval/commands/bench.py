@@ -21,6 +21,7 @@ from simval.bench import (
     predictor,
     sensors,
     sim,
+    sweep,
     tracker,
     tracking_kitti_command,
     train_detector,
@@ -43,6 +44,7 @@ BENCH_MODULES: tuple = (
     ablations,
     miscalibration,
     sim,
+    sweep,
 )
 
 

@@ -21,7 +21,14 @@ def add_parser(sub) -> None:
     p.add_argument("--sequences", type=int, default=None, metavar="N", help="number of sequences (suite default)")
     p.add_argument("--frames", type=int, default=None, metavar="M", help="frames per sequence (suite default)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="run seed; sequence i draws from (S, i)")
-    p.add_argument("--workers", type=int, default=1, metavar="W", help="processes (spawned)")
+    p.add_argument("--workers", type=int, default=1, metavar="W", help="processes (spawned), or Ray tasks at once")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local processes (default) or Ray tasks (the same bytes; docs/scaling.md)",
+    )
+    p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster to join (default: a local instance)")
     p.add_argument(
         "--image-format",
         choices=("jpeg", "png"),
@@ -58,6 +65,8 @@ def main(args) -> int:
         workers=args.workers,
         image_format=args.image_format,
         verify=not args.no_verify,
+        backend=args.backend,
+        address=args.address,
     )
     manifest = generate(cfg)
     from perception.prediction.config import SIM, WHEELCHAIR

@@ -62,6 +62,10 @@ def main(args) -> int:
         raise ValueError(f"--workers: must be >= 1, got {args.workers}")
     if args.address and args.backend != "ray":
         raise ValueError("--address: only with --backend ray")
+    if args.backend == "ray":
+        from simval.sweep.ray_backend import require_ray
+
+        require_ray()  # a missing ray is one line (exit 2) before anything is written
     from dataclasses import replace
 
     from simval.sweep.aggregate import parse_sweep_gate

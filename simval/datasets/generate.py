@@ -5,6 +5,8 @@ Each sequence is drawn from (suite, seed, index) only (``simval.datasets.suites.
 ``OUT/.NAME.partial``, renamed to ``OUT/NAME`` once complete. An interrupted run therefore leaves complete sequences
 and partial folders; running the same command again deletes the partial folders and generates only what is missing.
 ``OUT/manifest.json`` (the run, the software, the GL renderer and every sequence's hashes) is rewritten at the end.
+The sequences run in this process (1 worker), in spawned processes, or as Ray tasks (``backend="ray"``,
+``simval.datasets.generate_ray``); the bytes are the same whichever runs them: a sequence depends on its spec only.
 
 Workers use the ``spawn`` start method: a process that forks after creating a mujoco Renderer hangs in its children.
 """
@@ -33,6 +35,7 @@ from simval.io.native import SequenceWriter, atomic_write, json_bytes
 MANIFEST_FILE = "manifest.json"
 RUN_FILE = "run.json"
 PARTIAL_SUFFIX = ".partial"
+BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
@@ -187,6 +190,8 @@ class GenerateConfig:
     workers: int = 1  # processes; 1 runs in this process
     image_format: str = "jpeg"  # "jpeg" (q95: 10x smaller and ~50x faster than PNG, measured) or "png" (lossless)
     verify: bool = True  # on resume, re-hash completed sequences against their done.json; regenerate damaged ones
+    backend: str = "local"  # "local" (this process or spawned ones) or "ray" (Ray tasks, at most `workers` at once)
+    address: str | None = None  # with backend "ray": the cluster to join; None starts a local instance
 
 
 def _run_record(cfg: GenerateConfig, suite: Suite, sequences: int, frames: int) -> dict:
@@ -241,6 +246,14 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
     """Generate (or complete) a run; returns the manifest written to ``OUT/manifest.json``."""
     if cfg.workers < 1:
         raise ValueError(f"workers: must be >= 1, got {cfg.workers}")
+    if cfg.backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {cfg.backend!r}")
+    if cfg.address is not None and cfg.backend != "ray":
+        raise ValueError(f"address: only with backend 'ray' (got {cfg.address!r} with {cfg.backend!r})")
+    if cfg.backend == "ray":
+        from simval.sweep.ray_backend import require_ray
+
+        require_ray()
     suite = load_suite(cfg.suite)
     sequences = cfg.sequences or suite.sequences
     frames = cfg.frames or suite.frames
@@ -269,7 +282,7 @@ def generate(cfg: GenerateConfig, progress: bool = True) -> dict:
     if progress and todo:
         print(
             f"generated {len(todo)} sequences ({n_new} frames) in {elapsed:.1f} s "
-            f"({n_new / max(elapsed, 1e-9):.2f} frames/s, {cfg.workers} workers); {out / MANIFEST_FILE}"
+            f"({n_new / max(elapsed, 1e-9):.2f} frames/s, {cfg.workers} workers, {cfg.backend}); {out / MANIFEST_FILE}"
         )
     return manifest
 
@@ -296,6 +309,15 @@ def _run(
     with Progress(*columns, disable=not progress) as bar:
         task = bar.add_task(f"generate {cfg.suite}", total=total, completed=already)
         if not todo:
+            return
+        if cfg.backend == "ray":
+            from simval.datasets.generate_ray import run_on_ray
+
+            def done(spec: SequenceSpec, result: dict) -> None:
+                results[spec.index] = result
+                bar.advance(task, spec.frames)
+
+            run_on_ray(todo, out, cfg.workers, cfg.image_format, cfg.address, done)
             return
         if cfg.workers == 1:
             for spec in todo:

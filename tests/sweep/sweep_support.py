@@ -35,3 +35,26 @@ def runs_by_seed(folder: Path) -> dict[int, int]:
         seed = int(line.split()[0])
         counts[seed] = counts.get(seed, 0) + 1
     return counts
+
+
+def require_ray() -> None:
+    """Skip a Ray test when ray is not installed, except under CI=true, where a missing ray is a failure (CI installs
+    the dev extra, which includes it)."""
+    import importlib.util
+    import os
+
+    import pytest
+
+    if importlib.util.find_spec("ray") is not None:
+        return
+    reason = "ray is not installed (pip install 'simval[ray]'): the Ray backend is untested"
+    if os.environ.get("CI") == "true":
+        pytest.fail(reason, pytrace=False)
+    pytest.skip(reason)
+
+
+def stable(rows: list[dict]) -> list[dict]:
+    """The rows without the columns that describe how and when they ran (``simval.sweep.episode.is_volatile``)."""
+    from simval.sweep.episode import is_volatile
+
+    return [{k: v for k, v in r.items() if not is_volatile(k)} for r in rows]
