@@ -30,6 +30,7 @@ from simval.datasets.suites import SUITES_DIR, load_suite, parse_suite
 from simval.io.native import write_sequence
 from simval.paths import SCENES_DIR
 from simval.sensors.config import rig_config_from_table
+from simval.sweep.spec import SWEEPS_DIR, load_spec, parse_spec
 from simval.world.scenario import load_scenario, parse_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -557,6 +558,69 @@ def test_weight_files_missing(tmp_path):
         with pytest.raises(FileNotFoundError, match="nope.pt"):
             fn(tmp_path / "nope.pt")
     assert load_model(SIM_WEIGHTS) is not None
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# 6. sweep specs
+
+SPEC_FILES = sorted(SWEEPS_DIR.glob("*.toml"))
+SPEC_DOCS = [tomllib.loads(p.read_text()) for p in SPEC_FILES]
+SPEC_PLANNERS = {"simval.planner:SamplingPlanner"}
+
+
+def _keep_planners_importable(doc):
+    """Planner names are imported: a mutated one is put back to the default, so a property never imports a module
+    that some random name happens to spell (the planner loader has its own tests)."""
+    if isinstance(doc, dict) and isinstance(doc.get("planners"), list):
+        if not all(isinstance(p, str) and (":" not in p or p in SPEC_PLANNERS) for p in doc["planners"]):
+            doc["planners"] = sorted(SPEC_PLANNERS)
+    return doc
+
+
+def _parse_spec(doc):
+    return parse_spec(doc, "fuzz_spec.toml", base_dir=SWEEPS_DIR)
+
+
+def test_sweep_spec_files_parse():
+    for p in SPEC_FILES:
+        assert load_spec(p).num_tasks > 0
+
+
+@FUZZ
+@given(st.sampled_from(range(len(SPEC_DOCS))).flatmap(lambda i: mutated(SPEC_DOCS[i])).map(_keep_planners_importable))
+def test_parse_sweep_spec_mutated(doc):
+    expect_clear(lambda: _parse_spec(doc), "fuzz_spec.toml")
+
+
+@FEW
+@given(values.map(_keep_planners_importable))
+def test_parse_sweep_spec_random_values(doc):
+    expect_clear(lambda: _parse_spec(doc), "fuzz_spec.toml")
+
+
+def _load_spec_bytes(data: bytes):
+    path = _write_tmp(data, ".toml")
+    try:
+        expect_clear(lambda: load_spec(path), str(path))
+    finally:
+        path.unlink()
+
+
+@FEW
+@given(st.sampled_from(range(len(SPEC_DOCS))).flatmap(lambda i: mutated(SPEC_DOCS[i])).map(_keep_planners_importable))
+def test_load_sweep_spec_mutated_documents(doc):
+    _load_spec_bytes(toml_text(doc).encode())  # [[scenarios]] written as an inline array of tables, the same TOML
+
+
+@FEW
+@given(
+    st.one_of(
+        st.binary(max_size=200),
+        st.sampled_from([p.read_text() for p in SPEC_FILES]).flatmap(text_mutation),
+    )
+)
+def test_load_sweep_spec_random_bytes(data):
+    _load_spec_bytes(data)
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -31,8 +31,10 @@ keeps them as ``(N, 7) [x, y, z, h, w, l, ry]``. Two conversions to the project'
   calibration and preserves every IoU exactly; the tracking evaluation uses it, as AB3DMOT computes IoU in camera
   coordinates.
 
-Every reader raises ``ValueError`` naming the file and line for bad input (wrong column count, non-numbers, NaN or
-non-positive sizes, unknown class names, frame ids that go backwards, duplicated track ids in a frame).
+Every reader raises ``ValueError`` naming the file, line and value for bad input (wrong column count, non-numbers, NaN
+or non-positive sizes, a fractional value in an integer column such as occlusion ``1.5``, occlusion outside -1..3,
+truncation outside -1 / [0, 1] ([0, 2] in tracking files, whose ground truth holds levels), unknown class names,
+frame ids that go backwards, duplicated track ids in a frame). ``write_tracking_labels`` writes every float exactly.
 """
 
 from __future__ import annotations
@@ -160,8 +162,12 @@ INT64_MAX = 2**63 - 1
 
 
 def _parse_int(value: str, path: Path, line_no: int, column: str) -> int:
-    """An integer column (written as an integer or a float, as some tools do) that fits int64."""
-    out = int(_parse_float(value, path, line_no, column))
+    """An integer column (written as an integer or as an integral float, ``1.0``, as some tools do) that fits int64;
+    a fractional value (``1.5``) is an error, never truncated."""
+    number = _parse_float(value, path, line_no, column)
+    if not number.is_integer():
+        raise ValueError(f"{path}:{line_no}: column {column!r} is not an integer: {value!r}")
+    out = int(number)
     if abs(out) > INT64_MAX:
         raise ValueError(f"{path}:{line_no}: column {column!r} is out of range: {value!r}")
     return out
@@ -187,6 +193,15 @@ def _canonical_type(name: str, path: Path, line_no: int) -> str:
 
 
 _OBJECT_COLUMNS = ("truncated", "occluded", "alpha", "x1", "y1", "x2", "y2", "h", "w", "l", "x", "y", "z", "ry")
+OCCLUSION_LEVELS = (-1, 0, 1, 2, 3)  # -1 DontCare / not given (detections), 0 visible .. 2 largely occluded, 3 unknown
+
+
+def _check_truncation(value: float, raw: str, path: Path, line_no: int, tracking: bool) -> None:
+    """-1 (DontCare, or not given as detectors write it) or a fraction in [0, 1]; tracking files also hold the levels
+    0, 1, 2 of the tracking ground truth, so [0, 2] there."""
+    hi = 2.0 if tracking else 1.0
+    if value != -1.0 and not 0.0 <= value <= hi:
+        raise ValueError(f"{path}:{line_no}: column 'truncated' must be -1 or in [0, {hi:g}], got {raw!r}")
 
 
 def _read_rows(path: Path, tracking: bool) -> KittiLabels:
@@ -221,6 +236,13 @@ def _read_rows(path: Path, tracking: bool) -> KittiLabels:
         name = _canonical_type(fields[lead], path, line_no)
         cols = zip(fields[lead + 1 : lead + 15], _OBJECT_COLUMNS, strict=True)
         values = [_parse_float(v, path, line_no, c) for v, c in cols]
+        _check_truncation(values[0], fields[lead + 1], path, line_no, tracking)
+        values[1] = occlusion = _parse_int(fields[lead + 2], path, line_no, "occluded")
+        if occlusion not in OCCLUSION_LEVELS:
+            raise ValueError(
+                f"{path}:{line_no}: column 'occluded' must be one of {', '.join(map(str, OCCLUSION_LEVELS))}, "
+                f"got {fields[lead + 2]!r}"
+            )
         if name != "DontCare":
             h, w, length = values[7:10]
             if h <= 0 or w <= 0 or length <= 0:
@@ -272,7 +294,7 @@ def read_pointrcnn_detections(path: Path | str) -> KittiLabels:
         if len(fields) != 15:
             raise ValueError(f"{path}:{line_no}: expected 15 comma-separated columns, got {len(fields)}")
         vals = [_parse_float(f, path, line_no, c) for f, c in zip(fields, names, strict=True)]
-        code = int(vals[1])
+        code = _parse_int(fields[1], path, line_no, "type")
         if code not in _POINTRCNN_TYPES:
             raise ValueError(f"{path}:{line_no}: unknown type code {code}; expected 1 (Ped), 2 (Car) or 3 (Cyc)")
         if min(vals[7:10]) <= 0:
@@ -296,8 +318,22 @@ def read_pointrcnn_detections(path: Path | str) -> KittiLabels:
     )
 
 
+def _exact(value: float) -> str:
+    """The shortest decimal that reads back (``float``) to the same double: integral values as integers (``0``,
+    ``-1000``: what the KITTI devkits parse as integer columns), others by ``repr``."""
+    value = float(value)
+    if value.is_integer() and abs(value) < 2**53:
+        return str(int(value))
+    return repr(value)
+
+
 def write_tracking_labels(path: Path | str, labels: KittiLabels) -> None:
-    """Write objects in the KITTI tracking format (18 columns when scores are present)."""
+    """Write objects in the KITTI tracking format (18 columns when scores are present).
+
+    Every float is written exactly (``_exact``), so the file reads back to the same doubles: evaluations that
+    threshold at the scores themselves (AB3DMOT's sAMOTA) re-score the file to the in-memory figures; six decimals
+    would merge scores that differ beyond them.
+    """
     lines = []
     for i in range(len(labels)):
         x, y, z, h, w, length, ry = labels.boxes_cam[i]
@@ -305,14 +341,14 @@ def write_tracking_labels(path: Path | str, labels: KittiLabels) -> None:
             f"{labels.frame[i]}",
             f"{labels.track_id[i]}",
             labels.type_name[i],
-            f"{labels.truncation[i]:g}",
+            _exact(labels.truncation[i]),
             f"{labels.occlusion[i]}",
-            f"{labels.alpha[i]:.6f}",
-            *(f"{v:.4f}" for v in labels.bbox2d[i]),
-            *(f"{v:.6f}" for v in (h, w, length, x, y, z, ry)),
+            _exact(labels.alpha[i]),
+            *(_exact(v) for v in labels.bbox2d[i]),
+            *(_exact(v) for v in (h, w, length, x, y, z, ry)),
         ]
         if not math.isnan(labels.score[i]):
-            cols.append(f"{labels.score[i]:.6f}")
+            cols.append(_exact(labels.score[i]))
         lines.append(" ".join(cols))
     Path(path).write_text("\n".join(lines) + ("\n" if lines else ""))
 

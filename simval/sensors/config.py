@@ -26,8 +26,8 @@
     calibration_rotation_deg = [0.0, 0.0, 0.0]
     calibration_translation_m = [0.0, 0.0, 0.0]
 
-Every key is optional; a misspelt key, a wrong type or a bad value is a ValueError naming the file, the field and the
-value.
+Every key is optional; a misspelt key, a wrong type or a bad value (a negative ``seed``, for one) is a ValueError naming
+the file, the field and the value.
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def rig_config_from_table(table: dict, source: str = "<scenario>") -> SensorRigC
         camera=camera,
         noise=t.boolean("noise", True),
         visibility=t.boolean("visibility", True),
-        seed=t.integer("seed", 0),
+        seed=t.integer("seed", 0, lo=0),  # numpy seeds are non-negative
     )
     t.finish()
     return config

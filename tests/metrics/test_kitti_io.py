@@ -116,6 +116,12 @@ GOOD = "0 1 Car 0 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57"
         ([GOOD, GOOD], r"bad\.txt:2: track id 1 appears twice in frame 0"),
         ([GOOD.replace("1.5 1.6 3.9", "1.5 0 3.9")], r"bad\.txt:1: non-positive box size"),
         ([GOOD.replace("-1.57", "abc")], r"bad\.txt:1: column 'ry' is not a number"),
+        ([GOOD.replace("Car 0 0", "Car 0 1.5")], r"bad\.txt:1: column 'occluded' is not an integer: '1\.5'"),
+        ([GOOD.replace("Car 0 0", "Car 0 4")], r"bad\.txt:1: column 'occluded' must be one of -1, 0, 1, 2, 3, got '4'"),
+        ([GOOD.replace("Car 0 0", "Car 2.5 0")], r"bad\.txt:1: column 'truncated' must be -1 or in \[0, 2\], got '2"),
+        ([GOOD.replace("Car 0 0", "Car -0.5 0")], r"bad\.txt:1: column 'truncated' must be -1 or in \[0, 2\]"),
+        ([GOOD.replace("0 1 Car", "0.5 1 Car")], r"bad\.txt:1: column 'frame' is not an integer: '0\.5'"),
+        ([GOOD.replace("0 1 Car", "0 1.5 Car")], r"bad\.txt:1: column 'track_id' is not an integer: '1\.5'"),
     ],
 )
 def test_bad_tracking_files(tmp_path, lines, match):
@@ -133,9 +139,20 @@ def test_bad_other_files(tmp_path):
     p.write_text("0,2,1,2,3,4,0.9,1.5,1.6,3.9,1,1.7,20,-1.5\n")
     with pytest.raises(ValueError, match=r"det\.txt:1: expected 15 comma-separated columns, got 14"):
         read_pointrcnn_detections(p)
+    p.write_text("0,2.5,1,2,3,4,0.9,1.5,1.6,3.9,1,1.7,20,-1.5,0.1\n")
+    with pytest.raises(ValueError, match=r"det\.txt:1: column 'type' is not an integer: '2\.5'"):
+        read_pointrcnn_detections(p)
     p.write_text("Car 0 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0\n")
     with pytest.raises(ValueError, match=r"det\.txt:1: expected 15 or 16 columns"):
         read_object_labels(p)
+    p.write_text("Car 0 1.5 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")
+    with pytest.raises(ValueError, match=r"det\.txt:1: column 'occluded' is not an integer: '1\.5'"):
+        read_object_labels(p)
+    p.write_text("Car 1.5 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")
+    with pytest.raises(ValueError, match=r"det\.txt:1: column 'truncated' must be -1 or in \[0, 1\], got '1\.5'"):
+        read_object_labels(p)
+    p.write_text("Car 0.25 1.0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")  # integral floats are integers
+    assert read_object_labels(p).occlusion.tolist() == [1]
     p.write_text("P2: 1 2 3\n")
     with pytest.raises(ValueError, match=r"det\.txt:1: P2 needs 12 numbers, got 3"):
         read_calib(p)
@@ -144,6 +161,42 @@ def test_bad_other_files(tmp_path):
         read_oxts(p)
     with pytest.raises(ValueError, match=r"boxes_cam: expected shape \(N, 7\)"):
         cam_to_upright_boxes(np.zeros((2, 6)))
+
+
+def _six_decimals(labels) -> str:
+    """Tracking lines with floats at six decimals (what ``write_tracking_labels`` once wrote)."""
+    lines = []
+    for i in range(len(labels)):
+        x, y, z, h, w, length, ry = labels.boxes_cam[i]
+        cols = [str(labels.frame[i]), str(labels.track_id[i]), labels.type_name[i], f"{labels.truncation[i]:g}"]
+        cols += [str(labels.occlusion[i]), f"{labels.alpha[i]:.6f}", *(f"{v:.4f}" for v in labels.bbox2d[i])]
+        cols += [f"{v:.6f}" for v in (h, w, length, x, y, z, ry, labels.score[i])]
+        lines.append(" ".join(cols))
+    return "\n".join(lines) + "\n"
+
+
+def test_written_scores_keep_their_order_beyond_six_decimals(tmp_path):
+    """Scores that differ only beyond the sixth decimal read back unequal and in the same order, and every float of
+    the file reads back to the same double (six decimals made them ties, and the ties moved the sAMOTA thresholds)."""
+    from dataclasses import replace
+
+    base = read_tracking_labels_text(tmp_path, "\n".join([GOOD, GOOD.replace("0 1 Car", "0 2 Car")]))
+    scores = np.array([0.7000001, 0.70000004])  # equal at six decimals
+    labels = replace(base, score=scores, truncation=np.array([0.123456789, 0.0]), alpha=np.array([-1.2345678901, 0.5]))
+    write_tracking_labels(tmp_path / "out.txt", labels)
+    again = read_tracking_labels(tmp_path / "out.txt")
+    np.testing.assert_array_equal(again.score, scores)
+    assert again.score[0] > again.score[1]
+    for field in ("truncation", "occlusion", "alpha", "bbox2d", "boxes_cam", "frame", "track_id"):
+        np.testing.assert_array_equal(getattr(again, field), getattr(labels, field))
+    cols = (tmp_path / "out.txt").read_text().splitlines()[1].split()
+    assert cols[3] == "0" and cols[4] == "0"  # integral truncation and occlusion stay integers (devkit int columns)
+
+
+def read_tracking_labels_text(tmp_path, text: str):
+    path = tmp_path / "in.txt"
+    path.write_text(text + "\n")
+    return read_tracking_labels(path)
 
 
 def _figures(gt, trk, num_frames, cls):
@@ -166,9 +219,9 @@ def _in_frame_order(a, b):
 
 
 def test_tracker_output_written_exactly_rescores_to_the_in_memory_figures(tmp_path, shared_data):
-    """``write_tracking_output`` writes every float exactly: the written tracks re-score to the in-memory figures
-    bit for bit under both rules (per-pass re-averaging and means computed once). Six decimals
-    (``write_tracking_labels``) move them: the evaluation thresholds at the per-track mean scores themselves."""
+    """``write_tracking_output`` and ``write_tracking_labels`` write every float exactly: the written tracks re-score
+    to the in-memory figures bit for bit under both rules (per-pass re-averaging and means computed once). Six
+    decimals move them: the evaluation thresholds at the per-track mean scores themselves."""
     from dataclasses import replace
 
     from simval.io.kitti_export import tracking_output_text, write_tracking_output
@@ -193,7 +246,9 @@ def test_tracker_output_written_exactly_rescores_to_the_in_memory_figures(tmp_pa
         assert _figures(gt, again, 78, cls) == in_memory, name  # exactly, under both rules
         for field in ("score", "boxes_cam", "bbox2d", "alpha", "frame", "track_id"):
             np.testing.assert_array_equal(getattr(again, field), getattr(trk, field))
-        write_tracking_labels(tmp_path / "six.txt", trk)
+        write_tracking_labels(tmp_path / f"{name}_labels.txt", trk)  # the label writer is exact too
+        assert _figures(gt, read_tracking_labels(tmp_path / f"{name}_labels.txt"), 78, cls) == in_memory, name
+        (tmp_path / "six.txt").write_text(_six_decimals(trk))
         rounded = _figures(gt, read_tracking_labels(tmp_path / "six.txt"), 78, cls)
         moved.append([a != b for a, b in zip(rounded, in_memory, strict=True)])
     assert moved[0][0] and moved[1][1]  # six decimals move the reference rule's figure, then the means-once one

@@ -52,6 +52,8 @@ def test_example_table_fills_the_config():
         ({"camera": {"calibration_translation_m": [1, 2]}}, r"calibration_translation_m: expected 3 finite numbers"),
         ({"lidar": 3}, r"sensors.lidar: expected a table, got 3"),
         ({"noise": "yes"}, r"sensors.noise: expected true or false, got 'yes'"),
+        ({"seed": -1}, r"x.toml: sensors.seed: must be >= 0, got -1"),
+        ({"seed": 1.5}, r"x.toml: sensors.seed: expected an integer, got 1.5"),
     ],
 )
 def test_bad_tables_name_file_field_and_value(table, message):
@@ -68,3 +70,5 @@ def test_scenario_file_carries_its_sensors_table():
     assert parse_scenario({"map": "campus"}).sensors is None
     with pytest.raises(ValueError, match=r"s.toml: sensors.lidar.model: 'x' is not one of"):
         parse_scenario({"map": "campus", "sensors": {"lidar": {"model": "x"}}}, source="s.toml")
+    with pytest.raises(ValueError, match=r"s.toml: sensors.seed: must be >= 0, got -1"):
+        parse_scenario({"map": "campus", "sensors": {"seed": -1}}, source="s.toml")
