@@ -40,8 +40,9 @@ Our camera frame is already rectified, so R0_rect is identity and P2 = [K | 0].
 Every float is written as its shortest exact decimal (``repr``), so a file reads back to the same doubles.
 Tracker output (``write_tracking_output``, 18 columns: the tracking label columns and a score) is written the same
 way, so re-scoring the file reproduces the in-memory evaluation bit for bit: the AB3DMOT evaluation thresholds at
-the per-track mean scores themselves, and six decimals (``perception.data.kitti_format.write_tracking_labels``) move
-it: AB3DMOT's sequence 0015 cyclists with probability scores score 98.57 sAMOTA in memory, 64.80 re-read.
+the per-track mean scores themselves, and rounding moves it: written with six decimals, AB3DMOT's sequence 0015
+cyclists with probability scores score 98.57 sAMOTA in memory, 64.80 re-read (``write_tracking_labels`` also writes
+shortest exact decimals now).
 """
 
 from __future__ import annotations
