@@ -33,7 +33,7 @@ keeps them as ``(N, 7) [x, y, z, h, w, l, ry]``. Two conversions to the project'
 
 Every reader raises ``ValueError`` naming the file, line and value for bad input (wrong column count, non-numbers, NaN
 or non-positive sizes, a fractional value in an integer column such as occlusion ``1.5``, occlusion outside -1..3,
-truncation outside -1 / [0, 1] ([0, 2] in tracking files, whose ground truth holds levels), unknown class names,
+truncation outside -1 / [0, 2] (fractions, or the levels 0 / 1 / 2 of tracking ground truth), unknown class names,
 frame ids that go backwards, duplicated track ids in a frame). ``write_tracking_labels`` writes every float exactly.
 """
 
@@ -197,9 +197,11 @@ OCCLUSION_LEVELS = (-1, 0, 1, 2, 3)  # -1 DontCare / not given (detections), 0 v
 
 
 def _check_truncation(value: float, raw: str, path: Path, line_no: int, tracking: bool) -> None:
-    """-1 (DontCare, or not given as detectors write it) or a fraction in [0, 1]; tracking files also hold the levels
-    0, 1, 2 of the tracking ground truth, so [0, 2] there."""
-    hi = 2.0 if tracking else 1.0
+    """-1 (DontCare, or not given as detectors write it), a fraction in [0, 1], or one of the truncation levels 0, 1, 2
+    of the tracking ground truth, which object files derived from tracking sequences carry as well (the KITTI devkit
+    sample ``label_2/000006.txt`` holds ``Car 2 ...``): [0, 2] in every file."""
+    del tracking  # the same range for both layouts
+    hi = 2.0
     if value != -1.0 and not 0.0 <= value <= hi:
         raise ValueError(f"{path}:{line_no}: column 'truncated' must be -1 or in [0, {hi:g}], got {raw!r}")
 

@@ -148,9 +148,11 @@ def test_bad_other_files(tmp_path):
     p.write_text("Car 0 1.5 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")
     with pytest.raises(ValueError, match=r"det\.txt:1: column 'occluded' is not an integer: '1\.5'"):
         read_object_labels(p)
-    p.write_text("Car 1.5 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")
-    with pytest.raises(ValueError, match=r"det\.txt:1: column 'truncated' must be -1 or in \[0, 1\], got '1\.5'"):
+    p.write_text("Car 2.5 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")
+    with pytest.raises(ValueError, match=r"det\.txt:1: column 'truncated' must be -1 or in \[0, 2\], got '2\.5'"):
         read_object_labels(p)
+    p.write_text("Car 2 0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")  # a level, as the devkit sample has
+    assert read_object_labels(p).truncation.tolist() == [2.0]
     p.write_text("Car 0.25 1.0 -1.5 10 20 60 80 1.5 1.6 3.9 1.0 1.7 20.0 -1.57\n")  # integral floats are integers
     assert read_object_labels(p).occlusion.tolist() == [1]
     p.write_text("P2: 1 2 3\n")
