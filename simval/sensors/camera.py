@@ -5,6 +5,10 @@ mount pose and its frustum is set from ``fx, fy, cx, cy`` so that a point projec
 ``u = fx * X / Z + cx`` names (pixel centres at integer coordinates; OpenGL's pixel edges are at integers, hence the
 half-pixel terms in ``_set_frustum``).
 
+What it draws: every geom group (``CAMERA_GEOMGROUP``), so the camera sees every geom the LiDAR's rays can hit (the
+LiDAR may mask the robot's own groups; MuJoCo's default ``MjvOption`` would hide groups 3-5, e.g. the corridor's
+ceiling, leaving a black void). Overview renders (``simval.world.preview``) hide the ceilings on purpose.
+
 Frames: the mount pose is world-from-mount with the robot convention (x forward, y left, z up); the optical frame is
 OpenCV's (x right, y down, z forward). ``CameraCalib.lidar2cam`` maps LiDAR-frame points into the optical frame.
 """
@@ -19,6 +23,7 @@ import numpy as np
 
 from perception.core.types import CameraCalib
 
+CAMERA_GEOMGROUP = (1, 1, 1, 1, 1, 1)  # geom groups the camera draws (mjvOption.geomgroup): all of them
 # optical-from-mount rotation: optical x = -mount y, optical y = -mount z, optical z = mount x
 OPTICAL_FROM_MOUNT = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 
@@ -172,6 +177,8 @@ class Camera:
             raise GLBackendError(f"{_gl_help()} ({type(exc).__name__}: {exc})") from exc
         finally:
             glob.offwidth, glob.offheight, quality.offsamples = saved
+        self.scene_option = mujoco.MjvOption()  # what update_scene draws: every geom group (CAMERA_GEOMGROUP)
+        self.scene_option.geomgroup[:] = CAMERA_GEOMGROUP
         self._seg_enabled = False
         self._rgb = np.empty((intr.height, intr.width, 3), dtype=np.uint8)  # read buffers, reused by every render
         self._depth = np.empty((intr.height, intr.width), dtype=np.float32)
@@ -235,7 +242,7 @@ class Camera:
     def update(self, data: mujoco.MjData, mount_pose: np.ndarray) -> None:
         """Build the render scene of ``data`` seen from ``mount_pose`` (world-from-mount)."""
         r = self.renderer
-        r.update_scene(data, camera=-1)
+        r.update_scene(data, camera=-1, scene_option=self.scene_option)
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.config.shadows)
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._set_frustum(mount_pose)

@@ -14,7 +14,8 @@ from simval.world.scene import COLLISION_BIT
 from simval.world.world import STATIC_ID, World
 
 CLASS_COLOURS = {ObjectClass.PEDESTRIAN: "tab:red", ObjectClass.CAR: "tab:blue", ObjectClass.CYCLIST: "tab:orange"}
-HIDDEN_GROUPS = (3,)  # geom groups left out of overview renders (ceilings)
+HIDDEN_GROUPS = (3,)  # geom groups left out of overview renders (ceilings), to show the inside from above; the
+# sensor camera draws every group (simval.sensors.camera.CAMERA_GEOMGROUP), ceilings included
 
 
 def map_extent(world: World) -> tuple[float, float, float, float]:
@@ -34,6 +35,7 @@ def render_overview(world: World, width: int = 1280, height: int = 960) -> np.nd
     cam.elevation = -60.0
     cam.azimuth = 90.0
     option = mujoco.MjvOption()
+    option.geomgroup[:] = 1  # every group but the hidden ones (MuJoCo's default would also hide 4 and 5)
     for g in HIDDEN_GROUPS:
         option.geomgroup[g] = 0
     renderer = mujoco.Renderer(world.model, height=height, width=width)
