@@ -9,7 +9,9 @@ or cast (oracle modes only): the truth boxes within ``oracle_range`` are the ora
 gymnasium environments use to reach their speed.
 
 The oracle modes feed the truth boxes that the sensors could see: at least ``oracle_min_points`` LiDAR points (or
-camera visibility) and within ``oracle_range`` metres of the LiDAR.
+camera visibility) and within ``oracle_range`` metres of the LiDAR. The oracle is a perfect detector of what the
+sensors see: an occluded agent has no box until it is seen again, and keeping its identity across the gap is the
+tracker's job; the oracle modes track with SimpleTrack's simulator preset (``sim_config``) for that reason.
 
 Planner: any ``simval.planner.Planner`` (``reset(scenario, seed)`` once, then ``plan(observation)`` every frame); the
 built-in ``SamplingPlanner`` with ``LoopConfig.planner`` by default. ``LoopConfig.planner`` also holds the robot's
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -60,6 +62,7 @@ class LoopConfig:
     stop_at_goal: bool = True  # end the run when the robot reaches its goal
     costmap_resolution: float = 0.25  # m per cell of the planner's cost-to-go map
     keep_points_every: int = 10  # keep the LiDAR points of every n-th frame in the records (for the report)
+    keep_frames: int = 16  # sensor frames the records keep at most (the stride doubles when more would be kept)
     standing_speed: float = 0.3  # m/s, tracked agents slower than this are routed around in the cost-to-go
     local_window: float = 6.0  # m, half size of the window around the robot where they are
 
@@ -68,6 +71,8 @@ class LoopConfig:
             raise ValueError(f"LoopConfig.frames must be >= 1, got {self.frames}")
         if self.camera_every < 0:
             raise ValueError(f"LoopConfig.camera_every must be >= 0, got {self.camera_every}")
+        if self.keep_frames < 1:
+            raise ValueError(f"LoopConfig.keep_frames must be >= 1, got {self.keep_frames}")
         if self.perception.mode is PerceptionMode.FULL and not self.sensors:
             raise ValueError("LoopConfig: perception mode 'full' needs the sensors (sensors=True)")
 
@@ -83,7 +88,7 @@ class FrameRecord:
     plan: Plan
     plan_ms: float
     sensor_ms: float
-    frame: Frame | None = None  # kept every ``keep_points_every`` frames and whenever a camera image was taken
+    frame: Frame | None = None  # kept for at most ``keep_frames`` frames, evenly spread (``ClosedLoop.step``)
 
 
 @dataclass
@@ -103,8 +108,19 @@ class LoopResult:
 
 
 def build_pipeline(config: PipelineConfig, device: str = "cpu") -> tuple[Pipeline, list[str]]:
-    """``perception.pipeline.build_pipeline`` with the weights shipped in ``weights/``."""
-    return build_from_weights(config, RTMCT_WEIGHTS, UNIMT_WEIGHTS, device)
+    """``perception.pipeline.build_pipeline`` with the weights shipped in ``weights/``. The oracle modes track with
+    SimpleTrack's simulator preset (``sim_config``: a track outlives the occlusions during which the oracle, a
+    perfect detector of what the sensors see, has no box for its agent); ``full`` with the paper's tracker."""
+    from perception.tracking.config import sim_config
+    from perception.tracking.tracker import Tracker
+
+    pipeline, notes = build_from_weights(config, RTMCT_WEIGHTS, UNIMT_WEIGHTS, device)
+    tracker = pipeline.tracker.config
+    if config.mode is not PerceptionMode.FULL:
+        tracker = sim_config()
+        pipeline = Pipeline(config, tracker=Tracker(tracker, device=device), predictor=pipeline.predictor)
+    notes.append(f"tracker: SimpleTrack preset {tracker.name!r}")
+    return pipeline, notes
 
 
 def seen_truth(truth: Truth, max_range: float, min_points: int | None) -> np.ndarray:
@@ -123,6 +139,28 @@ def oracle_detections(truth: Truth, max_range: float, min_points: int | None) ->
     """The ``seen_truth`` boxes (ego frame) as detections with score 1."""
     keep = seen_truth(truth, max_range, min_points)
     return Detections(truth.boxes[keep].copy(), np.ones(int(keep.sum())), truth.labels[keep].astype(np.int64))
+
+
+# m beyond ``oracle_range``: truth farther from the LiDAR than range + margin can neither overlap nor lie within a
+# matching centre distance (4 m at most) of a box inside the range, so the stored records drop it (scores unchanged)
+TRUTH_MARGIN = 10.0
+TRUTH_ROWS = ("boxes", "labels", "track_ids", "boxes_world", "velocities", "num_points", "visible", "occlusion")
+
+
+def compact_record(rec: FrameRecord, max_distance: float) -> None:
+    """Shrink a record, once its frame has been seen in full, to what the scores and the report read: the truth
+    within ``max_distance`` m of the LiDAR (the scored region with ``TRUTH_MARGIN``; agents missing from a frame
+    count as out of range) and the plan without the candidate rollouts. Per-frame memory is then that of the
+    scored boxes, tracks and predictions (``simval bench memory``)."""
+    t = rec.truth
+    near = np.hypot(t.boxes[:, 0], t.boxes[:, 1]) <= max_distance
+    if not near.all():
+        rows = {name: getattr(t, name) for name in TRUTH_ROWS}
+        rec.truth = replace(t, **{k: v[near] for k, v in rows.items() if len(v) == len(near)})
+    plan = rec.plan
+    if getattr(plan, "candidates", None) is not None and plan.candidates.size:
+        # the rollout is a view of the candidates: a copy of its own lets them go
+        rec.plan = replace(plan, candidates=np.zeros((0, 0, 3)), rollout=np.array(plan.rollout))
 
 
 def costmap_for(world: World, goal, resolution: float, inflation: float) -> CostToGo:
@@ -217,6 +255,8 @@ class ClosedLoop:
 
             self.camera = Camera(self.world.model, camera_config(scenario))
         self.records: list[FrameRecord] = []
+        self.keep_stride = max(cfg.keep_points_every, 0)  # records with index % stride == 0 keep their sensor frame
+        self.kept: list[int] = []  # indices of the records that hold their sensor frame
         self.last_frame: Frame | None = None  # the full frame of the last step (records keep only some)
         self.reached_goal = False
         self.goal_time: float | None = None
@@ -319,7 +359,9 @@ class ClosedLoop:
         else:
             self.world.set_robot_command(plan.v, plan.omega)
         i = len(self.records)
-        keep = frame.images or (cfg.keep_points_every > 0 and i % cfg.keep_points_every == 0)
+        if self.records:
+            compact_record(self.records[-1], cfg.oracle_range + TRUTH_MARGIN)  # on_frame has seen it in full
+        keep = self.keep_stride > 0 and i % self.keep_stride == 0
         rec = FrameRecord(
             i,
             float(frame.timestamp),
@@ -333,7 +375,20 @@ class ClosedLoop:
             frame if keep else None,
         )
         self.records.append(rec)
+        if keep:
+            self._keep_frame(i)
         return rec
+
+    def _keep_frame(self, i: int) -> None:
+        """Record ``i`` keeps its sensor frame; beyond ``keep_frames`` kept, the stride doubles and the frames off it
+        are let go, so the kept frames stay evenly spread over the run and their memory bounded."""
+        self.kept.append(i)
+        while len(self.kept) > max(self.config.keep_frames, 1):
+            self.keep_stride *= 2
+            for j in self.kept:
+                if j % self.keep_stride:
+                    self.records[j].frame = None
+            self.kept = [j for j in self.kept if j % self.keep_stride == 0]
 
     def run(self, on_frame: Callable[[FrameRecord, Frame], None] | None = None) -> LoopResult:
         """Run to the end (frames, or the goal). ``on_frame(record, frame)`` sees every full frame (for recording)."""
@@ -345,6 +400,8 @@ class ClosedLoop:
         return self.result(time.perf_counter() - t0)
 
     def result(self, wall_s: float = 0.0) -> LoopResult:
+        if self.records:
+            compact_record(self.records[-1], self.config.oracle_range + TRUTH_MARGIN)
         return LoopResult(
             self.scenario,
             self.config,

@@ -18,10 +18,16 @@ Timelines ``frame`` (sensor frame index) and ``sim_time`` (s). Entities:
 Size: every entity is buffered and sent as columns (``rr.send_columns``) every ``flush_every`` frames, so a chunk
 holds up to that many frames of one entity instead of one row. The default 30 s run (``simval run``) writes about
 3 MB in about 100 chunks (``docs/formats.md``). ``simval.recording_reader`` reads a recording back.
+
+Memory: the stream writes to its file sink (``RecordingStream.save``) as columns are sent, so nothing logged stays in
+memory past a flush; what the recorder itself keeps is bounded: the last ``history_frames`` positions of the live
+tracks and at most ``path_points`` positions of the robot path (its stride doubles beyond). ``simval bench memory``
+measures a long run.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,12 +75,13 @@ class RecordConfig:
     history_frames: int = 30  # past frames of each track's drawn history
     trail_stride: int = 3  # track histories and the robot path keep every n-th position (and the first and last)
     flush_every: int = 100  # frames buffered before their columns are sent (one chunk per entity)
+    path_points: int = 1000  # points of the drawn robot path at most (its stride doubles beyond: bounded per frame)
 
     def __post_init__(self) -> None:
         for name in ("sweep_every", "sweep_max_points", "agent_max_points", "prediction_modes", "history_frames"):
             if getattr(self, name) < 0:
                 raise ValueError(f"RecordConfig.{name}: must be >= 0, got {getattr(self, name)}")
-        for name in ("prediction_stride", "trail_stride", "flush_every"):
+        for name in ("prediction_stride", "trail_stride", "flush_every", "path_points"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RecordConfig.{name}: must be >= 1, got {getattr(self, name)}")
         for name in ("sweep_voxel", "agent_voxel", "agent_margin"):
@@ -200,8 +207,13 @@ class Recorder:
         self.robot_size = np.asarray(robot_size, dtype=np.float64)
         self.goal = np.asarray(world.scenario.robot.goal, dtype=np.float64)
         self.seed = world.seed
-        self.track_paths: dict[int, list[np.ndarray]] = {}
+        # each track's last ``history_frames`` positions and the frame it was last seen (tracks gone for longer are
+        # dropped); the robot path as drawn: every ``path_stride``-th position, at most ``path_points`` of them
+        self.track_paths: dict[int, deque[np.ndarray]] = {}
+        self.track_seen: dict[int, int] = {}
         self.robot_path: list[np.ndarray] = []
+        self.path_stride = self.config.trail_stride
+        self.path_positions = 0  # robot positions seen
         self.pinhole_logged = False
         self.frames_buffered = 0
         self.columns: dict[str, _Columns] = {}
@@ -289,9 +301,7 @@ class Recorder:
         self._boxes("world/detections", rec, transform_boxes(det.boxes, ego) if len(det) else np.zeros((0, 7)))
         tr, pr = rec.output.tracks, rec.output.predictions
         self._boxes("world/tracks", rec, tr.boxes, [f"id {int(i)}" for i in tr.track_ids])
-        for tid, b in zip(tr.track_ids.tolist(), tr.boxes, strict=True):
-            self.track_paths.setdefault(tid, []).append(np.array([b[0], b[1], 0.05]))
-        history = [self.track_paths[i][-cfg.history_frames :] for i in tr.track_ids.tolist()]
+        history = self._track_history(rec.index, tr)
         trails = [thin_polyline(h, cfg.trail_stride) for h in history if cfg.history_frames and len(h) > 1]
         self._strips("world/tracks/history", rec, trails)
         strips, colours = [], []
@@ -303,9 +313,7 @@ class Recorder:
         self._strips("world/predictions", rec, strips, np.array(colours, dtype=np.uint8).reshape(-1, 4))
         x, y, yaw = rec.robot[:3]
         self._boxes("world/robot", rec, np.array([[x, y, self.robot_size[2] / 2, *self.robot_size, yaw]]))
-        self.robot_path.append(np.array([x, y, 0.05]))
-        path = [thin_polyline(self.robot_path, cfg.trail_stride)] if len(self.robot_path) > 1 else []
-        self._strips("world/robot/path", rec, path)
+        self._strips("world/robot/path", rec, self._robot_path(np.array([x, y, 0.05])))
         roll = rec.plan.rollout
         self._strips("world/robot/plan", rec, [np.column_stack([roll[:, :2], np.full(len(roll), 0.1)])])
         if frame.images and frame.cameras:
@@ -314,6 +322,29 @@ class Recorder:
         self.frames_buffered += 1
         if self.frames_buffered >= cfg.flush_every:
             self.flush()
+
+    def _track_history(self, index: int, tracks) -> list[np.ndarray]:
+        """The last ``history_frames`` positions of each current track, this frame's included."""
+        n = max(self.config.history_frames, 1)
+        for tid, b in zip(tracks.track_ids.tolist(), tracks.boxes, strict=True):
+            self.track_paths.setdefault(tid, deque(maxlen=n)).append(np.array([b[0], b[1], 0.05]))
+            self.track_seen[tid] = index
+        for tid in [t for t, last in self.track_seen.items() if index - last > n]:
+            del self.track_paths[tid], self.track_seen[tid]
+        return [np.array(self.track_paths[i]) for i in tracks.track_ids.tolist()]
+
+    def _robot_path(self, position: np.ndarray) -> list[np.ndarray]:
+        """The robot's path up to ``position`` as one strip: every ``path_stride``-th position (the first included)
+        and the current one. Past ``path_points`` kept positions the stride doubles, so a frame logs a bounded
+        strip however long the run."""
+        if self.path_positions % self.path_stride == 0:
+            self.robot_path.append(position)
+        self.path_positions += 1
+        if len(self.robot_path) > self.config.path_points:
+            self.path_stride *= 2
+            self.robot_path = self.robot_path[::2]  # kept positions were every stride/2-th: now every stride-th
+        strip = self.robot_path if self.robot_path[-1] is position else [*self.robot_path, position]
+        return [np.array(strip)] if len(strip) > 1 else []
 
     def _lidar(self, rec: FrameRecord, frame: Frame, ego: np.ndarray) -> None:
         cfg, p = self.config, np.asarray(frame.points)

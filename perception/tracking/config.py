@@ -3,6 +3,8 @@
 Presets:
 - ``paper_diou_config``: the paper's tracker (3D DIoU, Hungarian, two stages at scores 0.5 / 0.1, max_age 4,
   min_hits 2, the released Kalman noise in (m/s)^2: ``released_simpletrack_kalman``).
+- ``sim_config``: the paper's tracker with a track life that outlives occlusions, for the simulator's oracle modes
+  (max_age 80, min_hits 1, centre distance < 2 m), chosen on simulated seeds by ``scripts/select_sim_tracker.py``.
 - ``simpletrack_config``: the original SimpleTrack defaults (3D GIoU > -0.5, score 0.7, max_age 2, min_hits 3,
   NMS 0.25).
 - ``kitti_config``: per-class settings for KITTI with PointRCNN detections, chosen by cross-validation
@@ -172,6 +174,34 @@ def paper_diou_config() -> TrackerConfig:
     """The paper's tracker (released code's DIoU configuration and Kalman noise), one setting for every class."""
     cfg = ClassConfig(kalman=released_simpletrack_kalman())
     return TrackerConfig(classes=(cfg,) * NUM_CLASSES, name="paper-diou")
+
+
+def sim_config() -> TrackerConfig:
+    """The paper's tracker with a track life for the simulator's oracle modes, one setting for every class.
+
+    The oracle is a perfect detector of what the sensors see, so an agent hidden behind a pillar or a group has no
+    box until it is seen again; with ``max_age`` 4 (0.4 s) its track dies and it comes back under a new id. Changes
+    against ``paper_diou_config``: a track survives 80 frames (8 s) without a match (it is not reported meanwhile:
+    ``output_coasted`` stays 0), is reported from its first detection (``min_hits`` 1: oracle boxes are true), and
+    matches on centre distance below 2 m (a DIoU gate of -0.2 is about 1.1 m for pedestrians, short of where a
+    coasted track's constant-velocity prediction and the reappearing agent can be apart). Chosen by
+    ``scripts/select_sim_tracker.py`` among max_age 4 / 20 / 80 / 160 / 320, min_hits 1 / 2 and the two gates, by
+    IDF1 on the oracle streams of seeds 1-3 of the ``corridor`` and ``crowd`` scenarios (longer lives tie with 80);
+    its held-out figures (seeds 11-13) are in docs/tracking.md.
+    """
+    base = paper_diou_config()
+    cls = tuple(
+        replace(
+            c,
+            max_age=80,
+            min_hits=1,
+            affinity=Affinity.CENTRE_DISTANCE,
+            match_threshold=-2.0,
+            second_stage_threshold=-2.0,
+        )
+        for c in base.classes
+    )
+    return TrackerConfig(classes=cls, name="sim")
 
 
 def simpletrack_config() -> TrackerConfig:

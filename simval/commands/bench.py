@@ -13,6 +13,7 @@ from simval.bench import (
     detection,
     detector,
     generate,
+    memory,
     metrics,
     miscalibration,
     pipeline,
@@ -45,6 +46,7 @@ BENCH_MODULES: tuple = (
     miscalibration,
     sim,
     sweep,
+    memory,
 )
 
 

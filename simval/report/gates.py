@@ -20,7 +20,11 @@ METRICS: tuple[tuple[str, bool, str], ...] = (
     (r"det\.frames", False, "frames scored"),
     (r"trk\.(MOTA|IDF1|HOTA|DetA|AssA)", False, "tracking scores, %"),
     (r"trk\.(mostly_tracked|truth_objects)", False, "counts of tracked / truth objects"),
-    (r"trk\.(MOTP|id_switches|false_positives|misses)", True, "localisation error (m) and error counts"),
+    (
+        r"trk\.(MOTP|id_switches(_occlusion|_out_of_range|_association)?|false_positives|misses)",
+        True,
+        "localisation error (m) and error counts (id switches also by cause)",
+    ),
     (rf"pred\.(minADE|minFDE|miss_rate)\d+(\.{_CLASS})?", True, "prediction errors (m) and miss rate"),
     (r"pred\.(samples|horizon_s)", False, "prediction samples, horizon (s)"),
     (r"nav\.(success|reached_goal|min_separation)", False, "success, goal reached (0/1), min separation (m)"),

@@ -6,7 +6,8 @@ within ``oracle_range`` of the LiDAR, the same set the oracle modes are given.
 - detection: KITTI AP_R40 (3D, moderate difficulty) per class and their mean ``det.mAP`` (%), and the centre-distance
   mAP (%), from ``simval.metrics.detection``;
 - tracking: CLEAR MOT / IDF1 (3D IoU >= 0.25, as AB3DMOT) and HOTA of the world-frame tracks,
-  ``simval.metrics.tracking``;
+  ``simval.metrics.tracking``, with the id switches split by cause (occlusion, out of range, association:
+  ``simval.report.switches``);
 - prediction: minADE_K / minFDE_K / miss rate of the tracks matched to a truth agent in their frame (centre distance
   <= ``match_distance``) against that agent's true future, by horizon, ``simval.metrics.prediction``;
 - navigation: success, collisions (the simulator's contact onsets), time to goal, path length, minimum separation and
@@ -20,18 +21,20 @@ within ``oracle_range`` of the LiDAR, the same set the oracle modes are given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from perception.core.classes import CLASS_NAMES
-from perception.core.types import Truth
+from perception.core.types import Tracks, Truth
 from simval.loop import LoopResult, seen_truth
 from simval.metrics.detection import DetectionSet, RangeFilter, evaluate_detection
 from simval.metrics.navigation import NavigationConfig, navigation_metrics
 from simval.metrics.prediction import DEFAULT_KS, PredictionEvaluator
-from simval.metrics.tracking import clear_mot, frames_from_boxes, hota
+from simval.metrics.tracking import MotCounts, clear_mot, frames_from_boxes, hota
+from simval.report import switches
 from simval.report.clearance import footprint_clearances
 
 TRACK_MIN_IOU = 0.25  # 3D IoU of a track-truth match (AB3DMOT's KITTI setting)
@@ -105,21 +108,43 @@ def _truth_sets(result: LoopResult):
     return [seen_truth(r.truth, cfg.oracle_range, min_pts) for r in result.records]
 
 
-def tracking_scores(result: LoopResult, scores: RunScores) -> None:
-    keeps = _truth_sets(result)
-    recs = result.records
+def agent_states(truth: Truth, max_range: float, min_points: int | None) -> dict[int, int]:
+    """Track id -> ``switches.SEEN`` / ``UNSEEN`` (in range, no sensor saw it) / ``OUT_OF_RANGE`` of one frame."""
+    in_range = np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]) <= max_range
+    seen = seen_truth(truth, max_range, min_points)
+    state = np.where(seen, switches.SEEN, np.where(in_range, switches.UNSEEN, switches.OUT_OF_RANGE))
+    return dict(zip(truth.track_ids.tolist(), state.tolist(), strict=True))
+
+
+def score_tracks(
+    truths: Sequence[Truth], tracks: Sequence[Tracks], max_range: float, min_points: int | None
+) -> tuple[dict, MotCounts]:
+    """Tracking scores of one sequence of world-frame tracks against the truth the sensors saw (``seen_truth``):
+    (the ``RunScores.tracking`` dict, the CLEAR MOT counts). The id switches are also split by cause
+    (``simval.report.switches``): ``id_switches_occlusion``, ``id_switches_out_of_range``,
+    ``id_switches_association``."""
+    keeps = [seen_truth(t, max_range, min_points) for t in truths]
     gt_frame = np.concatenate([np.full(int(k.sum()), i) for i, k in enumerate(keeps)] or [np.zeros(0)])
-    gt_ids = np.concatenate([r.truth.track_ids[k] for r, k in zip(recs, keeps, strict=True)] or [np.zeros(0)])
-    gt_boxes = np.concatenate([r.truth.boxes_world[k] for r, k in zip(recs, keeps, strict=True)] or [np.zeros((0, 7))])
-    hyp_frame = np.concatenate([np.full(len(r.output.tracks), i) for i, r in enumerate(recs)] or [np.zeros(0)])
-    hyp_ids = np.concatenate([r.output.tracks.track_ids for r in recs] or [np.zeros(0)])
-    hyp_boxes = np.concatenate([r.output.tracks.boxes for r in recs] or [np.zeros((0, 7))])
+    gt_ids = np.concatenate([t.track_ids[k] for t, k in zip(truths, keeps, strict=True)] or [np.zeros(0)])
+    gt_boxes = np.concatenate([t.boxes_world[k] for t, k in zip(truths, keeps, strict=True)] or [np.zeros((0, 7))])
+    hyp_frame = np.concatenate([np.full(len(tr), i) for i, tr in enumerate(tracks)] or [np.zeros(0)])
+    hyp_ids = np.concatenate([tr.track_ids for tr in tracks] or [np.zeros(0)])
+    hyp_boxes = np.concatenate([tr.boxes for tr in tracks] or [np.zeros((0, 7))])
     mot_in, hota_in = frames_from_boxes(
         gt_frame, gt_ids, gt_boxes, hyp_frame, hyp_ids, hyp_boxes, min_iou=TRACK_MIN_IOU, mode="3d"
     )
     mot = clear_mot(mot_in)
     h = hota(hota_in)
-    scores.tracking = {
+    # the frames of mot_in are those with truth or tracks; map their indices back to the sequence's
+    frame_of = np.union1d(gt_frame, hyp_frame).astype(np.int64)
+    events = [
+        replace(e, frame=int(frame_of[e.frame]), last_frame=int(frame_of[e.last_frame]))
+        for e in switches.switch_events(mot_in)
+    ]
+    causes = switches.count_causes(
+        switches.switch_causes(events, [agent_states(t, max_range, min_points) for t in truths])
+    )
+    out = {
         "MOTA": _pct(mot.mota),
         "MOTP": float(mot.motp),
         "IDF1": _pct(mot.idf1),
@@ -127,11 +152,22 @@ def tracking_scores(result: LoopResult, scores: RunScores) -> None:
         "DetA": _pct(h.deta),
         "AssA": _pct(h.assa),
         "id_switches": int(mot.num_switches),
+        **{f"id_switches_{c}": n for c, n in causes.items()},
         "false_positives": int(mot.num_false_positives),
         "misses": int(mot.num_misses),
         "mostly_tracked": int(mot.mostly_tracked),
         "truth_objects": int(mot.num_unique_objects),
     }
+    return out, mot
+
+
+def tracking_scores(result: LoopResult, scores: RunScores) -> None:
+    cfg = result.config
+    min_pts = cfg.oracle_min_points if cfg.sensors else None
+    recs = result.records
+    scores.tracking, _ = score_tracks(
+        [r.truth for r in recs], [r.output.tracks for r in recs], cfg.oracle_range, min_pts
+    )
 
 
 def true_futures(result: LoopResult, t0: float, ids, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:

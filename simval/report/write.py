@@ -40,6 +40,19 @@ def separation_definition(result: LoopResult) -> str:
     )
 
 
+def switch_definition(scores: RunScores) -> str:
+    """How the id switches split by cause (below the tracking table)."""
+    t = scores.tracking
+    if "id_switches" not in t:
+        return ""
+    n = {c: t.get(f"id_switches_{c}", 0) for c in ("occlusion", "out_of_range", "association")}
+    return (
+        f"id_switches = {t['id_switches']}: {n['occlusion']} after an occlusion (the agent was in range but no sensor "
+        f"saw it in a frame since its last match), {n['out_of_range']} after it left the scored range, "
+        f"{n['association']} by association (no such gap: the tracker gave the agent another track)."
+    )
+
+
 def separation_caveats(scores: RunScores) -> list[str]:
     """A note when ``nav.min_separation`` is negative beside zero collisions, else none."""
     nav = scores.navigation
@@ -105,6 +118,7 @@ def write_markdown(path: Path, result: LoopResult, scores: RunScores, gates: lis
     lines += [f"**Note:** {n}.\n" for n in separation_caveats(scores)]
     lines += _table("Detection (AP_R40 3D moderate, %)", scores.detection)
     lines += _table("Tracking (3D IoU 0.25)", scores.tracking)
+    lines += [switch_definition(scores), ""]
     lines += _table("Prediction (matched tracks, metres)", scores.prediction)
     lines += _table("Latency (ms per frame, medians and 90th percentiles)", scores.latency)
     lines += ["## Figures", ""]
