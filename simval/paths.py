@@ -14,3 +14,23 @@ WEIGHTS_DIR = REPO_ROOT / "weights"
 def shared_data_dir() -> Path:
     """``../shared/data`` relative to the repository root (override with SIMVAL_SHARED_DATA)."""
     return Path(os.environ.get("SIMVAL_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
+
+
+def git_commit() -> str:
+    """The repository's commit (with ``+modified`` when the working tree differs), or 'unknown' outside git."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+        if head.returncode:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return head.stdout.strip() + ("+modified" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"

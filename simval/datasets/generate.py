@@ -31,6 +31,7 @@ from perception.core.boxes import wrap_angle
 from perception.data import native as fmt
 from simval.datasets.suites import SequenceSpec, Suite, draw_sequence, load_suite
 from simval.io.native import SequenceWriter, atomic_write, json_bytes
+from simval.paths import git_commit
 
 MANIFEST_FILE = "manifest.json"
 RUN_FILE = "run.json"
@@ -77,28 +78,6 @@ def _point_at(pts: np.ndarray, s: float) -> np.ndarray:
     return pts[k] + (s - cum[k]) / seg[k] * (pts[k + 1] - pts[k])
 
 
-def _git_commit() -> str:
-    """The repository's commit (with ``+modified`` when the working tree differs), or 'unknown' outside git."""
-    import subprocess
-
-    from simval.paths import REPO_ROOT
-
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
-        if head.returncode:
-            return "unknown"
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=REPO_ROOT,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        return head.stdout.strip() + ("+modified" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def software_versions() -> dict:
     import cv2
     import mujoco
@@ -107,7 +86,7 @@ def software_versions() -> dict:
 
     return {
         "simval": simval.__version__,
-        "simval_commit": _git_commit(),
+        "simval_commit": git_commit(),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "mujoco": mujoco.__version__,
@@ -162,6 +141,14 @@ def simulate_sequence(spec: SequenceSpec, out: Path, image_format: str = "jpeg",
 # worker processes
 
 _QUEUE = None
+
+
+def simulate_task(spec: dict, out: str, image_format: str) -> dict:
+    """A Ray task of ``simval generate --backend ray``: one sequence from plain data (``SequenceSpec.to_json()``);
+    returns its done.json content."""
+    from simval.datasets.generate_ray import sequence_from_json
+
+    return simulate_sequence(sequence_from_json(spec), Path(out), image_format)
 
 
 def _init_worker(queue) -> None:
@@ -317,7 +304,7 @@ def _run(
                 results[spec.index] = result
                 bar.advance(task, spec.frames)
 
-            run_on_ray(todo, out, cfg.workers, cfg.image_format, cfg.address, done)
+            run_on_ray(todo, out, cfg.workers, cfg.image_format, cfg.address, done, simulate_task)
             return
         if cfg.workers == 1:
             for spec in todo:

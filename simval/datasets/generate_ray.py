@@ -1,9 +1,10 @@
 """``simval generate --backend ray``: the sequences of a run as Ray tasks, the same bytes as the local backend.
 
 A task is one sequence: its ``SequenceSpec`` as plain data (``to_json()``), the output folder's absolute path and the
-image format. The worker rebuilds the spec and calls the same ``simulate_sequence`` as a local worker, which writes
-``OUT/.NAME.partial`` and renames it to ``OUT/NAME`` (on a cluster OUT is a folder every node mounts at the same path).
-The function is imported by the worker from its installed simval (pickled by reference), never shipped as code.
+image format. The task function (``simval.datasets.generate.simulate_task``, passed in by the caller) rebuilds the
+spec and calls the same ``simulate_sequence`` as a local worker, which writes ``OUT/.NAME.partial`` and renames it to
+``OUT/NAME`` (on a cluster OUT is a folder every node mounts at the same path). It is a module-level function,
+pickled by reference: the worker imports it from its installed simval, never receives it as code.
 Ray's retries are off: an error in a sequence stops the run as it does locally, and the next run resumes it.
 
 Ray's workers are processes the raylet starts (fork + exec of a fresh interpreter), so no worker inherits a MuJoCo
@@ -30,13 +31,6 @@ def sequence_from_json(d: dict) -> SequenceSpec:
     )
 
 
-def simulate_task(spec: dict, out: str, image_format: str) -> dict:
-    """The Ray task: one sequence from plain data; returns its done.json content (+ GL renderer)."""
-    from simval.datasets.generate import simulate_sequence
-
-    return simulate_sequence(sequence_from_json(spec), Path(out), image_format)
-
-
 def run_on_ray(
     todo: list[SequenceSpec],
     out: Path,
@@ -44,13 +38,15 @@ def run_on_ray(
     image_format: str,
     address: str | None,
     on_done: Callable[[SequenceSpec, dict], None],
+    task: Callable[[dict, str, str], dict],
 ) -> None:
-    """Simulate ``todo`` with at most ``workers`` sequences in flight; ``on_done(spec, result)`` per finished one.
-    Without ``address`` a local instance (localhost only, no dashboard, ``workers`` CPUs) is started and stopped."""
+    """Simulate ``todo`` with at most ``workers`` sequences in flight, each by ``task(spec_json, out, image_format)``;
+    ``on_done(spec, result)`` per finished one. Without ``address`` a local instance (localhost only, no dashboard,
+    ``workers`` CPUs) is started and stopped."""
     from simval.sweep.ray_backend import init_ray
 
     ray, started = init_ray(address, workers)
-    remote = ray.remote(num_cpus=1, max_retries=0)(simulate_task)
+    remote = ray.remote(num_cpus=1, max_retries=0)(task)
     queue = list(reversed(todo))
     pending: dict = {}  # ObjectRef -> SequenceSpec
     target = str(Path(out).resolve())

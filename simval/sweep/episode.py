@@ -38,9 +38,9 @@ def code_version() -> str:
     global _CODE_VERSION
     if _CODE_VERSION is None:
         import simval
-        from simval.datasets.generate import _git_commit
+        from simval.paths import git_commit
 
-        _CODE_VERSION = f"simval {simval.__version__} ({_git_commit()})"
+        _CODE_VERSION = f"simval {simval.__version__} ({git_commit()})"
     return _CODE_VERSION
 
 
