@@ -125,15 +125,18 @@ def plot(path: Path, table: dict, sets: list[Setting]) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    for name, rows in table.items():
-        clean = rows["clean"]["bev_map"]
-        rot = [(0.0, clean)] + [(s.rotation_deg, rows[s.name]["bev_map"]) for s in sets if s.rotation_deg > 0]
-        tr = [(0.0, clean)] + [(s.translation_cm, rows[s.name]["bev_map"]) for s in sets if s.translation_cm > 0]
-        axes[0].plot(*zip(*rot, strict=True), marker="o", label=name)
-        axes[1].plot(*zip(*tr, strict=True), marker="o", label=name)
+    for (name, rows), colour in zip(table.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False):
+        for metric, style in (("bev_map", "-"), ("3d_map", "--")):
+            clean = rows["clean"][metric]
+            rot = [(0.0, clean)] + [(s.rotation_deg, rows[s.name][metric]) for s in sets if s.rotation_deg > 0]
+            tr = [(0.0, clean)] + [(s.translation_cm, rows[s.name][metric]) for s in sets if s.translation_cm > 0]
+            label = f"{name}, {'BEV' if metric == 'bev_map' else '3-D'} mAP"
+            axes[0].plot(*zip(*rot, strict=True), style, marker="o", color=colour, label=label)
+            axes[1].plot(*zip(*tr, strict=True), style, marker="o", color=colour, label=label)
+    axes[0].set_ylim(bottom=0)
     axes[0].set_xlabel("rotation error (deg)")
     axes[1].set_xlabel("translation error (cm)")
-    axes[0].set_ylabel("BEV mAP_R40 (%)")
+    axes[0].set_ylabel("mAP_R40 (%)")
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
