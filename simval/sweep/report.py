@@ -93,8 +93,8 @@ def plot_rates(rows: list[dict], path: Path) -> None:
             r = rates(sel)
             p, (lo, hi) = r.rate(o), r.interval(o)
             vals.append(p)
-            err_lo.append(p - lo)
-            err_hi.append(hi - p)
+            err_lo.append(max(p - lo, 0.0))
+            err_hi.append(max(hi - p, 0.0))
         xs = [i + (j - 1.5) * width for i in range(len(g))]
         ax.bar(xs, vals, width, yerr=[err_lo, err_hi], capsize=2, label=o)
     ax.set_xticks(range(len(g)), labels, rotation=20, ha="right", fontsize=8)

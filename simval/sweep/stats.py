@@ -26,7 +26,8 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # the bounds hold p exactly (at k = 0 or n, centre -/+ half is p only up to rounding, e.g. 1e-17 above 0)
+    return (min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)))
 
 
 def rate_worse_p(k_a: int, n_a: int, k_b: int, n_b: int, higher_is_worse: bool) -> float:

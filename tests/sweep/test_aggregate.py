@@ -12,6 +12,15 @@ from simval.sweep.spec import SweepSpec
 from simval.sweep.stats import rate_worse_p, statistic, wilson
 
 
+def test_wilson_interval_holds_the_rate_exactly_at_zero_and_one():
+    """At k = 0 or k = n the bounds equal the rate exactly (a rounding residue above 0 made the report's error bars
+    negative and the nightly report fail)."""
+    for n in range(1, 400):
+        for k in (0, n):
+            lo, hi = wilson(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n, lo, hi)
+
+
 def test_wilson_interval_matches_published_values():
     # Newcombe (1998), Table I: 0/10 -> [0, 0.2775]; 81/263 -> [0.2553, 0.3662] (95 %)
     assert wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
