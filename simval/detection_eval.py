@@ -65,13 +65,21 @@ AP_DECODING = PostConfig(top_k=50, score_threshold=0.0, circle_nms_radius=0.55)
 
 
 def detect_frames(
-    detector, frames: EvalFrames, lidar_only: bool = False, progress=None, post: PostConfig | None = AP_DECODING
+    detector,
+    frames: EvalFrames,
+    lidar_only: bool = False,
+    progress=None,
+    post: PostConfig | None = AP_DECODING,
+    prepare=None,
 ) -> tuple[list, list]:
-    """(truths, detections) of every evaluated frame."""
+    """(truths, detections) of every evaluated frame; ``prepare(k, frame) -> frame`` (optional) changes the k-th
+    frame before the detector sees it (``simval bench miscalibration``'s calibration errors)."""
     truths: list[Truth] = []
     dets: list[Detections] = []
-    for s, i in frames.items():
+    for k, (s, i) in enumerate(frames.items()):
         frame = s.frame(i, with_images=not lidar_only)
+        if prepare is not None:
+            frame = prepare(k, frame)
         truths.append(s.truth(i))
         dets.append(detector.detect([frame], post)[0])
         if progress is not None:

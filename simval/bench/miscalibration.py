@@ -87,17 +87,12 @@ def frame_errors(num_frames: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def detect_under(detector, frames, setting: Setting, axes, directions, use_camera: bool, progress=None):
     """(truths, detections) of every frame with the ``setting``'s error applied to its calibration."""
-    from simval.detection_eval import AP_DECODING
+    from simval.detection_eval import detect_frames
 
-    truths, dets = [], []
-    for k, (s, i) in enumerate(frames.items()):
-        frame = s.frame(i, with_images=use_camera)
-        frame = perturbed(frame, error_transform(setting, axes[k], directions[k]))
-        truths.append(s.truth(i))
-        dets.append(detector.detect([frame], AP_DECODING)[0])
-        if progress is not None:
-            progress()
-    return truths, dets
+    def prepare(k, frame):
+        return perturbed(frame, error_transform(setting, axes[k], directions[k]))
+
+    return detect_frames(detector, frames, lidar_only=not use_camera, progress=progress, prepare=prepare)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

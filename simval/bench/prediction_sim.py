@@ -82,14 +82,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_path(name: str) -> Path:
+    """The scenario file of a ``--scenarios`` entry (``simval.world.scenario.scenario_file``), refused when missing."""
     from simval.paths import SCENARIOS_DIR
+    from simval.world.scenario import scenario_file
 
-    path = Path(name)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise ValueError(f"--scenarios: {name}: no such scenario file")
-        return path
-    path = SCENARIOS_DIR / f"{name}.toml"
+    path = scenario_file(name)
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml")))
         raise ValueError(f"--scenarios: {name!r} is not a scenario of {SCENARIOS_DIR} ({known}) nor a file")

@@ -316,9 +316,15 @@ def parse_scenario(data: dict, source: str = "<scenario>", name: str = "scenario
     )
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario TOML file. A bare name (``default``) is looked up in ``scenes/scenarios/``."""
+def scenario_file(path: str | Path) -> Path:
+    """The file of a scenario: a path as it is; a bare name (``default``) in ``scenes/scenarios/``."""
     p = Path(path)
     if not p.suffix and not p.exists():
         p = SCENES_DIR / "scenarios" / f"{p.name}.toml"
+    return p
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a scenario TOML file. A bare name (``default``) is looked up in ``scenes/scenarios/``."""
+    p = scenario_file(path)
     return parse_scenario(read_toml(p, "scenario"), source=str(p), name=p.stem)
