@@ -71,12 +71,14 @@ TRUTH_ROWS = (
     "truncation",
     "lidar_visible",
     "lidar_rays",
+    "bbox2d",
 )
-# Truth fields that may be absent (older data, readers that cannot tell): their "unknown" value and dtype
-TRUTH_UNKNOWN: dict[str, tuple[float, type]] = {
-    "truncation": (np.nan, np.float64),
-    "lidar_visible": (np.nan, np.float64),
-    "lidar_rays": (-1, np.int64),
+# Truth fields that may be absent (older data, readers that cannot tell): their "unknown" value, dtype, trailing shape
+TRUTH_UNKNOWN: dict[str, tuple[float, type, tuple[int, ...]]] = {
+    "truncation": (np.nan, np.float64, ()),
+    "lidar_visible": (np.nan, np.float64, ()),
+    "lidar_rays": (-1, np.int64, ()),
+    "bbox2d": (np.nan, np.float64, (4,)),
 }
 
 
@@ -101,13 +103,16 @@ class Truth:
     # hit the agent alone which return from it (0 when none would: see lidar_rays); NaN unknown
     lidar_rays: np.ndarray = field(default_factory=lambda: _empty((0,), np.int64))  # (N,) rays that would hit the
     # agent alone (lidar_visible's denominator; 0: no ray reaches it); -1 unknown
+    bbox2d: np.ndarray = field(default_factory=lambda: _empty((0, 4)))  # (N, 4) [u0, v0, u1, v1] tight extent of the
+    # agent's visible pixels in camera 0's image (the segmentation render; pixel indices, as KITTI's 2-D boxes), the
+    # pinhole image before lens distortion; NaN when no pixel of it is visible, or unknown
     camera_time_offset: float = 0.0  # s, camera 0's true capture time minus `timestamp` (<= 0)
 
     def __post_init__(self) -> None:
         n = len(self.boxes)
-        for name, (unknown, dtype) in TRUTH_UNKNOWN.items():
+        for name, (unknown, dtype, trail) in TRUTH_UNKNOWN.items():
             if n and len(getattr(self, name)) == 0:  # not given: unknown for every box
-                setattr(self, name, np.full(n, unknown, dtype=dtype))
+                setattr(self, name, np.full((n, *trail), unknown, dtype=dtype))
 
     def __len__(self) -> int:
         return len(self.boxes)

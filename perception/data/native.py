@@ -53,10 +53,12 @@ TRUTH_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
 }
 # Truth fields added after the first sequences were written: a line without one reads as unknown (Truth's
 # TRUTH_UNKNOWN: NaN, -1), never as a measured value. Unknown floats are written as null.
-OPTIONAL_TRUTH_FIELDS: dict[str, tuple[type, tuple[float, float]]] = {  # name -> (dtype, (lowest, highest))
-    "truncation": (np.float64, (0.0, 1.0)),
-    "lidar_visible": (np.float64, (0.0, 1.0)),
-    "lidar_rays": (np.int64, (-1, np.inf)),
+# name -> (dtype, trailing shape, (lowest, highest))
+OPTIONAL_TRUTH_FIELDS: dict[str, tuple[type, tuple[int, ...], tuple[float, float]]] = {
+    "truncation": (np.float64, (), (0.0, 1.0)),
+    "lidar_visible": (np.float64, (), (0.0, 1.0)),
+    "lidar_rays": (np.int64, (), (-1, np.inf)),
+    "bbox2d": (np.float64, (4,), (0.0, np.inf)),
 }
 CAMERA_TIME_OFFSETS = "camera_time_offsets"  # poses.json, per frame: CameraCalib.time_offset of each camera (s)
 
@@ -222,11 +224,13 @@ def truth_to_json(frame: int, truth: Truth) -> dict:
         if a.shape != (n, *trail):
             raise ValueError(f"Truth.{name}: expected shape {(n, *trail)} for {n} objects, got {a.shape}")
         out[name] = a.tolist()
-    for name, (dtype, _) in OPTIONAL_TRUTH_FIELDS.items():
+    for name, (dtype, trail, _) in OPTIONAL_TRUTH_FIELDS.items():
         a = np.asarray(getattr(truth, name), dtype=dtype)
-        if a.shape != (n,):
-            raise ValueError(f"Truth.{name}: expected shape {(n,)} for {n} objects, got {a.shape}")
-        out[name] = [v if v == v else None for v in a.tolist()]  # NaN (unknown) -> null
+        if a.size == 0:
+            a = a.reshape((0, *trail))
+        if a.shape != (n, *trail):
+            raise ValueError(f"Truth.{name}: expected shape {(n, *trail)} for {n} objects, got {a.shape}")
+        out[name] = np.where(np.isnan(a), None, a).tolist() if a.dtype.kind == "f" else a.tolist()  # NaN -> null
     offset = float(truth.camera_time_offset)
     if not np.isfinite(offset):
         raise ValueError(f"Truth.camera_time_offset: expected a finite number of seconds, got {offset!r}")
@@ -251,7 +255,7 @@ def truth_from_json(d: dict, ego_pose: np.ndarray, where: str) -> Truth:
             raise ValueError(f"{where}: field {name!r} has shape {a.shape}, expected {(n, *trail)}")
         fields[name] = a
     n = 0 if n is None else n
-    for name, (dtype, (lo, hi)) in OPTIONAL_TRUTH_FIELDS.items():
+    for name, (dtype, trail, (lo, hi)) in OPTIONAL_TRUTH_FIELDS.items():
         if name not in d:  # written before the field existed: Truth fills in "unknown"
             continue
         value = d[name]
@@ -261,12 +265,14 @@ def truth_from_json(d: dict, ego_pose: np.ndarray, where: str) -> Truth:
             a = np.asarray(value, dtype=dtype)  # null -> NaN (unknown)
         except (TypeError, ValueError, OverflowError):
             raise ValueError(f"{where}: field {name!r} is not an array of numbers") from None
-        if a.shape != (n,):
-            raise ValueError(f"{where}: field {name!r} has shape {a.shape}, expected {(n,)}")
+        if a.size == 0:
+            a = a.reshape((0, *trail))
+        if a.shape != (n, *trail):
+            raise ValueError(f"{where}: field {name!r} has shape {a.shape}, expected {(n, *trail)}")
         bad = ~np.isnan(a) & ((a < lo) | (a > hi)) if dtype is np.float64 else (a < lo) | (a > hi)
         if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"{where}: field {name!r}[{k}] = {a[k]!r} lies outside [{lo}, {hi}]")
+            k = int(np.flatnonzero(bad.reshape(n, -1).any(axis=1))[0])
+            raise ValueError(f"{where}: field {name!r}[{k}] = {a[k].tolist()!r} lies outside [{lo}, {hi}]")
         fields[name] = a
     ts = d.get("timestamp", 0.0)
     if not is_finite_number(ts):

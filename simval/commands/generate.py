@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+# simval.io.kitti_export.Box2D's values (literal here: the parser is built without importing the export)
+BOX2D_CHOICES = ("visible", "silhouette", "projected")
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -48,6 +51,13 @@ def add_parser(sub) -> None:
         metavar="DIR",
         help="also export the run to KITTI object (DIR/object) and tracking (DIR/tracking) layouts",
     )
+    p.add_argument(
+        "--kitti-box2d",
+        choices=BOX2D_CHOICES,
+        default=BOX2D_CHOICES[0],
+        help="the exported 2-D boxes: the visible pixels' extent (default), the 3-D box's silhouette cut at the image "
+        "border, or its 8 projected corners clipped",
+    )
     p.set_defaults(func=main)
 
 
@@ -79,7 +89,8 @@ def main(args) -> int:
         print_summary(summarize(args.out))
     if args.kitti is not None:
         from simval.datasets.export import export_kitti
+        from simval.io.kitti_export import Box2D, KittiExportConfig
 
-        n = export_kitti(args.out, args.kitti)
+        n = export_kitti(args.out, args.kitti, KittiExportConfig(box2d=Box2D(args.kitti_box2d)))
         print(f"exported {n} frames of {len(manifest['sequences'])} sequences to {args.kitti}")
     return 0

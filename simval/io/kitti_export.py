@@ -26,11 +26,15 @@ and the devkit's placeholders: ``-1 -1 -10`` for truncation, occlusion and alpha
 (-1 -1 -1, -1000 -1000 -1000, -10) in object labels, (-1000 -1000 -1000, -10 -1 -1, -1) and track id -1 in tracking
 labels, as in KITTI's own files.
 
-Fields: the 2-D box (``Box2D.VISIBLE``, the default) is the extent of the box's silhouette inside the image: the box
+Fields: the 2-D box (``Box2D.VISIBLE``, the default) is the tight extent of the object's visible pixels in the image,
+``Truth.bbox2d`` from the rig's segmentation renders (first and last pixel column and row; cut by occluders and by
+the image border, as KITTI's annotators drew boxes around what they saw). Objects in view with no visible pixel
+(hidden behind a wall, yet seen by the LiDAR) and truth written before the field existed take the silhouette box,
+the latter with a warning. ``Box2D.SILHOUETTE`` is the extent of the 3-D box's silhouette inside the image: the box
 cut at the camera's near plane, projected, and cut at the image border ([0, W-1] x [0, H-1], the pixel centres of
-the border pixels, as KITTI clips). It is the silhouette of the 3-D box, not of the agent's mesh: the truth carries
-no per-object pixel mask, so the box is not shrunk to the rendered pixels nor cut by occluders. ``Box2D.PROJECTED``
-gives the extent of the 8 projected corners clipped to the image. Truncation is the fraction of the silhouette's area
+the border pixels, as KITTI clips). ``Box2D.PROJECTED`` gives the extent of the 8 projected corners clipped to the
+image. All three are in the pinhole image: with lens distortion on (``CameraCalib.distortion``), map them through
+the distortion model as the image was. Truncation is the fraction of the silhouette's area
 outside the image (KITTI: "truncated refers to the object leaving image boundaries"; ``box_truncation``, the
 definition ``Truth.truncation`` uses too: where the truth has it, it is taken from there), a float in [0, 1] in object
 labels and binned to 0 (< ``TRUNCATION_LEVELS[0]``), 1 (< ``TRUNCATION_LEVELS[1]``) or 2 in tracking labels.
@@ -49,6 +53,7 @@ shortest exact decimals now).
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import Enum
@@ -84,7 +89,8 @@ class Unseen(Enum):
 class Box2D(Enum):
     """Which 2-D box a label gets."""
 
-    VISIBLE = "visible"  # the silhouette of the box in front of the camera, cut at the image border
+    VISIBLE = "visible"  # the tight extent of the object's visible pixels (Truth.bbox2d, the segmentation render)
+    SILHOUETTE = "silhouette"  # the silhouette of the 3-D box in front of the camera, cut at the image border
     PROJECTED = "projected"  # the extent of the 8 projected corners, clipped to the image
 
 
@@ -275,13 +281,19 @@ def camera_objects(truth: Truth, calib: CameraCalib, config: KittiExportConfig |
     x1, y1 = calib.width - 1.0, calib.height - 1.0
     known = np.asarray(truth.truncation, dtype=np.float64)  # the truth's own (the rig's), where it has them
     known = known if len(known) == n else np.full(n, np.nan)
-    rows, bbox, trunc = [], [], []
+    pixel_boxes = np.asarray(truth.bbox2d, dtype=np.float64).reshape(-1, 4)
+    pixel_boxes = pixel_boxes if cfg.box2d is Box2D.VISIBLE and len(pixel_boxes) == n else None
+    visible = np.asarray(truth.visible, dtype=np.float64)
+    rows, bbox, trunc, unknown = [], [], [], 0
     for i in np.flatnonzero(centre_depth > MIN_DEPTH):
         _, inside, truncation = silhouette_cut(corners[i], calib.intrinsics, calib.width, calib.height)
         if polygon_area(inside) <= 0:
             continue
-        if cfg.box2d is Box2D.VISIBLE:
+        if pixel_boxes is not None and np.isfinite(pixel_boxes[i]).all():
+            box = np.clip(pixel_boxes[i], 0.0, [x1, y1, x1, y1])
+        elif cfg.box2d is not Box2D.PROJECTED:
             box = np.r_[inside.min(axis=0), inside.max(axis=0)]
+            unknown += pixel_boxes is not None and len(visible) == n and visible[i] > 0
         else:
             uvw = corners[i] @ np.asarray(calib.intrinsics, dtype=np.float64).T
             uv = uvw[:, :2] / np.maximum(uvw[:, 2:3], MIN_DEPTH)
@@ -291,6 +303,12 @@ def camera_objects(truth: Truth, calib: CameraCalib, config: KittiExportConfig |
         trunc.append(float(known[i]) if np.isfinite(known[i]) else truncation)
     idx = np.array(rows, dtype=np.int64)
     bbox2d, truncation = np.array(bbox, dtype=np.float64).reshape(-1, 4), np.array(trunc, dtype=np.float64)
+    if unknown:
+        warnings.warn(
+            f"KITTI export: {unknown} visible object(s) have no pixel box (Truth.bbox2d unknown: data generated "
+            "before the field); their 2-D boxes are the 3-D boxes' silhouettes (KittiExportConfig.box2d)",
+            stacklevel=2,
+        )
     labelled = (num_points[idx] >= cfg.min_points) & (np.hypot(boxes[idx, 0], boxes[idx, 1]) <= cfg.max_range)
     if cfg.unseen is Unseen.DROP:
         idx, labelled, bbox2d, truncation = idx[labelled], labelled[labelled], bbox2d[labelled], truncation[labelled]

@@ -120,6 +120,28 @@ class CalibrationError:
         return delta
 
 
+def geom_pixel_extents(geom_ids: np.ndarray, ngeom: int) -> np.ndarray:
+    """(H, W) geom id per pixel (-1: none) -> (ngeom, 4) float64 [u0, v0, u1, v1]: the first and last column and row
+    holding each geom's pixels (pixel indices, u along a row), NaN for geoms without a pixel."""
+    flat = np.asarray(geom_ids).ravel()
+    pix = np.flatnonzero(flat >= 0)
+    return pixel_extents(pix, flat[pix], np.shape(geom_ids)[1], ngeom)
+
+
+def pixel_extents(pix: np.ndarray, geoms: np.ndarray, width: int, ngeom: int) -> np.ndarray:
+    """``geom_pixel_extents`` of the pixels ``pix`` (flat indices of an image ``width`` wide) of geoms ``geoms``."""
+    g = np.asarray(geoms, dtype=np.int64)
+    v, u = np.divmod(np.asarray(pix, dtype=np.int64), width)
+    lo = np.full((2, ngeom), np.iinfo(np.int64).max)
+    hi = np.full((2, ngeom), -1)
+    for k, coord in enumerate((u, v)):  # one-dimensional ufunc.at: ~30x faster than on (ngeom, 2) rows
+        np.minimum.at(lo[k], g, coord)
+        np.maximum.at(hi[k], g, coord)
+    out = np.r_[lo, hi].T.astype(np.float64)
+    out[hi[0] < 0] = np.nan
+    return out
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     intrinsics: Intrinsics = D435I_640
@@ -449,7 +471,8 @@ class Camera:
     def geom_pixel_counts_in_front(self, keep_geoms: np.ndarray, scene_depth: np.ndarray) -> tuple:
         """Isolation render of ``keep_geoms`` (bool (ngeom,)) -> ((ngeom,) int64 pixels of each kept geom, (ngeom,)
         int64 of those pixels where the geom is also the front surface of the full scene whose depth buffer is
-        ``scene_depth`` (``render_rgb``'s): where its depth equals the scene's there).
+        ``scene_depth`` (``render_rgb``'s): where its depth equals the scene's there, (ngeom, 4) float64 extent
+        [u0, v0, u1, v1] of those front pixels (``geom_pixel_extents``)).
 
         Equal depth means the same surface: the scene and the isolation render rasterise the geom with the same
         transforms, so its fragments get bit-identical depths, and any other surface in front has another depth."""
@@ -475,7 +498,11 @@ class Camera:
             (np.bincount(ids, minlength=len(lut)), np.bincount(ids[front], minlength=len(lut)))
         ):
             np.add.at(counts[row], lut[is_geom], per_segid[: len(lut)][is_geom])
-        return counts[0], counts[1]
+        pix = np.flatnonzero(front & (ids > 0))
+        geoms = lut[ids[pix]]
+        on_geom = geoms >= 0
+        extents = pixel_extents(pix[on_geom], geoms[on_geom], segids.shape[1], self.model.ngeom)
+        return counts[0], counts[1], extents
 
     def geom_pixel_counts(self, keep_geoms: np.ndarray | None = None) -> np.ndarray:
         """(ngeom,) int64 pixels of each model geom in the current scene (only ``keep_geoms`` drawn, if given)."""

@@ -283,7 +283,7 @@ class SensorRig:
         scene_depth: np.ndarray | None = None,
         shot: CameraShot | None = None,
     ) -> None:
-        """Set ``truth.num_points``, ``lidar_rays``, ``lidar_visible``, ``visible``, ``occlusion`` and
+        """Set ``truth.num_points``, ``lidar_rays``, ``lidar_visible``, ``visible``, ``occlusion``, ``bbox2d`` and
         ``truncation`` in place.
 
         Camera: from ``shot`` (``capture``'s: the world as the image shows it), or else from ``cam_pose`` (None: the
@@ -308,9 +308,8 @@ class SensorRig:
             else:
                 data = world.data
                 cam_pose = world.site_pose(self.config.camera_site) if cam_pose is None else cam_pose
-            _, unoccluded, frac = camera_visibility(
-                self.camera, data, cam_pose, world.geom_agent_ids, truth.track_ids, scene_depth
-            )
+            vis = camera_visibility(self.camera, data, cam_pose, world.geom_agent_ids, truth.track_ids, scene_depth)
+            unoccluded, frac, truth.bbox2d = vis.unoccluded, vis.fraction, vis.boxes
             boxes = shot.boxes_world if shot is not None and shot.boxes_world is not None else truth.boxes_world
             opt = np.linalg.inv(camera_pose_optical(cam_pose))  # optical-from-world, the true camera
             intr = self.camera.config.intrinsics
@@ -318,6 +317,7 @@ class SensorRig:
         else:
             unoccluded, frac = np.zeros(n, dtype=np.int64), np.zeros(n)
             truth.truncation = np.full(n, np.nan)  # no camera: no image to be truncated by
+            truth.bbox2d = np.full((n, 4), np.nan)
         truth.visible = frac
         truth.occlusion = occlusion_levels(frac, unoccluded > 0, truth.num_points, self.config.visibility_levels)
 

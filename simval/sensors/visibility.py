@@ -1,6 +1,6 @@
 """Visibility ground truth: LiDAR points per agent (exact, from hit ids), the LiDAR-visible fraction (the rays that
 would hit the agent alone, cast against its geoms only, and those of them that return from it), camera visibility
-fraction (segmentation renders) and an occlusion level.
+fraction and the extent of the visible pixels (segmentation renders) and an occlusion level.
 
 Camera visibility of an agent = its pixels in the full scene / its pixels when nothing else is drawn.
 The unoccluded counts come from renders in which only a group of agents is drawn; agents whose screen rectangles
@@ -19,11 +19,12 @@ resolves): the test allows 0.5% of an agent's pixels; on 80 generated frames of 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
-from simval.sensors.camera import Camera, camera_pose_optical
+from simval.sensors.camera import Camera, camera_pose_optical, geom_pixel_extents
 from simval.sensors.lidar import Lidar
 from simval.sensors.raycast import SplitCaster, _Frames
 
@@ -58,6 +59,27 @@ def track_sums(geom_values: np.ndarray, geom_agent_ids: np.ndarray, track_ids: n
     valid = sorted_ids[k] == geom_agent_ids
     np.add.at(out, order[k[valid]], np.asarray(geom_values, dtype=np.int64)[valid])
     return out
+
+
+def track_extents(geom_extents: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray) -> np.ndarray:
+    """(ngeom, 4) per-geom pixel extents (NaN: none) -> (N, 4) the extent of each track id's geoms together."""
+    track_ids = np.asarray(track_ids, dtype=np.int64)
+    geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
+    out = np.full((len(track_ids), 4), np.nan)
+    for i, tid in enumerate(track_ids):
+        ext = geom_extents[(geom_agent_ids == tid) & ~np.isnan(geom_extents[:, 0])]
+        if len(ext):
+            out[i] = np.r_[ext[:, :2].min(axis=0), ext[:, 2:].max(axis=0)]
+    return out
+
+
+class CameraVisibility(NamedTuple):
+    """Camera visibility truth of N agents."""
+
+    visible: np.ndarray  # (N,) int64 pixels of the agent in the full scene
+    unoccluded: np.ndarray  # (N,) int64 pixels of the agent drawn alone (0: off-screen)
+    fraction: np.ndarray  # (N,) visible / unoccluded in [0, 1], 0 when off-screen
+    boxes: np.ndarray  # (N, 4) [u0, v0, u1, v1] tight extent of the visible pixels (Truth.bbox2d); NaN: none
 
 
 _SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
@@ -119,8 +141,8 @@ def camera_visibility(
     geom_agent_ids: np.ndarray,
     track_ids: np.ndarray,
     scene_depth: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per agent: (visible pixels (N,), unoccluded pixels (N,), visible fraction (N,) in [0, 1], 0 when off-screen).
+) -> CameraVisibility:
+    """Per agent: visible and unoccluded pixels, the visible fraction and the visible pixels' extent.
 
     ``scene_depth``: the depth buffer of the full scene from ``mount_pose`` (``camera.scene_depth`` right after
     ``camera.render_rgb(data, mount_pose)``); None renders it (``Camera.render_scene_depth``). One isolation render
@@ -137,29 +159,34 @@ def camera_visibility(
         camera.update(data, mount_pose)
     visible = np.zeros(len(track_ids), dtype=np.int64)
     unoccluded = np.zeros(len(track_ids), dtype=np.int64)
+    boxes = np.full((len(track_ids), 4), np.nan)
     for grp in group_disjoint(screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)):
         keep = np.isin(geom_agent_ids, track_ids[grp])
-        drawn, in_front = camera.geom_pixel_counts_in_front(keep, scene_depth)
+        drawn, in_front, extents = camera.geom_pixel_counts_in_front(keep, scene_depth)
         unoccluded[grp] = track_sums(drawn, geom_agent_ids, track_ids[grp])
         visible[grp] = track_sums(in_front, geom_agent_ids, track_ids[grp])
+        boxes[grp] = track_extents(extents, geom_agent_ids, track_ids[grp])
     frac = np.where(unoccluded > 0, visible / np.maximum(unoccluded, 1), 0.0)
-    return visible, unoccluded, np.clip(frac, 0.0, 1.0)
+    return CameraVisibility(visible, unoccluded, np.clip(frac, 0.0, 1.0), boxes)
 
 
 def camera_visibility_reference(
     camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> CameraVisibility:
     """``camera_visibility`` from a segmentation render of the full scene plus one isolation render per group."""
     geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
     track_ids = np.asarray(track_ids, dtype=np.int64)
     camera.update(data, mount_pose)
-    visible = track_sums(camera.geom_pixel_counts(), geom_agent_ids, track_ids)
+    scene_ids = camera.render_geom_ids()
+    ngeom = camera.model.ngeom
+    visible = track_sums(np.bincount(scene_ids[scene_ids >= 0], minlength=ngeom), geom_agent_ids, track_ids)
+    boxes = track_extents(geom_pixel_extents(scene_ids, ngeom), geom_agent_ids, track_ids)
     unoccluded = np.zeros(len(track_ids), dtype=np.int64)
     for grp in group_disjoint(screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)):
         keep = np.isin(geom_agent_ids, track_ids[grp])
         unoccluded[grp] = track_sums(camera.geom_pixel_counts(keep), geom_agent_ids, track_ids[grp])
     frac = np.where(unoccluded > 0, visible / np.maximum(unoccluded, 1), 0.0)
-    return visible, unoccluded, np.clip(frac, 0.0, 1.0)
+    return CameraVisibility(visible, unoccluded, np.clip(frac, 0.0, 1.0), boxes)
 
 
 def occlusion_levels(

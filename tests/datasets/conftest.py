@@ -50,6 +50,9 @@ def make_items(rng: np.random.Generator, frames: int = 3, objects: int = 6, widt
             ego_pose=ego,
             timestamp=0.1 * i,
         )
+        box_rng = np.random.default_rng(i)  # pixel boxes of the rig's kind, inside the image (own stream: the rest
+        corner = box_rng.uniform(0, [width / 2, height / 2], (n, 2))  # of the sequence stays as it was drawn)
+        truth.bbox2d = np.c_[corner, np.minimum(corner + box_rng.uniform(2, 30, (n, 2)), [width - 1, height - 1])]
         img = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
         frame = Frame(
             points=pts,

@@ -159,10 +159,12 @@ def test_cli_reports_bad_suite(capsys, tmp_path):
 def test_summary_and_kitti_export_of_a_run(one_worker, tmp_path):
     from perception.core.boxes import wrap_angle
     from perception.data.kitti_format import cam_to_lidar_boxes, read_calib, read_tracking_labels
+    from simval.commands.generate import BOX2D_CHOICES
     from simval.datasets.export import export_kitti
     from simval.datasets.summary import summarize
-    from simval.io.kitti_export import camera_objects
+    from simval.io.kitti_export import Box2D, KittiExportConfig, camera_objects
 
+    assert BOX2D_CHOICES == tuple(b.value for b in Box2D)  # the CLI's choices are the export's
     out, _ = one_worker
     s = summarize(out)
     assert s["sequences"] == 2 and s["frames"] == 2 * FRAMES and s["bytes"] > 0
@@ -171,14 +173,24 @@ def test_summary_and_kitti_export_of_a_run(one_worker, tmp_path):
     seq = open_dataset(out)[1]
     calib = read_calib(tmp_path / "tracking" / "calib" / "0001.txt")
     labels = read_tracking_labels(tmp_path / "tracking" / "label_02" / "0001.txt")
+    pixel_boxes = 0
     for f in range(FRAMES):
         frame, truth = seq[f]
         rows = labels.select(labels.frame == f)
         kept = camera_objects(truth, frame.cameras[0]).index
         np.testing.assert_array_equal(rows.track_id, truth.track_ids[kept])
+        # 2-D boxes: the visible pixels' extent, inside the silhouette of the 3-D box (the agents fit their boxes)
+        sil = camera_objects(truth, frame.cameras[0], KittiExportConfig(box2d=Box2D.SILHOUETTE)).bbox2d
+        px = truth.bbox2d[kept]
+        has = np.isfinite(px).all(axis=1)
+        np.testing.assert_array_equal(rows.bbox2d[has], px[has])
+        np.testing.assert_array_equal(rows.bbox2d[~has], sil[~has])
+        assert np.all(px[has, :2] >= sil[has, :2] - 1.0) and np.all(px[has, 2:] <= sil[has, 2:] + 1.0)
+        pixel_boxes += int(has.sum())
         boxes = cam_to_lidar_boxes(rows.boxes_cam, calib)
         np.testing.assert_allclose(boxes[:, :6], truth.boxes[kept, :6], atol=1e-4)
         assert np.abs(wrap_angle(boxes[:, 6] - truth.boxes[kept, 6])).max(initial=0) < 1e-4
+    assert pixel_boxes >= FRAMES
 
 
 def test_exported_tracking_labels_score_perfectly_against_themselves(one_worker, tmp_path):

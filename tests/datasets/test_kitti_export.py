@@ -118,13 +118,18 @@ def test_object_without_points_becomes_dontcare_or_is_dropped(tmp_path, items):
         [12.0, 2.0, 0.0, 0.8, 0.6, 1.7, 0.0],
         [60.0, 0.0, 0, 4.0, 1.8, 1.5, 0],
     ]
-    truth = _truth(boxes, [12, 0, 40])
-    export_object([(frame, truth)], tmp_path)
+    truth = _truth(boxes, [12, 0, 40])  # no pixel boxes (Truth.bbox2d unknown): silhouettes, with a warning
+    with pytest.warns(UserWarning, match="3 visible object"):
+        export_object([(frame, truth)], tmp_path)
+    truth.bbox2d = np.array([[300.0, 200.0, 340.0, 330.0], [np.nan] * 4, [315.0, 230.0, 325.0, 236.0]])
     labels = read_object_labels(tmp_path / "label_2" / "000000.txt")
     assert list(labels.type_name) == ["Pedestrian", "DontCare", "DontCare"]
     # the DontCare lines keep the object's 2-D box and KITTI's placeholders for the rest
-    objs = camera_objects(truth, calib)
+    objs = camera_objects(truth, calib, KittiExportConfig(box2d=Box2D.SILHOUETTE))
     np.testing.assert_array_equal(labels.bbox2d, objs.bbox2d)
+    with pytest.warns(UserWarning, match="1 visible object"):  # the second has none, though visible: unknown
+        np.testing.assert_array_equal(camera_objects(truth, calib).bbox2d[[0, 2]], truth.bbox2d[[0, 2]])
+    truth.visible[1] = 0.0  # as the rig has it: no pixel box because no pixel is visible
     text = (tmp_path / "label_2" / "000000.txt").read_text().splitlines()
     assert text[1].split()[:4] == ["DontCare", "-1.0", "-1", "-10.0"]
     assert [float(v) for v in text[1].split()[8:]] == [-1, -1, -1, -1000, -1000, -1000, -10]
@@ -149,16 +154,17 @@ def test_truncation_is_the_fraction_of_the_silhouette_outside_the_image():
     y_left = cx * depth / f  # LiDAR y (left) of that ray at this depth
     board = [depth, y_left, 0.0, 0.01, 2.0, 1.0, 0.0]
     inside = [depth, 0.0, 0.0, 0.01, 2.0, 1.0, 0.0]
-    objs = camera_objects(_truth([board, inside], [5, 5]), calib)
+    sil = KittiExportConfig(box2d=Box2D.SILHOUETTE)
+    objs = camera_objects(_truth([board, inside], [5, 5]), calib, sil)
     assert list(objs.index) == [0, 1]
     assert abs(objs.truncation[0] - 0.5) < 2e-3 and objs.truncation[1] == 0.0
     # the visible 2-D box starts at the border; its projection would start 50 px (1 m at f / depth) left of it
     assert objs.bbox2d[0, 0] == 0.0 and abs(objs.bbox2d[0, 2] - 50.0) < 0.2
     # moved out to three quarters, then entirely out of the image
     board[1] = y_left + 0.5
-    assert abs(camera_objects(_truth([board], [5]), calib).truncation[0] - 0.75) < 2e-3
+    assert abs(camera_objects(_truth([board], [5]), calib, sil).truncation[0] - 0.75) < 2e-3
     board[1] = y_left + 1.5
-    assert len(camera_objects(_truth([board], [5]), calib).index) == 0
+    assert len(camera_objects(_truth([board], [5]), calib, sil).index) == 0
     # levels of the tracking labels
     levels = truncation_level(np.array([0.0, TRUNCATION_LEVELS[0] - 1e-9, TRUNCATION_LEVELS[0], 0.99]))
     assert list(levels) == [0, 0, 1, 2]
@@ -168,7 +174,7 @@ def test_box_cut_at_the_near_plane_and_the_projected_option():
     calib = _camera()
     # a long box beside the robot, from 1 m behind the camera to 5 m ahead, left of the view axis
     box = [2.0, 1.0, 0.0, 6.0, 1.0, 1.5, 0.0]
-    vis = camera_objects(_truth([box], [30]), calib)
+    vis = camera_objects(_truth([box], [30]), calib, KittiExportConfig(box2d=Box2D.SILHOUETTE))
     proj = camera_objects(_truth([box], [30]), calib, KittiExportConfig(box2d=Box2D.PROJECTED))
     assert vis.truncation[0] > 0.5  # most of its silhouette is beyond the left border
     assert vis.bbox2d[0, 0] == 0.0 and proj.bbox2d[0, 0] == 0.0
@@ -179,7 +185,7 @@ def test_box_cut_at_the_near_plane_and_the_projected_option():
     uv = uvw[:, :2] / np.maximum(uvw[:, 2:], 0.1)
     expect = np.clip(np.r_[uv.min(0), uv.max(0)], 0, [calib.width - 1, calib.height - 1] * 2)
     np.testing.assert_allclose(proj.bbox2d[0], expect)
-    with pytest.raises(ValueError, match="KittiExportConfig.box2d: expected one of 'visible', 'projected'"):
+    with pytest.raises(ValueError, match="box2d: expected one of 'visible', 'silhouette', 'projected'"):
         KittiExportConfig(box2d="tight")
     assert KittiExportConfig(unseen="drop").unseen is Unseen.DROP
 

@@ -2,6 +2,8 @@
 round trip through the native format (older sequences read as "unknown")."""
 
 import json
+import warnings
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -12,7 +14,7 @@ from perception.core.boxes import transform_boxes
 from perception.core.types import CameraCalib, Frame, Truth
 from perception.data.native import NativeSequence, truth_from_json, truth_to_json
 from simval.bench.detection import visibility_groups
-from simval.io.kitti_export import box_truncation, camera_objects
+from simval.io.kitti_export import Box2D, KittiExportConfig, box_truncation, camera_objects
 from simval.io.native import write_sequence
 from simval.sensors.camera import D435I_640
 from simval.sensors.lidar import LidarConfig
@@ -125,6 +127,42 @@ def test_rig_fills_truncation_from_the_image():
     assert truth.truncation[0] == 0.0 and 0.05 < truth.truncation[1] < 0.95 and truth.truncation[2] == 1.0
 
 
+def test_rig_fills_pixel_boxes_and_the_kitti_export_labels_them():
+    """Truth.bbox2d is the tight extent of the agent's visible pixels. A box agent in the open renders exactly its
+    3-D box, so its pixel box equals the silhouette box to a pixel; one whose right half (y < 0) is hidden by a wall
+    ends at the image column of the wall's edge; one behind a wall has no pixel box. The KITTI export labels the pixel
+    boxes by default, the silhouettes on request, and falls back to the silhouette for the hidden one."""
+    spec = ground_spec()
+    add_agent(spec, "open", (8.0, 2.0, 0.9), HALF)
+    add_agent(spec, "cut", (6.0, 0.0, 0.9), HALF)
+    # the wall's edge at y = 0 on x = 3: the camera's line of sight through the agent's centre (camera 1 m up)
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[3.0, -0.5, 1.5], size=[0.02, 0.5, 1.5])
+    add_agent(spec, "hidden", (7.0, -3.5, 0.9), HALF)
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[4.0, -2.0, 1.5], size=[0.05, 0.6, 1.5])
+    world = RigWorld(spec, {"open": (1, HALF), "cut": (2, HALF), "hidden": (3, HALF)})
+    with SensorRig(world, SensorRigConfig(noise=False, lidar=LidarConfig(slices=1))) as rig:
+        frame, truth = rig.capture(world)
+    calib = frame.cameras[0]
+    truth.num_points = np.full(3, 10)  # every one labelled (the hidden one may have no LiDAR return)
+    sil = camera_objects(truth, calib, KittiExportConfig(box2d=Box2D.SILHOUETTE))
+    assert list(sil.index) == [0, 1, 2]
+    box = truth.bbox2d
+    assert np.isfinite(box[:2]).all() and np.isnan(box[2]).all() and truth.visible[2] == 0.0
+    np.testing.assert_allclose(box[0], sil.bbox2d[0], atol=1.0)  # in the open: the rendered box is the 3-D box
+    assert abs(box[1, 0] - sil.bbox2d[1, 0]) <= 1.0 and abs(box[1, 1] - sil.bbox2d[1, 1]) <= 1.0
+    assert abs(box[1, 2] - calib.intrinsics[0, 2]) <= 1.5  # cut at the wall's edge: the principal column
+    assert box[1, 2] < sil.bbox2d[1, 2] - 40
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the hidden one has no visible pixel: the silhouette, without a warning
+        objs = camera_objects(truth, calib)
+    np.testing.assert_array_equal(objs.bbox2d[:2], box[:2])
+    np.testing.assert_array_equal(objs.bbox2d[2], sil.bbox2d[2])
+    old = replace(truth, bbox2d=np.zeros((0, 4)))  # as read from data written before the field
+    old.__post_init__()
+    with pytest.warns(UserWarning, match=r"2 visible object\(s\) have no pixel box"):
+        np.testing.assert_array_equal(camera_objects(old, calib).bbox2d, sil.bbox2d)
+
+
 # ---------------------------------------------------------------------------------------------------------------------
 # LiDAR visibility
 
@@ -191,6 +229,7 @@ def test_native_round_trip_of_the_new_fields(tmp_path):
     a = _truth(3)
     a.truncation, a.lidar_visible = np.array([0.0, 0.1234567890123, 1.0]), np.array([1.0, np.nan, 0.0])
     a.lidar_rays, a.camera_time_offset = np.array([12, 0, -1]), -0.0371
+    a.bbox2d = np.array([[3.0, 4.0, 117.0, 230.0], [np.nan] * 4, [0.0, 0.0, 639.0, 479.0]])
     b = _truth(2)
     write_sequence(tmp_path / "s", [_pair(a, -0.04), _pair(b, 0.0)])
     seq = NativeSequence(tmp_path / "s")
@@ -198,6 +237,8 @@ def test_native_round_trip_of_the_new_fields(tmp_path):
     np.testing.assert_array_equal(ra.truncation, a.truncation)
     np.testing.assert_array_equal(ra.lidar_visible, a.lidar_visible)  # NaN (unknown) written as null
     np.testing.assert_array_equal(ra.lidar_rays, a.lidar_rays)
+    np.testing.assert_array_equal(ra.bbox2d, a.bbox2d)
+    assert rb.bbox2d.shape == (2, 4) and np.isnan(rb.bbox2d).all()
     assert ra.camera_time_offset == -0.0371 and rb.camera_time_offset == 0.0
     assert np.all(np.isnan(rb.truncation)) and np.all(rb.lidar_rays == -1)
     assert seq.frame(0).cameras[0].time_offset == -0.04 and seq.frame(1).cameras[0].time_offset == 0.0
@@ -210,7 +251,7 @@ def test_native_sequence_written_before_the_fields_reads_unknown(tmp_path):
     root = tmp_path / "s"
     lines = [json.loads(x) for x in (root / "truth.jsonl").read_text().splitlines()]
     for d in lines:  # as written before the fields existed
-        for k in ("truncation", "lidar_visible", "lidar_rays", "camera_time_offset"):
+        for k in ("truncation", "lidar_visible", "lidar_rays", "bbox2d", "camera_time_offset"):
             del d[k]
     (root / "truth.jsonl").write_text("\n".join(json.dumps(d) for d in lines) + "\n")
     poses = json.loads((root / "poses.json").read_text())
@@ -221,6 +262,7 @@ def test_native_sequence_written_before_the_fields_reads_unknown(tmp_path):
     t = seq.truth(0)
     assert np.all(np.isnan(t.truncation)) and np.all(np.isnan(t.lidar_visible)) and np.all(t.lidar_rays == -1)
     assert t.camera_time_offset == 0.0 and seq.frame(0).cameras[0].time_offset == 0.0
+    assert t.bbox2d.shape == (2, 4) and np.isnan(t.bbox2d).all()
     assert not visibility_groups([t])["lidar_visible_0.66-1"].any()  # unknown: in no bin
 
 
@@ -231,6 +273,12 @@ def test_native_rejects_bad_visibility_values():
         truth_from_json(d, np.eye(4), "truth.jsonl:1")
     d["lidar_visible"], d["lidar_rays"] = [0.5], [None]
     with pytest.raises(ValueError, match="lidar_rays"):
+        truth_from_json(d, np.eye(4), "truth.jsonl:1")
+    d["lidar_rays"], d["bbox2d"] = [3], [[1.0, 2.0, 3.0]]
+    with pytest.raises(ValueError, match=r"field 'bbox2d' has shape \(1, 3\), expected \(1, 4\)"):
+        truth_from_json(d, np.eye(4), "truth.jsonl:1")
+    d["bbox2d"] = [[1.0, -2.0, 3.0, 4.0]]
+    with pytest.raises(ValueError, match=r"'bbox2d'\[0\] = \[1.0, -2.0, 3.0, 4.0\] lies outside"):
         truth_from_json(d, np.eye(4), "truth.jsonl:1")
 
 
@@ -257,5 +305,6 @@ def test_truth_select_keeps_every_row_field_aligned():
     t.lidar_visible = np.array([0.1, 0.2, 0.3, 0.4])
     s = t.select(np.array([True, False, True, False]))
     assert len(s) == 2 and np.all(s.lidar_rays == -1) and np.all(np.isnan(s.truncation))
+    assert s.bbox2d.shape == (2, 4)
     np.testing.assert_array_equal(s.lidar_visible, [0.1, 0.3])
     np.testing.assert_array_equal(s.track_ids, [0, 2])

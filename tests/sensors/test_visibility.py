@@ -27,7 +27,7 @@ def test_visibility_truth_of_a_crowd(crowd_world):
     truth = Truth(track_ids=TRACKS)
     truth.num_points = lidar_point_counts(sweep.agent_ids, TRACKS)
     with Camera(w.model) as cam:
-        visible_px, unoccluded_px, frac = camera_visibility(cam, w.data, cam_mount, w.geom_agent_ids, TRACKS)
+        visible_px, unoccluded_px, frac, px_boxes = camera_visibility(cam, w.data, cam_mount, w.geom_agent_ids, TRACKS)
         full = cam.render_geom_ids(w.data, cam_mount)
     truth.visible = frac
     truth.occlusion = occlusion_levels(frac, unoccluded_px > 0, truth.num_points)
@@ -42,8 +42,15 @@ def test_visibility_truth_of_a_crowd(crowd_world):
     assert frac[0] > 0.99 and 0.45 < frac[1] < 0.75 and frac[2] == 0.0 and frac[3] == 0.0
     assert visible_px[2] == 0 and unoccluded_px[2] > 50  # in view but hidden
     assert unoccluded_px[3] == 0  # out of view
-    for i in range(4):  # visible pixels are those of the full segmentation render
-        assert visible_px[i] == np.isin(full, np.nonzero(w.geom_agent_ids == TRACKS[i])[0]).sum()
+    for i in range(4):  # visible pixels are those of the full segmentation render, and so is their extent
+        mask = np.isin(full, np.nonzero(w.geom_agent_ids == TRACKS[i])[0])
+        assert visible_px[i] == mask.sum()
+        if mask.any():
+            rows, cols = np.nonzero(mask)
+            np.testing.assert_array_equal(px_boxes[i], [cols.min(), rows.min(), cols.max(), rows.max()])
+        else:
+            assert np.isnan(px_boxes[i]).all()
+    assert np.isnan(px_boxes[2:]).all() and np.isfinite(px_boxes[:2]).all()  # hidden and out of view: no box
     np.testing.assert_array_equal(truth.occlusion, [0, 1, 2, 0])
     np.testing.assert_array_equal(truth.unseen, [False, False, True, False])  # flagged, still present
 
@@ -103,9 +110,10 @@ def test_depth_visibility_equals_the_segmentation_reference(crowd_world):
                 cam, w, gids, mount = cam_world, world, world.geom_agent_ids, world.site_pose("robot/camera")
                 tracks = world.truth(world.site_pose("robot/lidar")).track_ids
             cam.render_rgb(w.data, mount)
-            vis, unocc, frac = camera_visibility(cam, w.data, mount, gids, tracks, cam.scene_depth)
-            vis_ref, unocc_ref, frac_ref = camera_visibility_reference(cam, w.data, mount, gids, tracks)
+            vis, unocc, frac, boxes = camera_visibility(cam, w.data, mount, gids, tracks, cam.scene_depth)
+            vis_ref, unocc_ref, frac_ref, boxes_ref = camera_visibility_reference(cam, w.data, mount, gids, tracks)
             np.testing.assert_array_equal(unocc, unocc_ref)
+            np.testing.assert_array_equal(boxes, boxes_ref)  # NaN where nothing is visible, in both
             assert np.all(np.abs(vis - vis_ref) <= 0.005 * unocc_ref)
             np.testing.assert_allclose(frac, frac_ref, atol=0.005, rtol=0)
             assert np.all(vis <= unocc)
