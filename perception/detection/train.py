@@ -17,6 +17,10 @@ Recipe (``../shared/reference/seed_code_facts.md``), and where it deviates for t
   small batch converged faster in the overfit probes.
 - Deviation (convergence aid, ``init_refs_from_data``): the decoder's learned reference points start at truth centres
   drawn from the training set (jittered) instead of U(0, 1) over the whole range; they remain learned parameters.
+- Convergence aid (``init_lidar_weights``, a LiDAR-only warm-up before fusion): the fusion model starts from the
+  weights of its LiDAR-only ablation (``load_lidar_weights``), which trains ~4x faster a step on the CPU; the image
+  backbone and the MME start fresh, and the decoder's fused output projection reads the LiDAR half as trained and
+  the image half from zero.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from perception.data.detection import (
     select_targets,
 )
 from perception.detection.checkpoint import export_weights, load_checkpoint, read_weights, save_checkpoint
+from perception.detection.config import ablation
 from perception.detection.detector import Detector
 
 CHECKPOINT = "checkpoint.pt"  # latest state (resume from it)
@@ -318,6 +323,38 @@ class _Run:
         return record
 
 
+def load_lidar_weights(model: torch.nn.Module, state: dict[str, torch.Tensor]) -> dict[str, int]:
+    """Load a LiDAR-only model's ``state`` into the fusion ``model`` of the same base config, in place.
+
+    Every LiDAR-only parameter has its namesake in the fusion model; those of the same shape are copied. MDA's output
+    projection reads ``[image, LiDAR]`` features in the fusion model (2d inputs) and LiDAR features alone in the
+    LiDAR-only one (d): its LiDAR columns and bias are copied and the image columns set to zero, so that the decoder
+    starts from what the LiDAR-only model computes. The rest (image backbone, MME) keeps its initialisation.
+    Returns counts of copied, widened and fresh tensors."""
+    own = model.state_dict()
+    counts = {"copied": 0, "widened": 0, "fresh": 0}
+    with torch.no_grad():
+        for name, value in state.items():
+            if name not in own:
+                raise ValueError(f"load_lidar_weights: {name!r} is not a parameter of the fusion model")
+            target = own[name]
+            if target.shape == value.shape:
+                target.copy_(value)
+                counts["copied"] += 1
+            elif name.endswith("cross.out_proj.weight") and target.shape == (value.shape[0], 2 * value.shape[1]):
+                d = value.shape[1]
+                target[:, :d] = 0.0  # image features (concatenated first)
+                target[:, d:] = value
+                counts["widened"] += 1
+            else:
+                raise ValueError(
+                    f"load_lidar_weights: {name!r} has shape {tuple(value.shape)}, the fusion model "
+                    f"{tuple(target.shape)}"
+                )
+    counts["fresh"] = len(own) - counts["copied"] - counts["widened"]
+    return counts
+
+
 def train(
     detector: Detector,
     train_set: DetectionDataset,
@@ -328,6 +365,7 @@ def train(
     progress: bool = True,
     meta: dict | None = None,
     init_weights: Path | None = None,
+    init_lidar_weights: Path | None = None,
 ) -> dict:
     """Train ``detector`` on ``train_set``; write checkpoints, logs and ``best.pt`` under ``out``.
 
@@ -335,7 +373,9 @@ def train(
     ``cfg.select_metric`` picks ``best.pt``). With ``resume`` the run continues from ``out/checkpoint.pt``: the
     same config is required, and model, optimiser, step, data position and RNG states are restored. ``init_weights``
     (a weights file or checkpoint of the same config) warm-starts a new run from its parameters, with a fresh
-    optimiser and schedule (a warm restart of the cyclic schedule); its reference points are kept. Returns a summary.
+    optimiser and schedule (a warm restart of the cyclic schedule); its reference points are kept.
+    ``init_lidar_weights`` (weights of this config's LiDAR-only ablation) starts a fusion run from them
+    (``load_lidar_weights``), reference points included. Returns a summary.
     """
     cfg = cfg.validate()
     out = Path(out)
@@ -353,6 +393,13 @@ def train(
     elif init_weights is not None:
         _, state, _ = read_weights(init_weights, detector.cfg)
         detector.model.load_state_dict(state)
+    elif init_lidar_weights is not None:
+        if not detector.cfg.use_camera:
+            raise ValueError(
+                f"{init_lidar_weights}: a LiDAR-only warm-up initialises a fusion model; this is LiDAR-only"
+            )
+        _, state, _ = read_weights(init_lidar_weights, ablation(detector.cfg, lidar_only=True))
+        load_lidar_weights(detector.model, state)
     elif cfg.init_refs_from_data:
         init_reference_points(detector, train_set, cfg.seed)
     at = run.at

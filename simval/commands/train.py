@@ -74,6 +74,14 @@ def add_parser(sub) -> None:
         metavar="PT",
         help="warm start: a new run from these weights (same config), with a fresh optimiser and schedule",
     )
+    p.add_argument(
+        "--init-lidar",
+        type=Path,
+        default=None,
+        metavar="PT",
+        help="LiDAR-only warm-up: a fusion run starting from weights of its LiDAR-only variant (the image backbone "
+        "and MME start fresh)",
+    )
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     # training settings: None = the TrainConfig default (read in main, so that `simval --help` imports no torch)
     for flag, kind, what in TRAIN_FLAGS:
@@ -159,6 +167,20 @@ def main(args: argparse.Namespace) -> int:
         "hardware": {"cpu": cpu_model(), "device": args.device, "threads": tcfg.threads},
         "software": software_versions(),
     }
+    if args.init_weights is not None and args.init_lidar is not None:
+        raise ValueError("--init-weights and --init-lidar: give one of them")
+    if args.init_lidar is not None:
+        from perception.detection.checkpoint import read_weights
+        from perception.detection.config import ablation
+
+        if args.lidar_only:
+            raise ValueError("--init-lidar: initialises a fusion run; drop --lidar-only")
+        _, _, init_meta = read_weights(args.init_lidar, ablation(cfg, lidar_only=True))  # refused if not its variant
+        meta["init_lidar"] = {
+            "file": str(args.init_lidar),
+            "step": init_meta.get("step"),
+            "commit": init_meta.get("commit"),
+        }
     if args.init_weights is not None:
         from perception.detection.checkpoint import read_weights
 
@@ -182,6 +204,7 @@ def main(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         meta=meta,
         init_weights=args.init_weights,
+        init_lidar_weights=args.init_lidar,
     )
     (args.out / "summary.json").write_text(
         json.dumps({**meta, "train_config": dataclasses.asdict(tcfg), "result": result}, indent=2, default=float) + "\n"

@@ -238,6 +238,65 @@ def test_warm_start_begins_from_the_weights_with_a_fresh_optimiser(tmp_path):
         )
 
 
+def test_lidar_warm_up_starts_fusion_from_the_lidar_only_weights(tmp_path):
+    """A fusion run from LiDAR-only weights: every LiDAR-only parameter copied, MDA's fused output projection reads
+    the LiDAR half as trained and the image half from zero (so the decoder layer's output is the LiDAR-only one for
+    the same sampled features), image backbone and MME fresh; weights of anything else are refused."""
+    cfg = tiny()
+    lidar_cfg = ablation(cfg, lidar_only=True)
+    lidar = Detector(lidar_cfg, seed=4)
+    export_weights(tmp_path / "lidar.pt", lidar_cfg, lidar.model, {"step": 7})
+    ds = DetectionDataset([_pairs(4, cfg, seed=1)], DetectionDataConfig(classes=(0, 2)), seed=5)
+    tcfg = TrainConfig(steps=1, batch_size=2, checkpoint_every=1, log_every=1, eval_every=0, seed=3)
+    fusion = Detector(cfg, seed=9)
+    fresh = {n: v.clone() for n, v in fusion.model.state_dict().items()}
+    seen = {}
+    orig = fusion.forward_train
+
+    def first_call(*a, **k):
+        seen.setdefault("state", {n: v.clone() for n, v in fusion.model.state_dict().items()})
+        return orig(*a, **k)
+
+    fusion.forward_train = first_call
+    train(fusion, ds, tmp_path / "fusion", tcfg, progress=False, init_lidar_weights=tmp_path / "lidar.pt")
+    start, want = seen["state"], read_weights(tmp_path / "lidar.pt", lidar_cfg)[1]
+    widened = 0
+    for n, v in want.items():
+        if start[n].shape == v.shape:
+            torch.testing.assert_close(start[n], v, msg=n)
+        else:
+            d = v.shape[1]
+            assert n.endswith("cross.out_proj.weight") and torch.all(start[n][:, :d] == 0)
+            torch.testing.assert_close(start[n][:, d:], v, msg=n)
+            widened += 1
+    assert widened == cfg.decoder.num_layers
+    untouched = [n for n in start if n not in want]
+    assert any(n.startswith("image") for n in untouched) and any(n.startswith("mme") for n in untouched)
+    for n in untouched:
+        torch.testing.assert_close(start[n], fresh[n], msg=n)
+    # the fused projection of [image, LiDAR] features equals the LiDAR-only projection of the LiDAR features
+    layer = next(k for k in want if k.endswith("cross.out_proj.weight"))
+    w, b = start[layer], start[layer.replace("weight", "bias")]
+    v_img, v_pc = torch.randn(5, w.shape[1] // 2), torch.randn(5, w.shape[1] // 2)
+    torch.testing.assert_close(
+        torch.cat([v_img, v_pc], -1) @ w.T + b, v_pc @ want[layer].T + want[layer.replace("weight", "bias")]
+    )
+    export_weights(tmp_path / "fusion.pt", cfg, fusion.model, {"step": 1})
+    with pytest.raises(ValueError, match=r"fusion\.pt: made for another UniMT config"):
+        train(
+            Detector(cfg, seed=0), ds, tmp_path / "f2", tcfg, progress=False, init_lidar_weights=tmp_path / "fusion.pt"
+        )
+    with pytest.raises(ValueError, match="initialises a fusion model"):
+        train(
+            Detector(lidar_cfg, seed=0),
+            ds,
+            tmp_path / "l2",
+            tcfg,
+            progress=False,
+            init_lidar_weights=tmp_path / "lidar.pt",
+        )
+
+
 def test_overfit_reaches_high_ap_on_decoded_boxes():
     """Learning shown on decoded boxes, not a falling loss: 4 frames, 300 steps of the training loop, then BEV AP_R40
     >= 90 per class at the loose IoU (0.25; the test-sized model's BEV cells are 0.6 m) on those frames. An
