@@ -26,7 +26,7 @@ TEST_SEED = 404  # training data used 101, validation 202, the test split 303
 class Variant:
     group: str  # camera | LiDAR | timing | all
     name: str
-    severity: str  # "default" (the effect's default severity) or what the stronger setting is
+    severity: str  # "default ..." (the effect's default severity, one per effect) or what the stronger setting is
     apply: Callable  # SensorRigConfig -> SensorRigConfig
 
 
@@ -76,10 +76,10 @@ def variants() -> list[Variant]:
         Variant("LiDAR", "rain", "50 mm/h", _lidar(weather=le.Weather(rain_mm_h=50.0))),
         Variant("LiDAR", "fog", "200 m visibility", _lidar(weather=le.Weather(rain_mm_h=0.0, fog_visibility_m=200.0))),
         Variant("LiDAR", "glass", "default", _lidar(glass=le.GlassTransmission())),
-        Variant("timing", "camera-LiDAR offset", "-20 +- 5 ms", _timing(-0.02, 0.005)),
+        Variant("timing", "camera-LiDAR offset", "default -20 +- 5 ms", _timing(-0.02, 0.005)),
         Variant("timing", "camera-LiDAR offset", "-50 +- 10 ms", _timing(-0.05, 0.01)),
     ]
-    defaults = [v for v in out if v.severity.startswith("default")] + [out[-2]]
+    defaults = default_variants(out)
 
     def every(rig):
         for v in defaults:
@@ -87,6 +87,11 @@ def variants() -> list[Variant]:
         return rig
 
     return out + [Variant("all", "every effect", "defaults, timing -20 +- 5 ms", every)]
+
+
+def default_variants(variants_: list[Variant]) -> list[Variant]:
+    """The variants that switch one effect on at its default severity (one per effect)."""
+    return [v for v in variants_ if v.severity.startswith("default")]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -121,38 +121,13 @@ def time_rows(world, rig, args) -> tuple[dict[str, dict], int]:
 
 
 def effect_configs(base):
-    """(name, SensorRigConfig) of the base rig with one sensor effect on at its default severity, then all of them
-    (``docs/sensors.md``: camera effects, LiDAR effects, camera timing)."""
-    from simval.sensors import image_effects as ie
-    from simval.sensors import lidar_effects as le
-    from simval.sensors.rig import CameraTiming
+    """(name, SensorRigConfig) of the base rig with one sensor effect on at its default severity, then all of them:
+    ``simval bench effects``' variants at their default severities (``docs/sensors.md``)."""
+    from simval.bench.effects import default_variants, variants
 
-    cam = base.camera
-    camera = {
-        "lens distortion": dict(distortion=ie.LensDistortion(enabled=True)),
-        "motion blur": dict(motion_blur=ie.MotionBlur(enabled=True)),
-        "rolling shutter": dict(rolling_shutter=ie.RollingShutter(enabled=True)),
-        "shot noise": dict(shot_noise=ie.ShotNoise(enabled=True)),
-        "auto-exposure": dict(auto_exposure=ie.AutoExposure(enabled=True)),
-        "JPEG q80": dict(jpeg=ie.JpegCompression(enabled=True)),
-    }
-    lidar = {
-        "self-occlusion": dict(self_occlusion=le.SelfOcclusion()),
-        "beam divergence": dict(divergence=le.BeamDivergence()),
-        "rain 10 mm/h": dict(weather=le.Weather()),
-        "glass": dict(glass=le.GlassTransmission()),
-    }
-    timing = CameraTiming(offset_s=-0.02, jitter_s=0.005)
-    out = [
-        (f"camera: {k}", replace(base, camera=replace(cam, effects=replace(cam.effects, **v))))
-        for k, v in camera.items()
-    ]
-    out += [(f"LiDAR: {k}", replace(base, lidar=replace(base.lidar, **v))) for k, v in lidar.items()]
-    out.append(("camera timing -20 +- 5 ms", replace(base, camera_timing=timing)))
-    every_cam = replace(cam, effects=ie.ImageEffects(**{k: v for d in camera.values() for k, v in d.items()}))
-    every_lidar = replace(base.lidar, **{k: v for d in lidar.values() for k, v in d.items()})
-    out.append(("every effect", replace(base, camera=every_cam, lidar=every_lidar, camera_timing=timing)))
-    return out
+    every = variants()
+    out = [(f"{v.group}: {v.name}, {v.severity}", v.apply(base)) for v in default_variants(every)]
+    return out + [(every[-1].name, every[-1].apply(base))]
 
 
 def time_effects(scenario, base, args) -> dict[str, dict]:

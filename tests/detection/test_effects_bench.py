@@ -19,6 +19,14 @@ def test_each_variant_switches_on_its_own_effect():
     assert len(seen) == len(vs) - 1  # no two variants alike
     every = vs[-1].apply(base).effects_on()
     assert len(every) >= 10 and set(every) >= {o for v in vs[:-1] for o in v.apply(base).effects_on()}
+    # one default-severity variant per effect, and 'every effect' is all of them
+    from simval.bench.effects import default_variants
+    from simval.bench.sensors import effect_configs
+
+    defaults = default_variants(vs)
+    assert len({v.name for v in defaults}) == len(defaults) == len({v.name for v in vs[:-1]})
+    rows = effect_configs(base)
+    assert [r[1] for r in rows[:-1]] == [v.apply(base) for v in defaults] and rows[-1][1] == vs[-1].apply(base)
     # severities differ: the strong setting is a different config from the default one
     by_name = {}
     for v in vs[:-1]:
