@@ -25,6 +25,7 @@ extra=()
 [ -n "${INIT_LIDAR:-}" ] && extra+=(--init-lidar "$INIT_LIDAR")
 [ -n "${PEAK:-}" ] && extra+=(--peak-mult "$PEAK")
 [ -n "${WARMUP:-}" ] && extra+=(--warmup "$WARMUP")
+[ -n "${EMA:-}" ] && extra+=(--ema "$EMA")
 resume=()
 [ -f "$OUT/checkpoint.pt" ] && resume+=(--resume)
 mkdir -p "$OUT"

@@ -25,6 +25,7 @@ Recipe (``../shared/reference/seed_code_facts.md``), and where it deviates for t
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -74,6 +75,9 @@ class TrainConfig:
     seed: int = 0  # the one seed: parameters, data order, augmentation, denoising, dropout
     threads: int = 1  # torch intra-op threads
     select_metric: str = "bev_map"  # key of the evaluator's result that picks best.pt (higher is better)
+    # exponential moving average of the weights (0: off): validated and exported instead of the raw weights; the
+    # decay ramps up as min(ema, (1 + step) / (10 + step)) so that the average forgets the initialisation early
+    ema: float = 0.0
 
     def validate(self) -> TrainConfig:
         for name in ("steps", "batch_size", "threads"):
@@ -82,7 +86,7 @@ class TrainConfig:
         for name in ("lr", "peak_mult", "final_mult", "image_backbone_lr_mult"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"TrainConfig.{name} must be positive, got {getattr(self, name)}")
-        for name in ("warmup", "dn_off"):
+        for name in ("warmup", "dn_off", "ema"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be in [0, 1), got {getattr(self, name)}")
         return self
@@ -199,15 +203,21 @@ class _Position:
     wall_before: float = 0.0  # seconds spent by earlier sessions of the run
 
 
-def _restore(ckpt_path: Path, detector: Detector, opt, cfg: TrainConfig, gen: torch.Generator) -> _Position:
+def _restore(
+    ckpt_path: Path, detector: Detector, opt, cfg: TrainConfig, gen: torch.Generator, ema: WeightAverage | None
+) -> _Position:
     """Model, optimiser, RNG and position of ``ckpt_path``; refused when it was trained with another config."""
     blob = load_checkpoint(ckpt_path, detector.cfg)
-    saved, now = blob.get("train_config", {}), dataclasses.asdict(cfg)
+    now = dataclasses.asdict(cfg)
+    # fields added after the checkpoint was written: it was trained with their defaults
+    saved = {**dataclasses.asdict(TrainConfig()), **blob.get("train_config", {})}
     if saved != now:
         diff = [k for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
         raise ValueError(f"{ckpt_path}: trained with another TrainConfig (differs in {', '.join(diff)})")
     detector.model.load_state_dict(blob["model"])
     opt.load_state_dict(blob["optimizer"])
+    if ema is not None:
+        ema.load(blob["ema"])
     _set_rng_state(blob["rng"], gen)
     return _Position(blob["step"], blob["epoch"], blob["position"], blob["best"], blob.get("wall_s", 0.0))
 
@@ -271,6 +281,39 @@ class _Bar:
             self.progress.stop()
 
 
+class WeightAverage:
+    """Exponential moving average of a model's floating-point state (parameters and normalisation statistics);
+    integer buffers are copied. ``swapped()`` puts the average into the model for a validation or an export."""
+
+    def __init__(self, model: torch.nn.Module, decay: float) -> None:
+        self.model, self.decay = model, decay
+        self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    def update(self, step: int) -> None:
+        """After optimiser step ``step`` (1-based)."""
+        d = min(self.decay, (1.0 + step) / (10.0 + step))
+        with torch.no_grad():
+            for k, v in self.model.state_dict().items():
+                avg = self.state[k]
+                if avg.is_floating_point():
+                    avg.mul_(d).add_(v.detach(), alpha=1.0 - d)
+                else:
+                    avg.copy_(v)
+
+    def load(self, state: dict[str, torch.Tensor]) -> None:
+        for k, v in state.items():
+            self.state[k].copy_(v)
+
+    @contextlib.contextmanager
+    def swapped(self):
+        raw = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+        self.model.load_state_dict(self.state)
+        try:
+            yield
+        finally:
+            self.model.load_state_dict(raw)
+
+
 class _Run:
     """One training run's state and its outputs under ``out``: checkpoints, validations, the best weights."""
 
@@ -278,6 +321,11 @@ class _Run:
         self.detector, self.opt, self.gen, self.out, self.cfg, self.meta = detector, opt, gen, out, cfg, meta or {}
         self.at = _Position()
         self.t_start = time.perf_counter()
+        self.ema = WeightAverage(detector.model, cfg.ema) if cfg.ema > 0 else None
+
+    def averaged(self):
+        """The weights validated and exported: the moving average when the run keeps one, else the model's own."""
+        return self.ema.swapped() if self.ema is not None else contextlib.nullcontext()
 
     def wall(self) -> float:
         return self.at.wall_before + time.perf_counter() - self.t_start
@@ -297,17 +345,20 @@ class _Run:
                 "rng": _rng_state(self.gen),
                 "train_config": dataclasses.asdict(self.cfg),
                 "wall_s": self.wall(),
+                **({"ema": self.ema.state} if self.ema is not None else {}),
             },
         )
 
     def export(self, extra: dict) -> None:
         meta = {**self.meta, "step": self.at.step, **extra, "train_config": dataclasses.asdict(self.cfg)}
-        export_weights(self.out / BEST, self.detector.cfg, self.detector.model, meta)
+        with self.averaged():
+            export_weights(self.out / BEST, self.detector.cfg, self.detector.model, meta)
 
     def validate(self, evaluate: Callable[[Detector], dict[str, float]]) -> dict:
         """Run ``evaluate``, append it to ``val.jsonl``, and export ``best.pt`` when ``select_metric`` improved."""
         t0 = time.perf_counter()
-        result = evaluate(self.detector)
+        with self.averaged():
+            result = evaluate(self.detector)
         record = {
             "step": self.at.step,
             "wall_s": round(self.wall(), 1),
@@ -389,7 +440,7 @@ def train(
     run = _Run(detector, make_optimizer(detector.model, cfg), gen, out, cfg, meta)
     classes = frame_classes(train_set)
     if resume and ckpt_path.exists():
-        run.at = _restore(ckpt_path, detector, run.opt, cfg, gen)
+        run.at = _restore(ckpt_path, detector, run.opt, cfg, gen, run.ema)
     elif init_weights is not None:
         _, state, _ = read_weights(init_weights, detector.cfg)
         detector.model.load_state_dict(state)
@@ -402,6 +453,8 @@ def train(
         load_lidar_weights(detector.model, state)
     elif cfg.init_refs_from_data:
         init_reference_points(detector, train_set, cfg.seed)
+    if run.ema is not None and not (resume and ckpt_path.exists()):
+        run.ema = WeightAverage(detector.model, cfg.ema)  # the average starts from the initialised weights
     at = run.at
     order = epoch_order(train_set, classes, at.epoch, cfg)
     log = _StepLog(out / LOG)
@@ -418,9 +471,11 @@ def train(
             batch = collate_detection([train_set[int(k)] for k in order[at.position : at.position + cfg.batch_size]])
             t1 = time.perf_counter()
             row = train_step(detector, run.opt, batch, cfg, at.step, gen)
-            t2 = time.perf_counter()
             at.position += cfg.batch_size
             at.step += 1
+            if run.ema is not None:
+                run.ema.update(at.step)
+            t2 = time.perf_counter()
             smooth = row["loss"] if smooth is None else 0.98 * smooth + 0.02 * row["loss"]
             if at.step % cfg.log_every == 0 or at.step == cfg.steps:
                 timing = {"wall_s": round(run.wall(), 2), "data_s": round(t1 - t0, 4), "step_s": round(t2 - t1, 4)}

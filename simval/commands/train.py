@@ -22,6 +22,7 @@ TRAIN_FLAGS = (
     ("--threads", int, "torch threads"),
     ("--eval-every", int, "steps between validations"),
     ("--checkpoint-every", int, "steps between checkpoints"),
+    ("--ema", float, "decay of the weights' moving average that is validated and shipped (0: none)"),
 )
 
 

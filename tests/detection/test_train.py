@@ -167,11 +167,11 @@ def test_reference_refinement_samples_around_the_previous_layers_centres():
     assert not torch.allclose(refined[-1][1], plain[-1][1])
 
 
-def _tiny_run(tmp_path, name, steps, resume=False, stop_after=None):
+def _tiny_run(tmp_path, name, steps, resume=False, stop_after=None, ema=0.0):
     cfg = tiny()
     ds = DetectionDataset([_pairs(4, cfg, seed=1)], DetectionDataConfig(classes=(0, 2)), seed=5)
     det = Detector(cfg, seed=3)
-    tcfg = TrainConfig(steps=steps, batch_size=2, checkpoint_every=2, log_every=1, eval_every=0, seed=3)
+    tcfg = TrainConfig(steps=steps, batch_size=2, checkpoint_every=2, log_every=1, eval_every=0, seed=3, ema=ema)
     if stop_after is not None:  # an interrupted run: the same config, stopped after `stop_after` steps
         calls = {"n": 0}
         orig = det.forward_train
@@ -203,6 +203,46 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
         torch.testing.assert_close(a, b, msg=n)
     log = (tmp_path / "resumed" / LOG).read_text().splitlines()
     assert log[0].startswith("step,epoch") and "lr" in log[0] and "layer0.cls" in log[0]
+
+
+def test_weight_average_is_what_is_shipped_and_it_resumes(tmp_path):
+    """With ``ema`` the exported weights are the moving average of the weights after each step (decay ramped as
+    min(ema, (1 + t) / (10 + t))), not the last weights, and an interrupted run resumes to the same average."""
+    cfg = tiny()
+    ds = DetectionDataset([_pairs(4, cfg, seed=1)], DetectionDataConfig(classes=(0, 2)), seed=5)
+    det = Detector(cfg, seed=3)
+    states = []
+    orig = det.forward_train
+
+    def record(*a, **k):  # the weights each step starts from
+        states.append({n: v.detach().clone() for n, v in det.model.state_dict().items()})
+        return orig(*a, **k)
+
+    det.forward_train = record
+    tcfg = TrainConfig(steps=6, batch_size=2, checkpoint_every=2, log_every=1, eval_every=0, seed=3, ema=0.5)
+    train(det, ds, tmp_path / "full", tcfg, progress=False)
+    states.append({n: v.detach().clone() for n, v in det.model.state_dict().items()})
+    avg = {n: v.clone() for n, v in states[0].items()}
+    for t in range(1, 7):
+        d = min(0.5, (1 + t) / (10 + t))
+        for n, v in states[t].items():
+            avg[n] = d * avg[n] + (1 - d) * v if v.is_floating_point() else v
+    shipped = read_weights(tmp_path / "full" / "best.pt", cfg)[1]
+    moved = 0
+    for n, v in avg.items():
+        if v.is_floating_point():
+            torch.testing.assert_close(shipped[n], v, atol=2e-3, rtol=2e-3, msg=n)  # float16 weights
+            moved += not torch.allclose(v, states[-1][n], atol=1e-4)
+    assert moved > 10  # the average is not the last weights
+    _tiny_run(tmp_path, "resumed", steps=6, stop_after=5, ema=0.5)
+    resumed = load_checkpoint(tmp_path / "resumed" / CHECKPOINT, cfg)
+    assert resumed["step"] == 4 and "ema" in resumed
+    _tiny_run(tmp_path, "resumed", steps=6, resume=True, ema=0.5)
+    full_ema = load_checkpoint(tmp_path / "full" / CHECKPOINT, cfg)["ema"]
+    for n, v in load_checkpoint(tmp_path / "resumed" / CHECKPOINT, cfg)["ema"].items():
+        torch.testing.assert_close(v, full_ema[n], msg=n)
+    with pytest.raises(ValueError, match="TrainConfig.ema must be in"):
+        TrainConfig(ema=1.0).validate()
 
 
 def test_warm_start_begins_from_the_weights_with_a_fresh_optimiser(tmp_path):
