@@ -44,7 +44,7 @@ from perception.tracking.config import (  # noqa: E402
     sim_config,
 )
 from perception.tracking.tracker import Tracker  # noqa: E402
-from simval.loop import ClosedLoop, LoopConfig, build_pipeline  # noqa: E402
+from simval.loop import ClosedLoop, FrameRecord, LoopConfig, build_pipeline  # noqa: E402
 from simval.metrics.tracking import MotCounts  # noqa: E402
 from simval.report.scores import score_tracks  # noqa: E402
 from simval.report.switches import CAUSES  # noqa: E402
@@ -90,10 +90,14 @@ def pipeline_with(tracker: TrackerConfig, mode: PerceptionMode = PerceptionMode.
     return Pipeline(shipped.config, tracker=Tracker(tracker), predictor=shipped.predictor)
 
 
-def run_loop(scenario: str, seed: int, tracker: TrackerConfig, frames: int | None):
+def run_loop(scenario: str, seed: int, tracker: TrackerConfig, frames: int | None) -> list[FrameRecord]:
+    """The records of a closed-loop run as each frame left them (the loop's own records let go of their truth and
+    outputs once it has scored them)."""
     cfg = replace(LOOP, frames=frames)
+    records = []
     with ClosedLoop(load_scenario(scenario), cfg, seed=seed, pipeline=pipeline_with(tracker)) as loop:
-        return loop.run()
+        loop.run(lambda rec, frame: records.append(replace(rec)))
+    return records
 
 
 def record(scenario: str, seed: int, frames: int | None, cache: Path | None = None) -> Stream:
@@ -102,7 +106,7 @@ def record(scenario: str, seed: int, frames: int | None, cache: Path | None = No
     if path is not None and path.is_file():
         return pickle.loads(path.read_bytes())
     res = run_loop(scenario, seed, paper_diou_config(), frames)
-    stream = Stream(f"{scenario}/{seed}", [r.truth for r in res.records], [r.oracle for r in res.records])
+    stream = Stream(f"{scenario}/{seed}", [r.truth for r in res], [r.oracle for r in res])
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(pickle.dumps(stream))
@@ -191,7 +195,7 @@ def test(args, chosen: TrackerConfig, t0: float) -> None:
     for sc in args.scenarios:
         for seed in args.test_seeds:
             res = run_loop(sc, seed, paper_diou_config(), args.frames)
-            stream = Stream(f"{sc}/{seed}", [r.truth for r in res.records], [r.oracle for r in res.records])
+            stream = Stream(f"{sc}/{seed}", [r.truth for r in res], [r.oracle for r in res])
             for name, cfg in contenders.items():
                 tracks = replay(stream, cfg)
                 replay_pools[name].add(stream.truths, tracks)
@@ -201,7 +205,7 @@ def test(args, chosen: TrackerConfig, t0: float) -> None:
                 per_run.append({"scenario": sc, "seed": seed, "tracker": name, **one.row()})
                 if args.closed_loop:
                     own = res if name == "paper-diou" else run_loop(sc, seed, cfg, args.frames)
-                    loop_pools[name].add([r.truth for r in own.records], [r.output.tracks for r in own.records])
+                    loop_pools[name].add([r.truth for r in own], [r.output.tracks for r in own])
             print(f"held-out {sc}/{seed} done ({time.perf_counter() - t0:.0f} s)")
     tables = {
         "test_oracle": ("oracle streams of the paper-diou closed-loop runs, replayed", replay_pools),

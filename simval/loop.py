@@ -2,6 +2,8 @@
 
 ``ClosedLoop(scenario, config).run()`` returns a ``LoopResult`` with one ``FrameRecord`` per sensor frame (truth, the
 pipeline's outputs, the plan, timings) and the world (its history and collisions), ready for ``simval.report``.
+The loop scores the records as it goes (``LoopResult.scoring``) and a scored record keeps only its scalars, unless it
+holds one of the kept sensor frames (``let_go``); ``on_frame`` of ``run`` sees every record in full.
 
 Sensors: the LiDAR sweeps every frame; the camera renders every ``camera_every`` frames (its image goes into the
 frame, the report and the recording; the ``full`` mode needs every frame). With ``sensors=False`` nothing is rendered
@@ -26,7 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from perception.core.types import Detections, Frame, Predictions, Truth
+from perception.core.types import Detections, Frame, Predictions, Tracks, Truth
 from perception.pipeline import PerceptionMode, Pipeline, PipelineConfig, PipelineOutput
 from perception.pipeline import build_pipeline as build_from_weights
 from simval.paths import WEIGHTS_DIR
@@ -42,7 +44,7 @@ from simval.planner import (
     forecast_from,
 )
 from simval.planner.sampling import rollout
-from simval.report.prediction_scoring import PredictionScoring
+from simval.report.run_scoring import RunScoring
 from simval.world import Scenario, Simulation, World
 from simval.world.social_force import Obstacles
 
@@ -102,7 +104,7 @@ class LoopResult:
     goal_time: float | None  # s
     notes: list[str]  # how the perception was assembled (weights used, fallbacks)
     wall_s: float
-    prediction_scoring: PredictionScoring | None = None  # what the loop scored as it ran (None: nothing yet)
+    scoring: RunScoring | None = None  # what the loop scored as it ran (None: the records are scored at the end)
 
     @property
     def frame_period(self) -> float:
@@ -148,6 +150,30 @@ def oracle_detections(truth: Truth, max_range: float, min_points: int | None) ->
 TRUTH_MARGIN = 10.0
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+# what the records hold in place of what they let go: one shared empty value each, not one per record
+NO_CANDIDATES = _frozen(np.zeros((0, 0, 3)))
+NO_ROLLOUT = _frozen(np.zeros((0, 3)))
+NO_TRUTH = Truth(**{k: _frozen(v) if isinstance(v, np.ndarray) else v for k, v in vars(Truth()).items()})
+NO_DETECTIONS = Detections(*(_frozen(v) for v in vars(Detections()).values()))
+NO_TRACKS = Tracks(**{k: _frozen(v) if isinstance(v, np.ndarray) else v for k, v in vars(Tracks()).items()})
+_NO_PREDICTIONS: dict[float, Predictions] = {}  # by time step
+
+
+def no_predictions(dt: float) -> Predictions:
+    """The shared empty ``Predictions`` of time step ``dt``."""
+    if dt not in _NO_PREDICTIONS:
+        p = Predictions(dt=dt)
+        _NO_PREDICTIONS[dt] = Predictions(
+            **{k: _frozen(v) if isinstance(v, np.ndarray) else v for k, v in vars(p).items()}
+        )
+    return _NO_PREDICTIONS[dt]
+
+
 def compact_record(rec: FrameRecord, max_distance: float) -> None:
     """Shrink a record, once its frame has been seen in full, to what the scores and the report read: the truth
     within ``max_distance`` m of the LiDAR (the scored region with ``TRUTH_MARGIN``; agents missing from a frame
@@ -160,19 +186,23 @@ def compact_record(rec: FrameRecord, max_distance: float) -> None:
     plan = rec.plan
     if getattr(plan, "candidates", None) is not None and plan.candidates.size:
         # the rollout is a view of the candidates: a copy of its own lets them go
-        rec.plan = replace(plan, candidates=np.zeros((0, 0, 3)), rollout=np.array(plan.rollout))
+        rec.plan = replace(plan, candidates=NO_CANDIDATES, rollout=np.array(plan.rollout))
 
 
 def let_go(rec: FrameRecord) -> None:
-    """Drop from a record without its sensor frame what only the drawings of kept frames and the (already done)
-    prediction scoring read: its predictions, the oracle's input boxes and the plan's rollout (16 of the ~28 kB a
-    frame of the default scenario held; ``simval bench memory``)."""
-    p = rec.output.predictions
-    if len(p):
-        rec.output = replace(rec.output, predictions=Predictions(dt=p.dt))
-    rec.oracle = Detections()
-    if getattr(rec.plan, "rollout", None) is not None and len(rec.plan.rollout):
-        rec.plan = replace(rec.plan, rollout=np.zeros((0, 3)))
+    """Drop from a record without its sensor frame, once the loop has scored it (``RunScoring``), what only the
+    scoring and the drawings of kept frames read: its truth, the pipeline's detections, tracks and predictions,
+    the oracle's input boxes, the plan's rollout and cost terms. What is left is the record's scalars (time, robot
+    state, command, feasibility, timings), which the navigation and latency scores and the drawn path read."""
+    rec.truth = NO_TRUTH
+    rec.oracle = NO_DETECTIONS
+    out = rec.output
+    rec.output = replace(
+        out, detections=NO_DETECTIONS, tracks=NO_TRACKS, predictions=no_predictions(out.predictions.dt)
+    )
+    plan = rec.plan
+    if isinstance(plan, Plan):
+        rec.plan = replace(plan, costs={}, rollout=NO_ROLLOUT, candidates=NO_CANDIDATES)
 
 
 def costmap_for(world: World, goal, resolution: float, inflation: float) -> CostToGo:
@@ -273,7 +303,7 @@ class ClosedLoop:
         self.records: list[FrameRecord] = []
         self.keep_stride = max(cfg.keep_points_every, 0)  # records with index % stride == 0 keep their sensor frame
         self.kept: list[int] = []  # indices of the records that hold their sensor frame
-        self.prediction_scoring = PredictionScoring()  # records scored once their futures are known, then let go
+        self.scoring = RunScoring(cfg.oracle_range, cfg.sensors)  # records scored once their futures are known
         self.last_frame: Frame | None = None  # the full frame of the last step (records keep only some)
         self.reached_goal = False
         self.goal_time: float | None = None
@@ -394,13 +424,14 @@ class ClosedLoop:
         self.records.append(rec)
         if keep:
             self._keep_frame(i)
-        self._score_predictions()
+        self._score_records()
         return rec
 
-    def _score_predictions(self) -> None:
-        """Score the predictions of every earlier record whose horizon the truth history now covers (the same
-        figures as scoring the run at its end), and let go of what only the scoring needed (``let_go``)."""
-        scoring, records = self.prediction_scoring, self.records
+    def _score_records(self) -> None:
+        """Score every earlier record whose prediction horizon the truth history now covers (its predictions,
+        detections and tracks: the same figures as scoring the run at its end), and let go of what only the
+        scoring needed (``let_go``)."""
+        scoring, records = self.scoring, self.records
         cfg = self.config
         gt = self.world.ground_truth
         last = gt.last_sample_time
@@ -420,7 +451,7 @@ class ClosedLoop:
             for j in self.kept:
                 if j % self.keep_stride:
                     self.records[j].frame = None
-                    if j < self.prediction_scoring.cursor:
+                    if j < self.scoring.cursor:
                         let_go(self.records[j])
             self.kept = [j for j in self.kept if j % self.keep_stride == 0]
 
@@ -445,5 +476,5 @@ class ClosedLoop:
             self.goal_time,
             list(self.notes),
             wall_s,
-            self.prediction_scoring,
+            self.scoring,
         )

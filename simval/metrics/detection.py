@@ -25,7 +25,7 @@ Results are dataclasses holding the curves, not only the numbers. APs are in [0,
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -613,6 +613,181 @@ class DetectionSet:
         )
 
 
+@dataclass
+class MatchRows:
+    """The per-detection outcome of one class's greedy matching (``PROJECT_RULES``) for K curves: what the curves are
+    computed from. The matching is per frame, so rows of frames matched apart and concatenated in frame order
+    (``concat``) give the curves of matching those frames together (``simval.report.detection_scoring``)."""
+
+    scores: np.ndarray  # (D,) scores of the class's detections in the scored range, in frame order
+    tp: np.ndarray  # (K, D) bool
+    ignored: np.ndarray  # (K, D) bool
+    num_gt: np.ndarray  # (K,) int, truth boxes scored per curve
+
+    @staticmethod
+    def concat(parts: Sequence[MatchRows]) -> MatchRows:
+        return MatchRows(
+            np.concatenate([p.scores for p in parts]),
+            np.concatenate([p.tp for p in parts], axis=1),
+            np.concatenate([p.ignored for p in parts], axis=1),
+            np.sum([p.num_gt for p in parts], axis=0),
+        )
+
+
+@dataclass(frozen=True)
+class ClassRows:
+    """One class's rows: ``iou`` one curve per (mode, difficulty), modes outer; ``centre`` one per distance."""
+
+    iou: MatchRows
+    centre: MatchRows
+
+
+@dataclass
+class _ClassData:
+    """The truth (``g``) and detections (``d``) of one class that an evaluation scores, with their fields."""
+
+    g: np.ndarray  # (G,) indices into the set's truth
+    d: np.ndarray  # (D,) indices into the set's detections
+    own: np.ndarray  # (D,) bool: of the class (others take part only as the devkit's small ignored detections)
+    det_ign: np.ndarray | None  # (D,) DontCare flags when the rules use them
+    base_ignored: np.ndarray  # (G,) truth ignored at every difficulty (don't-care, outside the range)
+    loosest: np.ndarray  # (G,) truth ignored by the centre-distance APs
+    gf: np.ndarray
+    gb: np.ndarray
+    df: np.ndarray
+    db: np.ndarray
+    ds: np.ndarray
+
+
+def _class_data(data, cls, difficulties, gt_in, det_in, rules, max_height) -> _ClassData:
+    g = np.flatnonzero(data.gt_labels == int(cls))
+    is_cls = data.det_labels == int(cls)
+    if rules.devkit_matching and data.det_height is not None and max_height > 0:
+        # the devkit ignores (rather than drops) detections of any class under the level's minimum height
+        d = np.flatnonzero((is_cls | (data.det_height < max_height)) & det_in)
+    else:
+        d = np.flatnonzero(is_cls & det_in)
+    dontcare = data.det_ignorable if rules.use_dontcare else None
+    base_ignored = data.gt_dontcare[g] | ~gt_in[g]
+    if any(x.uses_image_boxes for x in difficulties):
+        loosest = base_ignored.copy()
+        if difficulties:
+            loosest |= np.logical_and.reduce([data.truth_outside(g, x) for x in difficulties])
+    else:
+        loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
+    return _ClassData(
+        g,
+        d,
+        is_cls[d],
+        None if dontcare is None else dontcare[d],
+        base_ignored,
+        loosest,
+        data.gt_frame[g],
+        data.gt_boxes[g],
+        data.det_frame[d],
+        data.det_boxes[d],
+        data.det_scores[d],
+    )
+
+
+def _iou_rows(data, c: _ClassData, thr: float, difficulties, modes) -> MatchRows:
+    """The project's greedy matching of one class at IoU ``thr``, per mode and difficulty."""
+    rank = _rank_in_frame(c.df, c.ds)
+    ig, idt, ious = _iou_candidates(c.gf, c.gb, c.df, c.db, thr)  # computed once, reused for every difficulty
+    tps, igns, num_gt = [], [], []
+    for mode in modes:
+        ok = ious[mode] >= thr
+        pairs = (ig[ok], idt[ok], ious[mode][ok])
+        for diff in difficulties:
+            ign = c.base_ignored | data.truth_outside(c.g, diff)
+            small = data.detection_too_small(c.d, diff)
+            ignorable = small if c.det_ign is None else (small | c.det_ign)
+            tp, ignored = _match_pairs(*pairs, ign, rank, len(c.g), len(c.d), ignorable)
+            tps.append(tp)
+            igns.append(ignored)
+            num_gt.append(int((~ign).sum()))
+    return _rows(c.ds, tps, igns, num_gt)
+
+
+def _centre_rows(c: _ClassData, centre_distances) -> MatchRows:
+    """The greedy matching of one class's own detections by BEV centre distance, per distance threshold."""
+    own = np.flatnonzero(c.own)
+    cg, cd = nearby_same_frame_pairs(c.gf, c.gb[:, :2], c.df[own], c.db[own, :2], max(centre_distances, default=0.0))
+    dist = np.hypot(c.gb[cg, 0] - c.db[own[cd], 0], c.gb[cg, 1] - c.db[own[cd], 1])
+    rank = _rank_in_frame(c.df[own], c.ds[own])
+    ign = None if c.det_ign is None else c.det_ign[own]
+    tps, igns = [], []
+    for dmax in centre_distances:
+        ok = dist < dmax
+        tp, ignored = _match_pairs(cg[ok], cd[ok], -dist[ok], c.loosest, rank, len(c.g), len(own), ign)
+        tps.append(tp)
+        igns.append(ignored)
+    return _rows(c.ds[own], tps, igns, [int((~c.loosest).sum())] * len(centre_distances))
+
+
+def _rows(scores, tps, igns, num_gt) -> MatchRows:
+    shape = (len(num_gt), len(scores))
+    return MatchRows(
+        np.asarray(scores, np.float64),
+        np.array(tps, bool).reshape(shape),
+        np.array(igns, bool).reshape(shape),
+        np.array(num_gt, np.int64),
+    )
+
+
+def detection_rows(
+    data: DetectionSet,
+    iou_thresholds: tuple[float, float, float] = STRICT_IOU,
+    difficulties: Sequence[Difficulty] = DIFFICULTIES,
+    modes: Sequence[str] = ("bev", "3d"),
+    range_filter: RangeFilter | None = None,
+    centre_distances: Sequence[float] = CENTRE_DISTANCES,
+    classes: Sequence[ObjectClass] = tuple(ObjectClass),
+    use_dontcare: bool = True,
+) -> dict[str, ClassRows]:
+    """Class name -> the ``PROJECT_RULES`` matching of ``evaluate_detection`` as rows (``detection_result`` makes
+    the curves from them)."""
+    rules = PROJECT_RULES if use_dontcare else replace(PROJECT_RULES, use_dontcare=False)
+    gt_in = np.ones(len(data.gt_boxes), bool) if range_filter is None else range_filter.inside(data.gt_boxes)
+    det_in = np.ones(len(data.det_boxes), bool) if range_filter is None else range_filter.inside(data.det_boxes)
+    out = {}
+    for cls in classes:
+        c = _class_data(data, cls, difficulties, gt_in, det_in, rules, 0.0)
+        out[CLASS_NAMES[int(cls)]] = ClassRows(
+            _iou_rows(data, c, iou_thresholds[int(cls)], difficulties, modes), _centre_rows(c, centre_distances)
+        )
+    return out
+
+
+def _centre_aps(rows: MatchRows, centre_distances) -> list[CentreDistanceAp]:
+    return [
+        centre_ap(rows.scores, rows.tp[k], rows.ignored[k], int(rows.num_gt[k]), dmax)
+        for k, dmax in enumerate(centre_distances)
+    ]
+
+
+def detection_result(
+    rows: dict[str, ClassRows],
+    iou_thresholds: tuple[float, float, float] = STRICT_IOU,
+    difficulties: Sequence[Difficulty] = DIFFICULTIES,
+    modes: Sequence[str] = ("bev", "3d"),
+    centre_distances: Sequence[float] = CENTRE_DISTANCES,
+    rules: ApRules = PROJECT_RULES,
+) -> DetectionResult:
+    """The curves and APs of ``detection_rows`` (the same arguments): ``evaluate_detection`` under project rules."""
+    result = DetectionResult(tuple(iou_thresholds), rules.name, tuple(x.describe() for x in difficulties))
+    for name, r in rows.items():
+        result.iou[name] = {}
+        for m, mode in enumerate(modes):
+            result.iou[name][mode] = {}
+            for j, diff in enumerate(difficulties):
+                k = m * len(difficulties) + j  # the rows' curve of (mode, difficulty)
+                curve = pr_curve(r.iou.scores, r.iou.tp[k], r.iou.ignored[k], int(r.iou.num_gt[k]), rules.sampling)
+                result.iou[name][mode][diff.name] = curve
+        result.centre[name] = _centre_aps(r.centre, centre_distances)
+    return result
+
+
 def evaluate_detection(
     data: DetectionSet,
     iou_thresholds: tuple[float, float, float] = STRICT_IOU,
@@ -627,69 +802,35 @@ def evaluate_detection(
 
     ``rules``: ``PROJECT_RULES`` or ``DEVKIT_RULES`` (``ApRules``). Under either, truth outside a difficulty is
     ignored and detections under its minimum 2-D height (KITTI levels) are ignored; the centre-distance APs always
-    use the project's greedy matching."""
+    use the project's greedy matching (under the project's rules: ``detection_result`` of ``detection_rows``)."""
+    if not rules.devkit_matching:
+        rows = detection_rows(
+            data, iou_thresholds, difficulties, modes, range_filter, centre_distances, classes, rules.use_dontcare
+        )
+        return detection_result(rows, iou_thresholds, difficulties, modes, centre_distances, rules)
     result = DetectionResult(tuple(iou_thresholds), rules.name, tuple(x.describe() for x in difficulties))
     gt_in = np.ones(len(data.gt_boxes), bool) if range_filter is None else range_filter.inside(data.gt_boxes)
     det_in = np.ones(len(data.det_boxes), bool) if range_filter is None else range_filter.inside(data.det_boxes)
-    dontcare = data.det_ignorable if rules.use_dontcare else None
     max_height = max((x.min_height for x in difficulties), default=0.0)
     for cls in classes:
         name = CLASS_NAMES[int(cls)]
-        g = np.flatnonzero(data.gt_labels == int(cls))
-        is_cls = data.det_labels == int(cls)
-        if rules.devkit_matching and data.det_height is not None and max_height > 0:
-            # the devkit ignores (rather than drops) detections of any class under the level's minimum height
-            d = np.flatnonzero((is_cls | (data.det_height < max_height)) & det_in)
-        else:
-            d = np.flatnonzero(is_cls & det_in)
-        own = is_cls[d]
-        det_ign = None if dontcare is None else dontcare[d]
-        base_ignored = data.gt_dontcare[g] | ~gt_in[g]
-        gf, gb, df, db, ds = (
-            data.gt_frame[g],
-            data.gt_boxes[g],
-            data.det_frame[d],
-            data.det_boxes[d],
-            data.det_scores[d],
-        )
-        rank = _rank_in_frame(df, ds)
+        c = _class_data(data, cls, difficulties, gt_in, det_in, rules, max_height)
         thr = iou_thresholds[int(cls)]
-        ig, idt, ious = _iou_candidates(gf, gb, df, db, thr)  # computed once, reused for every difficulty
+        ig, idt, ious = _iou_candidates(c.gf, c.gb, c.df, c.db, thr)  # computed once, reused for every difficulty
         result.iou[name] = {}
         for mode in modes:
-            ok = ious[mode] > thr if rules.devkit_matching else ious[mode] >= thr
+            ok = ious[mode] > thr
             pairs = (ig[ok], idt[ok], ious[mode][ok])
             result.iou[name][mode] = {}
             for diff in difficulties:
-                ign = base_ignored | data.truth_outside(g, diff)
-                small = data.detection_too_small(d, diff)
-                if rules.devkit_matching:
-                    present = own | small  # other classes take part only as ignored small detections
-                    keep = present[pairs[1]]
-                    sub = np.flatnonzero(present)
-                    remap = np.cumsum(present) - 1
-                    curve = devkit_pr_curve(
-                        gf, ign, ds[sub], small[sub], pairs[0][keep], remap[pairs[1][keep]], pairs[2][keep]
-                    )
-                else:
-                    ignorable = small if det_ign is None else (small | det_ign)
-                    tp, ignored = _match_pairs(*pairs, ign, rank, len(g), len(d), ignorable)
-                    curve = pr_curve(ds, tp, ignored, int((~ign).sum()), sampling=rules.sampling)
-                result.iou[name][mode][diff.name] = curve
-        if any(x.uses_image_boxes for x in difficulties):
-            loosest = base_ignored.copy()
-            if difficulties:
-                loosest |= np.logical_and.reduce([data.truth_outside(g, x) for x in difficulties])
-        else:
-            loosest = base_ignored | (data.gt_num_points[g] < min((x.min_points for x in difficulties), default=0))
-        c = np.flatnonzero(own)  # centre distance: detections of the class only
-        cg, cd = nearby_same_frame_pairs(gf, gb[:, :2], df[c], db[c, :2], max(centre_distances, default=0.0))
-        dist = np.hypot(gb[cg, 0] - db[c[cd], 0], gb[cg, 1] - db[c[cd], 1])
-        c_rank = _rank_in_frame(df[c], ds[c])
-        c_ign = None if det_ign is None else det_ign[c]
-        result.centre[name] = []
-        for dmax in centre_distances:
-            ok = dist < dmax
-            tp, ignored = _match_pairs(cg[ok], cd[ok], -dist[ok], loosest, c_rank, len(g), len(c), c_ign)
-            result.centre[name].append(centre_ap(ds[c], tp, ignored, int((~loosest).sum()), dmax))
+                ign = c.base_ignored | data.truth_outside(c.g, diff)
+                small = data.detection_too_small(c.d, diff)
+                present = c.own | small  # other classes take part only as ignored small detections
+                keep = present[pairs[1]]
+                sub = np.flatnonzero(present)
+                remap = np.cumsum(present) - 1
+                result.iou[name][mode][diff.name] = devkit_pr_curve(
+                    c.gf, ign, c.ds[sub], small[sub], pairs[0][keep], remap[pairs[1][keep]], pairs[2][keep]
+                )
+        result.centre[name] = _centre_aps(_centre_rows(c, centre_distances), centre_distances)
     return result

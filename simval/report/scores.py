@@ -17,6 +17,10 @@ within ``oracle_range`` of the LiDAR, the same set the oracle modes are given.
 - latency: per-stage median and 90th percentile (ms) of the pipeline, the planner and the sensors.
 
 ``flat()`` gives the names used by ``--fail-under`` (``det.mAP``, ``nav.collisions``, ...).
+
+Detection, tracking and prediction are scored from what the loop scored as it ran (``LoopResult.scoring``,
+``simval.report.run_scoring``) with the records it had not yet scored; a result without it is scored from its
+records all at once, the reference the streamed figures equal bit for bit (``tests/loop/test_memory.py``).
 """
 
 from __future__ import annotations
@@ -32,12 +36,12 @@ from perception.core.types import Tracks, Truth
 from simval.loop import LoopResult, seen_truth
 from simval.metrics.detection import DetectionSet, RangeFilter, evaluate_detection
 from simval.metrics.navigation import NavigationConfig, navigation_metrics
-from simval.metrics.tracking import MotCounts, clear_mot, frames_from_boxes, hota
+from simval.metrics.tracking import FrameMatchInput, MotCounts, clear_mot, frames_from_boxes, hota
 from simval.report import switches
 from simval.report.clearance import footprint_clearances
+from simval.report.detection_scoring import scored_truth
 from simval.report.prediction_scoring import PredictionScoring
-
-TRACK_MIN_IOU = 0.25  # 3D IoU of a track-truth match (AB3DMOT's KITTI setting)
+from simval.report.run_scoring import TRACK_MIN_IOU, RunScoring
 
 
 @dataclass
@@ -79,17 +83,32 @@ def _pct(x: float) -> float:
     return float(100.0 * x) if np.isfinite(x) else float("nan")
 
 
-def detection_scores(result: LoopResult, scores: RunScores) -> None:
+def _scoring(result: LoopResult) -> RunScoring:
+    """What the loop scored as it ran (``LoopResult.scoring``), copied, with the records it had not yet scored (the
+    last horizon's worth, or every record of a loop run without streaming) added."""
     cfg = result.config
-    truths = [r.truth for r in result.records]
-    dets = [r.output.detections for r in result.records]
-    if not cfg.sensors:  # no LiDAR counts: every box in range is scored
-        truths = [
-            Truth(**{**vars(t), "num_points": np.full(len(t), 10**6), "visible": np.ones(len(t))}) for t in truths
-        ]
-    res = evaluate_detection(
-        DetectionSet.from_frames(truths, dets), range_filter=RangeFilter(max_distance=cfg.oracle_range)
-    )
+    min_pts = cfg.oracle_min_points if cfg.sensors else None
+    scoring = copy.deepcopy(result.scoring) if result.scoring is not None else None
+    if scoring is None:
+        scoring = RunScoring(cfg.oracle_range, cfg.sensors)
+    for r in result.records[scoring.cursor :]:
+        scoring.add(r, seen_truth(r.truth, cfg.oracle_range, min_pts), result.world.ground_truth)
+    return scoring
+
+
+def detection_scores(result: LoopResult, scores: RunScores, scoring: RunScoring | None = None) -> None:
+    """The run's detection scores: from ``scoring`` (the loop's, completed by ``_scoring``) when given, else from
+    the records' truth and detections all at once (the reference the streamed scores are tested against)."""
+    cfg = result.config
+    if scoring is not None:
+        res, frames = scoring.detection.result(), scoring.detection.frames
+    else:
+        truths = [scored_truth(r.truth, cfg.sensors) for r in result.records]
+        dets = [r.output.detections for r in result.records]
+        res = evaluate_detection(
+            DetectionSet.from_frames(truths, dets), range_filter=RangeFilter(max_distance=cfg.oracle_range)
+        )
+        frames = len(truths)
     aps = {}
     for name in CLASS_NAMES:
         curve = res.iou[name]["3d"]["moderate"]
@@ -99,13 +118,7 @@ def detection_scores(result: LoopResult, scores: RunScores) -> None:
     scores.detection = {f"AP.{k}": v for k, v in aps.items()}
     scores.detection["mAP"] = float(np.mean(list(aps.values()))) if aps else float("nan")
     scores.detection["centre_mAP"] = _pct(res.centre_map)
-    scores.detection["frames"] = len(truths)
-
-
-def _truth_sets(result: LoopResult):
-    cfg = result.config
-    min_pts = cfg.oracle_min_points if cfg.sensors else None
-    return [seen_truth(r.truth, cfg.oracle_range, min_pts) for r in result.records]
+    scores.detection["frames"] = frames
 
 
 def agent_states(truth: Truth, max_range: float, min_points: int | None) -> dict[int, int]:
@@ -120,9 +133,9 @@ def score_tracks(
     truths: Sequence[Truth], tracks: Sequence[Tracks], max_range: float, min_points: int | None
 ) -> tuple[dict, MotCounts]:
     """Tracking scores of one sequence of world-frame tracks against the truth the sensors saw (``seen_truth``):
-    (the ``RunScores.tracking`` dict, the CLEAR MOT counts). The id switches are also split by cause
-    (``simval.report.switches``): ``id_switches_occlusion``, ``id_switches_out_of_range``,
-    ``id_switches_association``."""
+    (the ``RunScores.tracking`` dict, the CLEAR MOT counts), from the whole sequence's boxes at once. The id
+    switches are also split by cause (``simval.report.switches``): ``id_switches_occlusion``,
+    ``id_switches_out_of_range``, ``id_switches_association``."""
     keeps = [seen_truth(t, max_range, min_points) for t in truths]
     gt_frame = np.concatenate([np.full(int(k.sum()), i) for i, k in enumerate(keeps)] or [np.zeros(0)])
     gt_ids = np.concatenate([t.track_ids[k] for t, k in zip(truths, keeps, strict=True)] or [np.zeros(0)])
@@ -133,17 +146,26 @@ def score_tracks(
     mot_in, hota_in = frames_from_boxes(
         gt_frame, gt_ids, gt_boxes, hyp_frame, hyp_ids, hyp_boxes, min_iou=TRACK_MIN_IOU, mode="3d"
     )
+    # the frames of mot_in are those with truth or tracks; their indices in the sequence
+    frame_of = np.union1d(gt_frame, hyp_frame).astype(np.int64)
+    return track_scores(mot_in, hota_in, frame_of, [agent_states(t, max_range, min_points) for t in truths])
+
+
+def track_scores(
+    mot_in: Sequence[FrameMatchInput],
+    hota_in: Sequence[FrameMatchInput],
+    frame_of: np.ndarray,
+    states: Sequence[dict[int, int]],
+) -> tuple[dict, MotCounts]:
+    """``score_tracks`` from the per-frame inputs (``frames_from_boxes``' or ``TrackingScoring.frames()``):
+    ``frame_of`` the sequence's frame index of each, ``states`` the agents' states of every frame."""
     mot = clear_mot(mot_in)
     h = hota(hota_in)
-    # the frames of mot_in are those with truth or tracks; map their indices back to the sequence's
-    frame_of = np.union1d(gt_frame, hyp_frame).astype(np.int64)
     events = [
         replace(e, frame=int(frame_of[e.frame]), last_frame=int(frame_of[e.last_frame]))
         for e in switches.switch_events(mot_in)
     ]
-    causes = switches.count_causes(
-        switches.switch_causes(events, [agent_states(t, max_range, min_points) for t in truths])
-    )
+    causes = switches.count_causes(switches.switch_causes(events, states))
     out = {
         "MOTA": _pct(mot.mota),
         "MOTP": float(mot.motp),
@@ -161,7 +183,11 @@ def score_tracks(
     return out, mot
 
 
-def tracking_scores(result: LoopResult, scores: RunScores) -> None:
+def tracking_scores(result: LoopResult, scores: RunScores, scoring: RunScoring | None = None) -> None:
+    """The run's tracking scores: from ``scoring`` when given, else from the records all at once (the reference)."""
+    if scoring is not None:
+        scores.tracking, _ = track_scores(*scoring.tracking.frames())
+        return
     cfg = result.config
     min_pts = cfg.oracle_min_points if cfg.sensors else None
     recs = result.records
@@ -170,17 +196,17 @@ def tracking_scores(result: LoopResult, scores: RunScores) -> None:
     )
 
 
-def prediction_scores(result: LoopResult, scores: RunScores, match_distance: float = 1.0) -> None:
-    """The run's prediction scores: what the loop scored as it ran (``LoopResult.prediction_scoring``), plus the
-    records it had not yet scored (the last horizon's worth, or every record of a loop run without streaming)."""
-    scoring = copy.deepcopy(result.prediction_scoring) if result.prediction_scoring is not None else None
-    if scoring is None or scoring.match_distance != match_distance:
-        scoring = PredictionScoring(match_distance)
-    cfg = result.config
-    min_pts = cfg.oracle_min_points if cfg.sensors else None
-    for r in result.records[scoring.cursor :]:
-        scoring.add(r, seen_truth(r.truth, cfg.oracle_range, min_pts), result.world.ground_truth)
-    scores.prediction, by_horizon = scoring.summary()
+def prediction_scores(result: LoopResult, scores: RunScores, scoring: RunScoring | None = None) -> None:
+    """The run's prediction scores (``simval.report.prediction_scoring``): ``scoring``'s, else the records'."""
+    if scoring is not None:
+        prediction = scoring.prediction
+    else:
+        cfg = result.config
+        min_pts = cfg.oracle_min_points if cfg.sensors else None
+        prediction = PredictionScoring()
+        for r in result.records:
+            prediction.add(r, seen_truth(r.truth, cfg.oracle_range, min_pts), result.world.ground_truth)
+    scores.prediction, by_horizon = prediction.summary()
     scores.ade_by_horizon.update(by_horizon)
 
 
@@ -243,12 +269,16 @@ def latency_scores(result: LoopResult, scores: RunScores) -> None:
 
 
 def score_run(result: LoopResult) -> RunScores:
+    """Every score of a run. What the loop scored as it ran (``LoopResult.scoring``) is completed with the records
+    it had not yet scored; a result without it (``scoring=None``) is scored from its records all at once, the
+    reference the streamed scores equal bit for bit."""
     if not result.records:
         raise ValueError("score_run: the run has no frames")
+    scoring = _scoring(result) if result.scoring is not None else None
     s = RunScores()
-    detection_scores(result, s)
-    tracking_scores(result, s)
-    prediction_scores(result, s)
+    detection_scores(result, s, scoring)
+    tracking_scores(result, s, scoring)
+    prediction_scores(result, s, scoring)
     navigation_scores(result, s)
     latency_scores(result, s)
     return s
