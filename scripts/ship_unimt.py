@@ -23,6 +23,43 @@ def _run_info(run: Path) -> dict:
     return {"run": str(run), "summary": summary, "val_history": vals}
 
 
+def lineage(run: Path) -> list[Path]:
+    """The runs that led to ``run``, oldest first: each run's ``--init-weights`` / ``--init-lidar`` source folder."""
+    runs = [run]
+    while True:
+        summary = json.loads((runs[0] / "summary.json").read_text())
+        source = summary.get("init_weights") or summary.get("init_lidar")
+        parent = ROOT / Path(source["file"]).parent if source else None
+        if parent is None or not (parent / "summary.json").exists() or parent in runs:
+            return runs
+        runs.insert(0, parent)
+
+
+def train_command(run: Path) -> str:
+    """The ``scripts/train_unimt.sh`` line that trained ``run`` (from its summary.json)."""
+    s = json.loads((run / "summary.json").read_text())
+    tc = s["train_config"]
+    variant = "lidar" if "lidar_only" in s["config"] else "fusion"
+    env = []
+    if "refine" in s["config"]:
+        env.append("REFINE=1")
+    for key, var in (("init_weights", "INIT"), ("init_lidar", "INIT_LIDAR")):
+        if s.get(key):
+            env.append(f"{var}={s[key]['file']}")
+    env.append(f"STEPS={tc['steps']}")
+    for key, var, default in (("peak_mult", "PEAK", 6.0), ("warmup", "WARMUP", 4 / 30), ("ema", "EMA", 0.0)):
+        if tc.get(key, default) != default:
+            env.append(f"{var}={tc[key]:g}")
+    default_out = (
+        f"runs/unimt/{variant}{'_refine' if 'refine' in s['config'] else ''}{'_warm' if s.get('init_weights') else ''}"
+        f"{'_fromlidar' if s.get('init_lidar') else ''}_s{tc['seed']}"
+    )
+    rel = str(run.resolve().relative_to(ROOT)) if run.resolve().is_relative_to(ROOT) else str(run)
+    if rel != default_out:
+        env.append(f"OUT={rel}")
+    return " ".join([*env, f"scripts/train_unimt.sh {variant} {tc['seed']}"])
+
+
 def _manifest(root: Path) -> list[dict]:
     """Suite, seed, sequence and frame counts of every generated run under ``root``."""
     out = []
@@ -120,22 +157,14 @@ def main() -> int:
     card_path = args.out.with_suffix(".json")
     previous = json.loads(card_path.read_text()) if card_path.exists() else None
     warm = info["summary"].get("init_weights")  # a warm restart: the card of the weights it started from is kept
+    chain = lineage(shipped)  # the runs that led to the shipped one, each with its command and cost
     card = {
         "model": "UniMT " + cfg.name,
         "file": str(args.out.relative_to(ROOT)) if args.out.is_relative_to(ROOT) else str(args.out),
         "commit": commit,
         "produced_by": [
             "scripts/make_detection_data.sh",
-            "scripts/train_unimt.sh fusion 0   # and: lidar 0, lidar 1 (the LiDAR-only comparison)",
-            *(
-                [
-                    f"INIT={warm['file']} STEPS={info['summary']['train_config']['steps']} "
-                    f"PEAK={info['summary']['train_config']['peak_mult']:g} "
-                    f"WARMUP={info['summary']['train_config']['warmup']:g} scripts/train_unimt.sh fusion 0"
-                ]
-                if warm
-                else []
-            ),  # fmt: skip
+            *(train_command(r) for r in chain),
             "scripts/ship_unimt.py --fusion "
             + " ".join(map(str, args.fusion))
             + (" --lidar " + " ".join(map(str, args.lidar)) if args.lidar else ""),
@@ -145,6 +174,16 @@ def main() -> int:
             "val": _manifest(ROOT / "data/detection/val"),
             "test": _manifest(args.test),
         },
+        "lineage": [
+            {
+                "run": str(r),
+                "command": train_command(r),
+                "steps": json.loads((r / "summary.json").read_text())["result"]["steps"],
+                "wall_s": json.loads((r / "summary.json").read_text())["result"]["wall_s"],
+                "best": json.loads((r / "summary.json").read_text())["result"]["best"],
+            }
+            for r in chain
+        ],
         "training": {
             "steps": info["summary"]["result"]["steps"],
             "best_step": meta.get("step"),
@@ -178,7 +217,9 @@ def main() -> int:
     export_weights(args.out, cfg, det.model, {"step": meta.get("step"), "test": card["test"], "commit": commit})
     card_path.write_text(json.dumps(card, indent=2, default=float) + "\n")
     curves = "unimt_training_warm.png" if warm else "unimt_training.png"
-    plot_curves([*args.fusion, *args.lidar], ROOT / "docs/images" / curves)
+    if info["summary"].get("init_lidar"):
+        curves = "unimt_training_lidar_warmup.png"
+    plot_curves([*chain[:-1], *args.fusion, *args.lidar], ROOT / "docs/images" / curves)
     size = args.out.stat().st_size / 2**20
     print(f"wrote {args.out} ({size:.1f} MB) and {card_path}")
     return 0
