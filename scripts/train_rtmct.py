@@ -5,9 +5,10 @@
     python scripts/train_rtmct.py --config sim --train-data runs/sim_traj/train.npz --val-data runs/sim_traj/val.npz ...
     ... add --resume to continue from runs/.../last.pt
 
-Validation by minADE_5 + minFDE_5 (lower is better) after every epoch; the best epoch is kept in ``best.pt`` and
-exported. Deviation from the paper (Adam lr 1e-4, batch 128, 100 epochs on a GPU): a budget of minutes on a shared CPU,
-so Adam at lr 1e-3 with a cosine decay to 1e-5 over a few epochs, batch 128; mirror augmentation.
+Validation by minADE_5 + minFDE_5 (lower is better; ``--select-by k1k5`` adds ADE/FDE of the top-scored mode) after
+every epoch; the best epoch is kept in ``best.pt`` and exported. Deviation from the paper (Adam lr 1e-4, batch 128,
+100 epochs on a GPU): a budget of minutes on a shared CPU, so Adam at lr 1e-3 with a cosine decay to 1e-5 over a few
+epochs, batch 128; mirror augmentation.
 """
 
 from __future__ import annotations
@@ -54,6 +55,30 @@ def parse_args(argv=None):
     p.add_argument("--num-heads", type=int, default=0, help="attention heads (0: the config's)")
     p.add_argument("--ffn-dim", type=int, default=0, help="feed-forward width (0: the config's)")
     p.add_argument("--smooth-l1-beta", type=float, default=0.0, help="metres, SmoothL1 transition (0: the config's)")
+    p.add_argument(
+        "--anchor",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="FLOOR",
+        help="anchor the references to each agent (cfg.anchor) with this speed floor per class, metres per frame",
+    )
+    p.add_argument(
+        "--score-by-prediction",
+        action="store_true",
+        help="train the score of the mode whose prediction is closest to the truth (cfg.score_by_prediction)",
+    )
+    p.add_argument(
+        "--zero-init-offsets",
+        action="store_true",
+        help="start every mode at its reference (zero trajectory head; cfg.zero_init_offsets)",
+    )
+    p.add_argument(
+        "--select-by",
+        choices=("k5", "k1k5"),
+        default="k5",
+        help="epoch kept: lowest val minADE5 + minFDE5 (k5), or that plus ADE1 + FDE1 of the top-scored mode (k1k5)",
+    )
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, required=True, help="run folder: log, last.pt, best.pt")
     p.add_argument("--export", type=Path, help="write the best weights here (+ .json beside)")
@@ -89,7 +114,11 @@ def main(argv=None) -> int:
         num_heads=args.num_heads or cfg.num_heads,
         ffn_dim=args.ffn_dim or cfg.ffn_dim,
         smooth_l1_beta=args.smooth_l1_beta or cfg.smooth_l1_beta,
+        score_by_prediction=args.score_by_prediction or cfg.score_by_prediction,
+        zero_init_offsets=args.zero_init_offsets or cfg.zero_init_offsets,
     )
+    if args.anchor is not None:
+        cfg = replace(cfg, anchor=True, scale_inputs=False, speed_floor=tuple(args.anchor))
     args.out.mkdir(parents=True, exist_ok=True)
     logging.basicConfig(
         level=logging.INFO,
@@ -140,9 +169,12 @@ def main(argv=None) -> int:
             per_class = evaluate(model, val, ks=(1, 5, 20))
             metrics = per_class["all"]
             score = metrics["K5"]["minADE"] + metrics["K5"]["minFDE"]
+            if args.select_by == "k1k5":
+                score += metrics["K1"]["minADE"] + metrics["K1"]["minFDE"]
             history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val": metrics})
             log.info(
-                "epoch %d loss %.4f | val ADE/FDE K1 %.3f/%.3f K5 %.3f/%.3f K20 %.3f/%.3f | CV %.3f/%.3f",
+                "epoch %d loss %.4f | val ADE/FDE K1 %.3f/%.3f K5 %.3f/%.3f K20 %.3f/%.3f | CV %.3f/%.3f"
+                " | top mode ECE %.3f, NLL %.3f",
                 epoch + 1,
                 np.mean(losses),
                 metrics["K1"]["minADE"],
@@ -153,6 +185,8 @@ def main(argv=None) -> int:
                 metrics["K20"]["minFDE"],
                 metrics["cv"]["minADE"],
                 metrics["cv"]["minFDE"],
+                metrics["calibration"]["ece"],
+                metrics["calibration"]["nll"],
             )
             for name, m in per_class.items():
                 if name != "all":
@@ -170,7 +204,7 @@ def main(argv=None) -> int:
                     {"config": cfg.to_dict(), "model": model.state_dict(), "epoch": epoch + 1}, args.out / "best.pt"
                 )
             save_checkpoint(args.out / "last.pt", model, opt, sched, epoch + 1, best, rng, gen, history)
-    log.info("done in %.0f s; best val minADE5+minFDE5 %.4f", time.time() - t0, best)
+    log.info("done in %.0f s; best val selection score %.4f", time.time() - t0, best)
 
     # Export the best epoch
     if args.export:

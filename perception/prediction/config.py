@@ -87,6 +87,13 @@ class RTMCTConfig:
     # Winner-take-all by the *prediction* closest to the truth instead of the closest reference (paper Eq. 1). With
     # references built for CODa's 2.4 s, most 1.2 s pedestrian futures share one winning reference: modes barely spread.
     winner_by_prediction: bool = False
+    # Score target only (the regression winner stays the paper's closest reference): the mode whose *prediction* is
+    # closest to the truth. The paper trains the score of the reference winner, a mode whose prediction is not always
+    # the best one; the best-of-1 figure ranks predictions, so the score should name the best prediction.
+    score_by_prediction: bool = False
+    # Start the trajectory head at zero (``residual`` only): every mode predicts its reference at initialisation, so an
+    # anchored model starts with constant velocity as one of its modes instead of a random offset from it.
+    zero_init_offsets: bool = False
     # References anchored to the agent (a deviation from the paper's fixed per-class scale, measured gain in
     # docs/prediction.md): every reference is scaled by the agent's own last displacement (metres per frame, at least
     # speed_floor of its class) and turned to its current heading, so reference (1, 0)-(1, 0) is exactly constant
@@ -163,6 +170,8 @@ class RTMCTConfig:
             "smooth_l1_beta": self.smooth_l1_beta,
             "scale_inputs": self.scale_inputs,
             "winner_by_prediction": self.winner_by_prediction,
+            "score_by_prediction": self.score_by_prediction,
+            "zero_init_offsets": self.zero_init_offsets,
             "anchor": self.anchor,
             "speed_floor": list(self.speed_floor),
         }

@@ -72,6 +72,9 @@ class RTMCT(nn.Module):
         )
         self.decoder = nn.TransformerDecoder(layer, cfg.num_layers)
         self.traj_head = ClassLinear(C, d, 2 * cfg.pred_len)
+        if cfg.zero_init_offsets and cfg.residual:
+            nn.init.zeros_(self.traj_head.weight)
+            nn.init.zeros_(self.traj_head.bias)
         self.score_head = ClassLinear(C, d, 1)
         self.num_modes = n
         self.register_buffer("class_scale", torch.tensor(cfg.speed_scale, dtype=torch.float32), persistent=False)
@@ -355,7 +358,8 @@ def rtmct_loss(
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Winner-take-all loss: SmoothL1(pred_winner, GT) + BCE(score_winner, 1), averaged per class, summed over classes.
 
-    The winner is chosen by the *reference* ADE (paper Eq. 1), or by the prediction's with ``winner_by_prediction``.
+    The winner is chosen by the *reference* ADE (paper Eq. 1), or by the prediction's with ``winner_by_prediction``;
+    ``score_by_prediction`` trains the score of the mode whose prediction is closest instead (regression unchanged).
     Anchored references (``cfg.anchor``) depend on the history: pass ``obs`` (B, T_obs, 2).
     """
     if model.cfg.winner_by_prediction:
@@ -369,7 +373,9 @@ def rtmct_loss(
     idx = torch.arange(len(cls), device=cls.device)
     beta = model.cfg.smooth_l1_beta
     reg = F.smooth_l1_loss(trajs[idx, win], fut, reduction="none", beta=beta).mean(dim=(1, 2))  # (B,)
-    score = F.binary_cross_entropy(scores[idx, win].clamp(1e-6, 1.0), torch.ones_like(reg), reduction="none")
+    # the scores are a softmax over the modes: BCE(p_target, 1) = -log p_target is the cross-entropy over the modes
+    target = _closest(trajs.detach(), fut) if model.cfg.score_by_prediction else win  # (B,)
+    score = F.binary_cross_entropy(scores[idx, target].clamp(1e-6, 1.0), torch.ones_like(reg), reduction="none")
     total = trajs.new_zeros(())
     parts: dict[str, float] = {}
     for c in torch.unique(cls).tolist():

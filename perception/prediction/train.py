@@ -9,7 +9,7 @@ import torch
 
 from perception.prediction.baselines import constant_velocity
 from perception.prediction.data import TrajectorySamples, class_balanced_indices, mirror, truncate_histories
-from perception.prediction.metrics import summarize
+from perception.prediction.metrics import score_calibration, summarize
 from perception.prediction.model import RTMCT, rtmct_loss
 
 
@@ -69,7 +69,8 @@ def predict_samples(model: RTMCT, samples: TrajectorySamples, batch_size: int = 
 
 
 def evaluate(model: RTMCT, samples: TrajectorySamples, ks=(1, 5, 20)) -> dict:
-    """minADE_K / minFDE_K / miss rate of RTMCT and of constant velocity, per K and class ("all": every sample)."""
+    """minADE_K / minFDE_K / miss rate of RTMCT and of constant velocity, per K and class ("all": every sample), and
+    the calibration of RTMCT's scores (:func:`~perception.prediction.metrics.score_calibration`)."""
     trajs, scores = predict_samples(model, samples)
     cv = constant_velocity(samples.obs, model.cfg.pred_len)
     out: dict = {}
@@ -82,6 +83,7 @@ def evaluate(model: RTMCT, samples: TrajectorySamples, ks=(1, 5, 20)) -> dict:
             continue
         out[name] = {f"K{k}": summarize(trajs[sel], scores[sel], samples.fut[sel], k) for k in ks}
         out[name]["cv"] = summarize(cv[sel], np.ones((int(sel.sum()), 1)), samples.fut[sel], 1)
+        out[name]["calibration"] = score_calibration(trajs[sel], scores[sel], samples.fut[sel])
     return out
 
 

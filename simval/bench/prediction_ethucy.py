@@ -1,7 +1,9 @@
 """``simval bench prediction-ethucy``: RTMCT on the ETH/UCY leave-one-scene-out test scenes (Social-GAN protocol,
-8 observed / 12 predicted steps at 2.5 Hz), best-of-K ADE/FDE per scene and averaged, with constant velocity computed
-in the same run and the published Social-GAN and constant-velocity figures beside. A progress bar per scene follows
-the loading, the predicted windows (most of the time) and the scoring."""
+8 observed / 12 predicted steps at 2.5 Hz), best-of-K ADE/FDE per scene and averaged, with constant velocity and the
+sampled-heading constant velocity (the same number of modes) computed in the same run, the calibration of RTMCT's
+scores (expected calibration error of the top mode's probability of being the closest mode, NLL of the closest mode),
+and the published Social-GAN and constant-velocity figures beside. A progress bar per scene follows the loading, the
+predicted windows (most of the time) and the scoring."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import numpy as np
 NAME = "prediction-ethucy"
 HELP = "RTMCT vs constant velocity and Social-GAN on ETH/UCY (best-of-K ADE/FDE per scene)"
 KS = (1, 3, 5, 10, 20)
+TABLE_KS = (1, 5, 20)  # the columns of the printed table (the JSON has every K of KS)
 PREDICT_CHUNK = 512  # windows per progress step (predict_samples' own batch size: the same batches, the same results)
 
 # Published best-of-20 ADE/FDE (m): Social-GAN 20V-20 (sgan MODEL_ZOO.md); deterministic CV under the same protocol.
@@ -47,6 +50,7 @@ def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generat
     that gets a task for the scene (loading, then the predicted windows, then scoring)."""
     from perception.prediction.baselines import constant_velocity, constant_velocity_sampled
     from perception.prediction.ethucy import load_split
+    from perception.prediction.metrics import score_calibration
     from perception.prediction.predictor import load_model
     from perception.prediction.train import predict_samples
     from simval.metrics.prediction import PredictionEvaluator
@@ -82,6 +86,7 @@ def evaluate_split(split: str, weights, max_samples: int, rng: np.random.Generat
         ev.add(t, s, samples.fut, labels, dt=model.cfg.dt)
         res = ev.result()
         out[name] = {k: [res.get("all", T, k).min_ade, res.get("all", T, k).min_fde] for k in KS}
+    out["calibration"] = score_calibration(trajs, scores, samples.fut)
     if task is not None:
         progress.update(task, description=f"{split}: done")
     return out
@@ -119,40 +124,51 @@ def main(args) -> int:
         name: {k: np.mean([results[s][name][k] for s in args.splits], axis=0).tolist() for k in KS}
         for name in ("rtmct", "cv", "cv_sampled")
     }
+    avg["calibration"] = {
+        key: float(np.mean([results[s]["calibration"][key] for s in args.splits])) for key in ("ece", "nll")
+    }
 
     def fmt(v):
         return f"{v[0]:.2f}/{v[1]:.2f}"
 
-    rows = []
-    for split in args.splits:
-        r = results[split]
-        rows.append(
-            [split, r["samples"]]
-            + [fmt(r["rtmct"][k]) for k in KS]
-            + [fmt(r["cv"][1]), fmt(r["cv_sampled"][20]), fmt(SOCIAL_GAN[split]), fmt(CV_PUBLISHED[split])]
+    def row(name, samples, r, cal, sg, cvp):
+        return (
+            [name, samples]
+            + [fmt(r["rtmct"][k]) for k in TABLE_KS]
+            + [fmt(r["cv"][1]), fmt(r["cv_sampled"][5]), fmt(r["cv_sampled"][20])]
+            + [f"{cal['ece']:.3f}", f"{cal['nll']:.2f}", fmt(sg), fmt(cvp)]
         )
+
+    rows = [
+        row(s, results[s]["samples"], results[s], results[s]["calibration"], SOCIAL_GAN[s], CV_PUBLISHED[s])
+        for s in args.splits
+    ]
     sg = np.mean([SOCIAL_GAN[s] for s in args.splits], axis=0)
     cvp = np.mean([CV_PUBLISHED[s] for s in args.splits], axis=0)
-    rows.append(
-        ["average", sum(results[s]["samples"] for s in args.splits)]
-        + [fmt(avg["rtmct"][k]) for k in KS]
-        + [fmt(avg["cv"][1]), fmt(avg["cv_sampled"][20]), fmt(sg), fmt(cvp)]
-    )
+    rows.append(row("average", sum(results[s]["samples"] for s in args.splits), avg, avg["calibration"], sg, cvp))
     cols = (
         ["scene", "samples"]
-        + [f"RTMCT K={k}" for k in KS]
-        + ["CV", "CV-sampled K=20", "S-GAN K=20 (pub.)", "CV (pub.)"]
+        + [f"RTMCT K={k}" for k in TABLE_KS]
+        + ["CV", "CV-sampled K=5", "CV-sampled K=20", "top-mode ECE", "mode NLL", "S-GAN K=20 (pub.)", "CV (pub.)"]
     )
     print_table("ETH/UCY ADE/FDE in m (best of K)", cols, rows, width=200)
+
+    def below(a, b):
+        return bool(a[0] < b[0] and a[1] < b[1])
+
     a20 = avg["rtmct"][20]
     goal = {
-        "beats_social_gan": bool(a20[0] < sg[0] and a20[1] < sg[1]),
-        "beats_cv": bool(a20[0] < avg["cv"][1][0] and a20[1] < avg["cv"][1][1]),
+        "beats_social_gan": below(a20, sg),
+        "beats_cv": below(a20, avg["cv"][1]),
+        "best_of_1_below_cv": {s: below(results[s]["rtmct"][1], results[s]["cv"][1]) for s in args.splits},
+        "best_of_20_below_sampled_cv_on_average": below(a20, avg["cv_sampled"][20]),
     }
     print(
         f"average best-of-20 {fmt(a20)}: below Social-GAN {fmt(sg)}: {goal['beats_social_gan']}; "
-        f"below CV {fmt(avg['cv'][1])}: {goal['beats_cv']}"
+        f"below CV {fmt(avg['cv'][1])}: {goal['beats_cv']}; "
+        f"below sampled-heading CV {fmt(avg['cv_sampled'][20])}: {goal['best_of_20_below_sampled_cv_on_average']}"
     )
+    print("best-of-1 below CV (ADE and FDE): " + ", ".join(f"{s} {ok}" for s, ok in goal["best_of_1_below_cv"].items()))
     write_json(
         args.json,
         {

@@ -1,6 +1,8 @@
 import dataclasses
+import math
 
 import numpy as np
+import pytest
 import torch
 
 from perception.prediction.config import CODA, ETH_UCY, MOTION_MODES, SIM
@@ -224,6 +226,25 @@ def test_winner_by_reference_or_by_prediction():
     assert by_pred["reg"] == 0.0  # supervised on the modes that already predict the truth
 
 
+def test_score_target_by_prediction_keeps_the_reference_regression():
+    """score_by_prediction: the score is trained on the mode whose prediction is closest (its -log p), the regression
+    still on the reference winner."""
+    cfg = dataclasses.replace(ETH_UCY, d_model=32, ffn_dim=64)
+    model = RTMCT(cfg)
+    cls = torch.zeros(1, dtype=torch.long)
+    fut = model.references.detach()[cls, torch.tensor([3])]  # the future equals reference 3
+    trajs = fut[:, None].repeat(1, 49, 1, 1) + 5.0  # every prediction 5 m off ...
+    trajs[0, 11] = fut[0]  # ... but mode 11's, which is exact
+    scores = torch.full((1, 49), 0.5 / 48)
+    scores[0, 11] = 0.5
+    _, by_ref = rtmct_loss(model, trajs, scores, cls, fut)
+    assert by_ref["score"] == pytest.approx(-math.log(0.5 / 48), rel=1e-5)  # the score of reference 3's mode
+    model.cfg = dataclasses.replace(cfg, score_by_prediction=True)
+    _, by_pred = rtmct_loss(model, trajs, scores, cls, fut)
+    assert by_pred["score"] == pytest.approx(-math.log(0.5), rel=1e-5)  # the score of mode 11
+    assert by_pred["reg"] == pytest.approx(by_ref["reg"]) and by_ref["reg"] > 4.0  # regression on mode 3 both times
+
+
 def test_fast_forward_top_k_equals_the_top_modes_of_the_reference():
     """forward_fast(top_k=k) runs the trajectory head on the k best modes only: the same as topk of the full output."""
     for cfg in (SIM, ETH_UCY):
@@ -263,6 +284,30 @@ def test_anchored_straight_reference_is_constant_velocity():
     # the standing agent keeps the paper's heading (-x) at the pedestrian floor speed
     expected = torch.stack([-SIM.speed_floor[0] * steps[0, :, 0], torch.zeros(SIM.pred_len)], -1)
     torch.testing.assert_close(refs[0, straight], expected, atol=1e-6, rtol=1e-5)
+
+
+def test_zero_initialised_anchored_model_predicts_constant_velocity_as_one_mode():
+    """zero_init_offsets: before training every mode predicts its reference, so an anchored model's straight mode is
+    the constant-velocity extrapolation of every (moving) agent, on both forward paths; without it, a random offset."""
+    cfg = dataclasses.replace(ETH_UCY, d_model=32, ffn_dim=64, anchor=True, speed_floor=(0.12,))
+    obs, cls, nbr, nbr_cls, mask = _random_inputs(cfg, 8, 3)
+    obs = torch.cumsum(obs * 0.3, dim=1)
+    obs = obs - obs[:, -1:]  # the current position at the origin
+    v = obs[:, -1] - obs[:, -2]
+    assert (v.norm(dim=-1) >= cfg.speed_floor[0]).all()
+    cv = v[:, None] * torch.arange(1, cfg.pred_len + 1)[None, :, None]  # (8, T, 2)
+    straight = 1 * len(MOTION_MODES) + 1
+    torch.manual_seed(0)
+    model = RTMCT(dataclasses.replace(cfg, zero_init_offsets=True))
+    for fast in (False, True):
+        model.train(not fast)
+        with torch.no_grad():
+            trajs, _ = model(obs, cls, nbr, nbr_cls, mask)
+        torch.testing.assert_close(trajs[:, straight], cv, atol=1e-5, rtol=1e-5)
+    torch.manual_seed(0)
+    with torch.no_grad():
+        trajs, _ = RTMCT(cfg).eval()(obs, cls, nbr, nbr_cls, mask)
+    assert (trajs[:, straight] - cv).norm(dim=-1).mean() > 0.01
 
 
 def test_anchor_config_is_checked():
