@@ -9,8 +9,9 @@ paired comparison). BEV / 3-D AP_R40 per class and the mAPs of each model at eac
 figure, and a PNG.
 
 A LiDAR-only model (``--weights ... runs/unimt/lidar_s0/best.pt``) is the control: it never reads the calibration,
-so its drop must be exactly zero (checked). Camera-LiDAR time offsets need the camera rendered at another time than
-the sweep, which the sensor rig does not simulate yet; they are not measured here.
+so its drop must be exactly zero (checked). Camera-LiDAR time offsets need the camera rendered at another instant than
+the sweep, so they are measured on freshly simulated frames by ``simval bench effects`` (its timing variants), not on
+the recorded test split here.
 
     simval bench miscalibration --weights weights/unimt/wheelchair_cpu.pt --data data/detection/test \\
         --json out/miscalibration.json --plot out/miscalibration.png
@@ -216,7 +217,7 @@ def main(args) -> int:
             "settings": [dataclasses.asdict(s) | {"name": s.name} for s in sets],
             "results": table,
             "controls": controls,
-            "not_measured": "camera-LiDAR time offsets (the sensor rig renders the camera at the sweep's time)",
+            "not_measured": "camera-LiDAR time offsets: measured by simval bench effects (timing variants)",
         },
     )
     return 0
