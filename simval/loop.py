@@ -43,10 +43,10 @@ from simval.planner import (
     SamplingPlanner,
     forecast_from,
 )
+from simval.planner.costmap import UNREACHABLE, standing_blockers
 from simval.planner.sampling import rollout
 from simval.report.run_scoring import RunScoring
 from simval.world import Scenario, Simulation, World
-from simval.world.social_force import Obstacles
 
 RTMCT_WEIGHTS = WEIGHTS_DIR / "rtmct" / "sim.pt"  # the shipped RTMCT of the simulator set-up (8 / 12 frames, 10 Hz)
 UNIMT_WEIGHTS = WEIGHTS_DIR / "unimt" / "wheelchair_cpu.pt"  # the shipped UniMT (CPU-sized wheelchair config)
@@ -222,6 +222,24 @@ def costmap_for(world: World, goal, resolution: float, inflation: float) -> Cost
     return CostToGo.build(ob, goal, bounds, resolution=resolution, inflation=inflation)
 
 
+def check_reachable(scenario: Scenario, costmap: CostToGo, start, v_max: float) -> None:
+    """Refuse a scenario whose goal cannot be reached within its ``duration`` at the robot's top speed along the
+    shortest path around the map's obstacles (the cost-to-go from the start). Raises ValueError naming the file, the
+    field and the value, with the least duration the path needs."""
+    length = float(costmap(np.asarray(start, dtype=np.float64)[None])[0])
+    if not np.isfinite(length) or length >= UNREACHABLE:
+        raise ValueError(
+            f"{scenario.source or scenario.name}: robot.goal: {[float(v) for v in scenario.robot.goal]} cannot be "
+            f"reached from robot.start {[float(v) for v in scenario.robot.start[:2]]} around the map's obstacles"
+        )
+    need = length / v_max
+    if scenario.duration < need:
+        raise ValueError(
+            f"{scenario.source or scenario.name}: duration: {scenario.duration:g} s is too short to reach the goal: "
+            f"the shortest path around the obstacles is {length:.1f} m, {need:.1f} s at {v_max:g} m/s"
+        )
+
+
 def camera_config(scenario: Scenario):
     """The camera of the scenario's ``[sensors.camera]`` table (lighting, exposure, noise), else the default one."""
     from simval.sensors.camera import CameraConfig
@@ -295,6 +313,12 @@ class ClosedLoop:
         if key not in costmaps:
             costmaps[key] = costmap_for(self.world, self.goal, cfg.costmap_resolution, cfg.planner.robot_radius)
         self.costmap = costmaps[key]  # cost-to-go to the goal around the static obstacles
+        if cfg.frames is None:
+            try:
+                check_reachable(scenario, self.costmap, (self.world.robot.x, self.world.robot.y), cfg.planner.v_max)
+            except ValueError:
+                self.sim.close()
+                raise
         self.camera = None  # the camera of the periodic snapshots (the rig renders when camera_every == 1)
         if cfg.sensors and cfg.camera_every > 1:
             from simval.sensors.camera import Camera
@@ -349,13 +373,9 @@ class ClosedLoop:
         """The cost-to-go with the standing tracked agents near the robot as obstacles (the intrusion cost alone
         leaves the sampling planner stuck behind someone standing on its path)."""
         cfg = self.config
-        speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
-        near = np.max(np.abs(tracks.boxes[:, :2] - np.asarray(xy)), axis=1) <= cfg.local_window + 2.0
-        sel = (speed < cfg.standing_speed) & near
-        if not sel.any():
+        blockers = standing_blockers(tracks, xy, cfg.standing_speed, cfg.local_window)
+        if not len(blockers):
             return self.costmap
-        b = tracks.boxes[sel]
-        blockers = Obstacles(np.stack([b[:, 0], b[:, 1], b[:, 3] / 2, b[:, 4] / 2, b[:, 6]], axis=1), np.zeros((0, 3)))
         pc = cfg.planner
         return self.costmap.with_blockers(blockers, xy, cfg.local_window, pc.robot_radius + pc.discomfort_distance)
 

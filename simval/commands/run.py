@@ -45,8 +45,9 @@ def add_parser(sub) -> None:
         "--planner",
         default=None,
         metavar="MODULE:CLASS",
-        help="the planner driving the robot: module:Class or path/to/file.py:Class, built with no arguments "
-        "(default: the built-in simval.planner:SamplingPlanner; see docs/closed_loop.md, planner API)",
+        help="the planner driving the robot: module:Class or path/to/file.py:Class, built with no arguments, or "
+        "agent:PATH.zip, a trained policy (default: the built-in simval.planner:SamplingPlanner; baselines "
+        "simval.planner:ConstantVelocityPlanner, :OrcaPlanner, :SocialForceRobot; see docs/closed_loop.md)",
     )
     p.add_argument(
         "--frames",
@@ -245,7 +246,9 @@ def _print_tables(summary: dict, scores) -> None:
         ("prediction (matched tracks, m)", scores.prediction),
         ("latency (ms per frame)", scores.latency),
     ):
-        print_table(title, ("metric", "value"), [(k, v) for k, v in d.items()])
+        print_table(title, ("metric", "value"), [(k, v) for k, v in d.items() if not isinstance(v, str)])
+    if scores.navigation.get("deadlock_reason"):
+        print(scores.navigation["deadlock_reason"])
 
 
 def main(args) -> int:

@@ -118,6 +118,48 @@ def navigation_metrics(
     )
 
 
+@dataclass(frozen=True)
+class Stall:
+    """An interval during which the robot stayed within a radius of where it was at its start."""
+
+    start: float  # s
+    end: float  # s
+    xy: tuple[float, float]  # m, where the robot was at the start
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+
+def stalls(times: np.ndarray, robot_xy: np.ndarray, radius: float = 0.3, min_duration: float = 5.0) -> list[Stall]:
+    """The stalls of an episode: maximal stretches of at least ``min_duration`` s during which the robot stayed within
+    ``radius`` m of its position at the stretch's start (greedy from the first sample; stalls do not overlap). A
+    robot waiting for someone to pass, boxed in, or deadlocked stalls; one turning in place does too."""
+    t = np.asarray(times, np.float64)
+    p = np.asarray(robot_xy, np.float64)
+    if p.shape != (len(t), 2):
+        raise ValueError(f"stalls: robot_xy must have shape ({len(t)}, 2), got {p.shape}")
+    out: list[Stall] = []
+    i = 0
+    while i < len(t):
+        far = np.flatnonzero(np.hypot(*(p[i:] - p[i]).T) > radius)
+        j = i + int(far[0]) - 1 if len(far) else len(t) - 1  # last sample still inside the radius
+        if t[j] - t[i] >= min_duration:
+            out.append(Stall(float(t[i]), float(t[j]), (float(p[i, 0]), float(p[i, 1]))))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def is_deadlock(stall: Stall | None, end_time: float, reached_goal: bool, min_duration: float = 10.0) -> bool:
+    """An episode ends in deadlock when it missed its goal and its last stall, at least ``min_duration`` s long,
+    lasted to the end."""
+    return (
+        stall is not None and not reached_goal and stall.end >= end_time - 1e-9 and stall.duration >= min_duration
+    )
+
+
 def summarize_navigation(results: Sequence[NavigationResult]) -> dict:
     """Over episodes: success rate, collision rate (episodes with a collision), mean time to goal of the successes,
     mean path length, mean minimum separation and mean discomfort time."""

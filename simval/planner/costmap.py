@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -88,6 +89,7 @@ class CostToGo:
         graph = coo_matrix((wts, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
         dist = dijkstra(graph, directed=False, indices=n)[:n].reshape(h, w)
         dist = np.where(np.isfinite(dist), dist, UNREACHABLE)
+        dist = escape_field(dist, base < UNREACHABLE, r)
         return CostToGo(np.array([gx[0], gy[0]]), r, dist, descent_direction(dist), self.goal, fallback=self)
 
     def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -116,6 +118,32 @@ class CostToGo:
         if self.fallback is not None:
             return np.where(inside, self.direction[i, j], self.fallback.heading(xy))
         return self.direction[i, j]
+
+
+def escape_field(dist: np.ndarray, open_cells: np.ndarray, resolution: float) -> np.ndarray:
+    """``dist`` with its unreachable cells that are ``open_cells`` (blocked only by the margin kept from standing
+    agents, not by the map) set to the cost of the nearest reachable cell plus the straight distance to it: a robot
+    that finds itself inside that margin (an agent stopped beside it) still sees which way leads out and on, where
+    every cell around it would otherwise cost the same ``UNREACHABLE``."""
+    reach = dist < UNREACHABLE
+    fill = open_cells & ~reach
+    if not fill.any() or not reach.any():
+        return dist
+    d, (ii, jj) = distance_transform_edt(~reach, sampling=resolution, return_indices=True)
+    out = dist.copy()
+    out[fill] = dist[ii[fill], jj[fill]] + d[fill]
+    return out
+
+
+def standing_blockers(tracks, xy, standing_speed: float = 0.3, window: float = 6.0) -> Obstacles:
+    """The tracked agents (``perception.core.types.Tracks``, world frame) slower than ``standing_speed`` m/s whose
+    centre lies within ``window`` + 2 m of ``xy`` (per axis), as box obstacles [x, y, half_l, half_w, yaw]."""
+    if not len(tracks):
+        return Obstacles.empty()
+    speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
+    near = np.max(np.abs(tracks.boxes[:, :2] - np.asarray(xy)), axis=1) <= window + 2.0
+    b = tracks.boxes[(speed < standing_speed) & near]
+    return Obstacles(np.stack([b[:, 0], b[:, 1], b[:, 3] / 2, b[:, 4] / 2, b[:, 6]], axis=1), np.zeros((0, 3)))
 
 
 def grid_edges(free: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -7,6 +7,17 @@ clearance to each predicted box of each mode enters through ``max(0, 1 - clearan
 the mode's score (its probability), so an unlikely mode counts for little. Rollouts that touch a static obstacle, or
 whose probability of touching an agent within ``hard_horizon`` exceeds ``max_collision_prob``, are infeasible.
 
+Recovery (``RecoveryConfig``, the planner's only state): when the robot has stayed within ``stuck_radius`` of one
+place for ``stuck_time`` seconds short of its goal, it rotates in place towards its route if it faces away from it,
+else backs up ``reverse_distance`` when the way ahead is blocked (the cost chose to stand, or no forward sample is
+feasible) and the way back is clear; each manoeuvre once per stall. The stall ends when the cost-to-go has dropped by
+``progress`` metres; a robot still standing ``deadlock_time`` s after its stall began is marked ``deadlock`` in the
+plan.
+Standing agents, parked or yielding cars among them, are routed around by the loop's local cost-to-go
+(``ClosedLoop.local_costmap``, keeping the discomfort distance from them); after ``replan_time`` s stuck the planner
+rebuilds that route with a tight margin and charges intrusion into standing agents only within that margin (mode
+``replan``; moving agents keep the discomfort distance), so the robot can pass between two cars stopped for it.
+
 ``intrusion_cost`` is vectorised over (samples, agents, modes, steps); ``intrusion_cost_reference`` is the same sum
 written as loops, for the tests. ``SamplingPlanner.plan_motion`` reads as its steps: the dynamic window, the rollouts,
 ``goal_terms``, ``static_terms``, ``agent_terms``, then ``choose``.
@@ -14,16 +25,45 @@ written as loops, for the tests. ``SamplingPlanner.plan_motion`` reads as its st
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from perception.core.boxes import wrap_angle
 from simval.planner.api import Observation
-from simval.planner.costmap import CostToGo
+from simval.planner.costmap import CostToGo, standing_blockers
 from simval.planner.forecast import AgentForecast
 from simval.planner.obstacles import obstacle_distance, rect_distance
 from simval.world.social_force import Obstacles
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    enabled: bool = True  # False: the stateless planner (no recovery manoeuvres, no stall tracking)
+    stuck_time: float = 4.0  # s within ``stuck_radius`` of one place (goal not reached) that counts as stuck
+    stuck_radius: float = 0.3  # m
+    turn_error: float = 1.2  # rad: stuck and the route's heading this far off: rotate in place towards it
+    turn_done: float = 0.3  # rad: the rotation ends within this heading error
+    reverse_distance: float = 0.6  # m backed up when stuck in front of a blocked way
+    reverse_speed: float = 0.3  # m/s (the base reverses at up to 0.5 m/s)
+    max_manoeuvre_time: float = 4.0  # s a rotation or reversal lasts at most
+    progress: float = 1.0  # m of cost-to-go gained since the stall began that end it
+    replan_time: float = 6.0  # s stuck before standing agents are routed around with a tight margin
+    tight_margin: float = 0.15  # m of clearance the tight route keeps from a standing agent (normally discomfort)
+    standing_speed: float = 0.3  # m/s: slower tracked agents are standing (as ``LoopConfig.standing_speed``)
+    window: float = 6.0  # m, half size of the tight route's window around the robot
+    deadlock_time: float = 12.0  # s stuck despite recovery: the plan is marked ``deadlock``
+
+    def __post_init__(self):
+        if min(self.stuck_time, self.stuck_radius, self.reverse_distance, self.reverse_speed) <= 0:
+            raise ValueError(
+                "RecoveryConfig: stuck_time, stuck_radius, reverse_distance and reverse_speed must be > 0, got "
+                f"{self.stuck_time}, {self.stuck_radius}, {self.reverse_distance}, {self.reverse_speed}"
+            )
+        if self.deadlock_time < self.stuck_time:
+            raise ValueError(
+                f"RecoveryConfig: deadlock_time ({self.deadlock_time}) must be >= stuck_time ({self.stuck_time})"
+            )
 
 
 @dataclass(frozen=True)
@@ -51,6 +91,7 @@ class PlannerConfig:
     w_speed: float = 0.1  # per unit of (v_max - v) / v_max
     w_static: float = 1.0  # per unit of static-clearance violation
     w_intrusion: float = 2.0  # per unit of discounted expected intrusion
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
 
     def __post_init__(self):
         if self.v_max <= self.v_min or self.omega_max <= 0 or self.horizon <= 0 or self.rollout_dt <= 0:
@@ -63,6 +104,8 @@ class PlannerConfig:
             raise ValueError(f"PlannerConfig: num_v and num_omega must be >= 2, got {self.num_v}, {self.num_omega}")
 
 
+# what the planner is doing (``Plan.mode``): following its cost, or one of the recovery manoeuvres
+MODES = ("track", "rotate", "reverse", "replan", "deadlock")
 COST_TERMS = ("progress", "heading", "speed", "static", "intrusion")
 
 
@@ -75,6 +118,16 @@ class Plan:
     rollout: np.ndarray  # (T + 1, 3) chosen rollout, x y yaw
     min_clearance: float  # m, smallest predicted clearance (agents, score-weighted best mode) along the chosen rollout
     candidates: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0, 3)))  # (S, T + 1, 3)
+    mode: str = "track"  # one of ``MODES``: the cost's choice, a recovery manoeuvre, or a stall marked deadlock
+
+
+def standing(tracks, standing_speed: float) -> np.ndarray:
+    """(M,) bool: the tracks slower than ``standing_speed`` m/s (the rows of ``forecast_from(tracks, ...)``)."""
+    return (
+        np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1]) < standing_speed
+        if len(tracks)
+        else np.zeros(0, bool)
+    )
 
 
 def rollout(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -106,9 +159,10 @@ def agent_clearance(xy: np.ndarray, forecast: AgentForecast, times: np.ndarray, 
     return np.moveaxis(d.reshape(T, -1, M, K), 0, -1) - robot_radius  # (S, M, K, T)
 
 
-def intrusion_cost(clearance: np.ndarray, scores: np.ndarray, weights: np.ndarray, discomfort: float) -> np.ndarray:
+def intrusion_cost(clearance: np.ndarray, scores: np.ndarray, weights: np.ndarray, discomfort) -> np.ndarray:
     """(S, M, K, T) clearance, (M, K) scores, (T,) step weights -> (S,) sum over agents, modes, steps of
-    ``weight_t * score_mk * max(0, 1 - clearance / discomfort)``."""
+    ``weight_t * score_mk * max(0, 1 - clearance / discomfort)``; ``discomfort`` in m, a number or (M, 1, 1) per
+    agent."""
     intr = np.clip(1.0 - clearance / discomfort, 0.0, None)  # (S, M, K, T)
     return np.einsum("smkt,mk,t->s", intr, scores, weights)
 
@@ -133,14 +187,21 @@ def near_obstacles(obstacles: Obstacles, xy: np.ndarray, reach: float) -> Obstac
     return Obstacles(b[keep_b], cl[keep_c])
 
 
-def near_agents(forecast: AgentForecast, xy: np.ndarray, reach: float) -> AgentForecast:
-    """The agents whose predicted boxes come within ``reach`` m of ``xy`` at some step of some mode."""
+def near_mask(forecast: AgentForecast, xy: np.ndarray, reach: float) -> np.ndarray:
+    """(M,) bool: the agents whose predicted boxes come within ``reach`` m of ``xy`` at some step of some mode."""
     if not len(forecast):
-        return forecast
+        return np.zeros(0, bool)
     d = np.linalg.norm(forecast.trajs - xy, axis=-1).min(axis=(1, 2)) - np.hypot(*forecast.half_sizes.T)  # (M,)
-    keep = d <= reach
-    if keep.all():
-        return forecast
+    return d <= reach
+
+
+def near_agents(forecast: AgentForecast, xy: np.ndarray, reach: float) -> AgentForecast:
+    """The agents of ``near_mask``."""
+    keep = near_mask(forecast, xy, reach)
+    return forecast if keep.all() else select_agents(forecast, keep)
+
+
+def select_agents(forecast: AgentForecast, keep: np.ndarray) -> AgentForecast:
     f = forecast
     return AgentForecast(f.trajs[keep], f.scores[keep], f.half_sizes[keep], f.yaws[keep], f.labels[keep], f.dt)
 
@@ -163,15 +224,31 @@ class AgentTerms:
     min_clearance: np.ndarray  # m, smallest clearance to the agents' most likely modes (inf with no agents)
 
 
+@dataclass
+class _Stall:
+    """Recovery state of one episode: where the robot has been, and the manoeuvre under way."""
+
+    trail: list[tuple[float, float, float]] = field(default_factory=list)  # (t, x, y) of the last stuck_time s
+    stuck_since: float | None = None  # s: start of the current stall (None: moving)
+    togo_at_stall: float = 0.0  # m: cost-to-go when the stall began
+    mode: str = "track"
+    mode_since: float = 0.0  # s
+    start_xy: tuple[float, float] = (0.0, 0.0)  # where the manoeuvre began
+    tried: set[str] = field(default_factory=set)  # manoeuvres tried in the current stall
+
+
 class SamplingPlanner:
-    """The built-in planner (``simval.planner.api.Planner``). Stateless apart from its config: ``plan(observation)``
-    maps the robot state, the goal, the forecast and the map to a command; ``plan_motion`` takes them one by one."""
+    """The built-in planner (``simval.planner.api.Planner``). ``plan(observation)`` maps the robot state, the goal,
+    the forecast and the map to a command; ``plan_motion`` takes them one by one. Its only state is the recovery's
+    (``RecoveryConfig``): where the robot has been over the last seconds and the manoeuvre under way."""
 
     def __init__(self, config: PlannerConfig | None = None):
         self.config = config or PlannerConfig()
+        self._stall = _Stall()
 
     def reset(self, scenario, seed: int) -> None:
-        """Nothing to reset: the planner keeps no state between control periods."""
+        """A new episode: no stall, no manoeuvre."""
+        self._stall = _Stall()
 
     def window(self, v0: float, omega0: float) -> tuple[np.ndarray, np.ndarray]:
         """(S,) v and omega samples of the dynamic window around the current command (always including a stop)."""
@@ -191,8 +268,148 @@ class SamplingPlanner:
         goal, forecast, obstacles, costmap)``) it is ``plan_motion``."""
         if isinstance(observation, Observation):
             o = observation
-            return self.plan_motion(o.robot.pose, o.robot.velocity, o.goal, o.forecast, o.obstacles, o.cost_to_go)
+            route, margins = o.cost_to_go, None
+            r = self.config.recovery
+            if r.enabled and self._stalled_for(o.time) >= r.replan_time:
+                route = self.tight_route(o)
+                still = standing(o.tracks, r.standing_speed)
+                if route is not o.cost_to_go and len(still) == len(o.forecast):  # tracks and forecast rows agree
+                    # the tight route, and the tight margin from standing agents (moving ones keep theirs)
+                    margins = np.where(still, r.tight_margin, self.config.discomfort_distance)
+            plan = self.plan_motion(
+                o.robot.pose, o.robot.velocity, o.goal, o.forecast, o.obstacles, route, margins=margins
+            )
+            if not self.config.recovery.enabled:
+                return plan
+            # progress is measured on the observation's own map, whichever route the plan followed
+            plan = self.recover(
+                plan, o.time, o.robot.pose, o.robot.velocity, o.goal, o.forecast, o.obstacles, o.cost_to_go
+            )
+            if route is not o.cost_to_go and plan.mode == "track":
+                plan = replace(plan, mode="replan")
+            return plan
         return self.plan_motion(observation, velocity, goal, forecast, obstacles, costmap)
+
+    def _stalled_for(self, t: float) -> float:
+        """s since the current stall began (0 when moving)."""
+        return 0.0 if self._stall.stuck_since is None else float(t) - self._stall.stuck_since
+
+    def tight_route(self, o: Observation) -> CostToGo:
+        """The observation's cost-to-go rebuilt around the standing agents near the robot with the tight margin
+        (``RecoveryConfig.tight_margin`` instead of the discomfort distance): after ``replan_time`` s stuck, the gap
+        between two stopped cars that the robot fits through opens. The observation's map when nobody stands."""
+        r, c = self.config.recovery, self.config
+        base = o.cost_to_go.fallback if o.cost_to_go.fallback is not None else o.cost_to_go
+        xy = (o.robot.x, o.robot.y)
+        blockers = standing_blockers(o.tracks, xy, r.standing_speed, r.window)
+        if not len(blockers):
+            return o.cost_to_go
+        return base.with_blockers(blockers, xy, r.window, c.robot_radius + r.tight_margin)
+
+    def recover(self, plan: Plan, t, pose, velocity, goal, forecast, obstacles, costmap) -> Plan:
+        """The recovery layer over the cost's choice ``plan`` at time ``t`` (see ``RecoveryConfig``)."""
+        c, r, st = self.config, self.config.recovery, self._stall
+        pose = np.asarray(pose, dtype=np.float64)
+        goal = np.asarray(goal, dtype=np.float64)
+        forecast = forecast if forecast is not None else AgentForecast.empty()
+        obstacles = obstacles if obstacles is not None else Obstacles.empty()
+        st.trail = [p for p in st.trail if p[0] >= t - r.stuck_time - 1e-6] + [
+            (float(t), float(pose[0]), float(pose[1]))
+        ]
+        span = st.trail[-1][0] - st.trail[0][0]
+        spread = max(np.hypot(x - pose[0], y - pose[1]) for _, x, y in st.trail)
+        at_goal = float(np.hypot(*(goal - pose[:2]))) <= c.goal_tolerance
+        togo = float(costmap(pose[None, :2])[0]) if costmap is not None else float(np.hypot(*(goal - pose[:2])))
+        if at_goal or (st.stuck_since is not None and togo < st.togo_at_stall - r.progress):
+            st.stuck_since, st.tried = None, set()  # the stall is over: the goal, or real progress towards it
+        if st.stuck_since is None and not at_goal and span >= r.stuck_time - 1e-9 and spread <= r.stuck_radius:
+            st.stuck_since, st.togo_at_stall = st.trail[0][0], togo
+        route = (
+            float(costmap.heading(pose[None, :2])[0])
+            if costmap is not None
+            else float(np.arctan2(goal[1] - pose[1], goal[0] - pose[0]))
+        )
+        error = float(wrap_angle(route - pose[2]))
+        if st.mode != "track":
+            plan = self._continue(plan, st, t, pose, velocity, error, forecast, obstacles)
+            if plan.mode != "track":
+                return plan
+        if st.stuck_since is None:
+            return plan
+        if abs(error) > r.turn_error and "rotate" not in st.tried:
+            st.mode, st.mode_since, st.start_xy = "rotate", float(t), (float(pose[0]), float(pose[1]))
+            st.tried.add("rotate")
+            return self._continue(plan, st, t, pose, velocity, error, forecast, obstacles)
+        blocked = abs(plan.v) < 0.05 or not self._forward_feasible(pose, velocity, forecast, obstacles)
+        if blocked and "reverse" not in st.tried:
+            st.tried.add("reverse")
+            if self._reverse_clear(pose, forecast, obstacles):
+                st.mode, st.mode_since, st.start_xy = "reverse", float(t), (float(pose[0]), float(pose[1]))
+                return self._continue(plan, st, t, pose, velocity, error, forecast, obstacles)
+        standing = span >= r.stuck_time - 1e-9 and spread <= r.stuck_radius
+        if t - st.stuck_since >= r.deadlock_time - 1e-9 and standing:
+            return replace(plan, mode="deadlock")
+        return plan
+
+    def _continue(self, plan, st: _Stall, t, pose, velocity, error, forecast, obstacles) -> Plan:
+        """The manoeuvre under way, or ``plan`` (mode ``track``) once it is done, timed out or unsafe."""
+        c, r = self.config, self.config.recovery
+        if t - st.mode_since > r.max_manoeuvre_time:
+            st.mode = "track"
+        elif st.mode == "rotate":
+            if abs(error) <= r.turn_done:
+                st.mode = "track"
+            else:
+                w0 = float(velocity[1])
+                dw = c.angular_accel * c.control_period
+                target = float(np.sign(error)) * min(c.omega_max, 2.0 * abs(error))
+                omega = float(np.clip(target, w0 - dw, w0 + dw))
+                if self._safe(pose, 0.0, omega, forecast, obstacles)[0]:
+                    return self._manoeuvre(plan, pose, 0.0, omega, "rotate")
+                st.mode = "track"
+        elif st.mode == "reverse":
+            backed = float(np.hypot(pose[0] - st.start_xy[0], pose[1] - st.start_xy[1]))
+            if backed >= r.reverse_distance or not self._reverse_clear(pose, forecast, obstacles):
+                st.mode = "track"
+            else:
+                v0 = float(velocity[0])
+                v = max(-r.reverse_speed, v0 - c.accel * c.control_period)
+                return self._manoeuvre(plan, pose, v, 0.0, "reverse")
+        if st.mode == "track":
+            st.trail = st.trail[-1:]  # progress is measured afresh after a manoeuvre
+        return plan
+
+    def _manoeuvre(self, plan: Plan, pose, v: float, omega: float, mode: str) -> Plan:
+        c = self.config
+        steps = max(1, int(round(c.horizon / c.rollout_dt)))
+        path = rollout(pose, np.array([v]), np.array([omega]), steps, c.rollout_dt)[0]
+        return replace(plan, v=v, omega=omega, costs={}, rollout=path, mode=mode)
+
+    def _safe(self, pose, v, omega, forecast, obstacles, duration: float | None = None) -> np.ndarray:
+        """(S,) bool: each constant command (v, omega), arrays (S,) or scalars, keeps clear of the static obstacles
+        and of a likely contact with an agent over ``duration`` s (default: the hard horizon)."""
+        c = self.config
+        v, omega = np.atleast_1d(np.asarray(v, dtype=np.float64)), np.atleast_1d(np.asarray(omega, dtype=np.float64))
+        duration = c.hard_horizon if duration is None else duration
+        steps = max(1, int(round(duration / c.rollout_dt)))
+        traj = rollout(pose, v, omega, steps, c.rollout_dt)
+        times = np.arange(steps + 1) * c.rollout_dt
+        reach = float(np.abs(v).max()) * duration + c.robot_radius + c.static_margin
+        hit, _ = self.static_terms(pose, traj, obstacles, reach)
+        agents = self.agent_terms(traj, times, near_agents(forecast, pose[:2], reach + c.discomfort_distance))
+        return ~hit & (agents.risk <= c.max_collision_prob) & (agents.min_clearance > 0.0)
+
+    def _reverse_clear(self, pose, forecast, obstacles) -> bool:
+        r = self.config.recovery
+        return bool(
+            self._safe(pose, -r.reverse_speed, 0.0, forecast, obstacles, r.reverse_distance / r.reverse_speed)[0]
+        )
+
+    def _forward_feasible(self, pose, velocity, forecast, obstacles) -> bool:
+        """Some forward sample of the dynamic window is feasible over the hard horizon."""
+        v, w = self.window(float(velocity[0]), float(velocity[1]))
+        fwd = v > 0.05
+        return bool(fwd.any() and self._safe(pose, v[fwd], w[fwd], forecast, obstacles).any())
 
     def plan_motion(
         self,
@@ -202,9 +419,11 @@ class SamplingPlanner:
         forecast: AgentForecast | None = None,
         obstacles: Obstacles | None = None,
         costmap: CostToGo | None = None,
+        margins: np.ndarray | None = None,
     ) -> Plan:
         """pose (x, y, yaw) world; velocity (v, omega) current command; goal (x, y) world. ``costmap``: the static
-        map's cost-to-go to this goal (progress and heading follow it); without it, straight-line distance."""
+        map's cost-to-go to this goal (progress and heading follow it); without it, straight-line distance.
+        ``margins`` (M,): each agent's discomfort distance in m (default ``config.discomfort_distance`` for all)."""
         c = self.config
         pose = np.asarray(pose, dtype=np.float64)
         goal = np.asarray(goal, dtype=np.float64)
@@ -222,7 +441,9 @@ class SamplingPlanner:
         goal_terms = self.goal_terms(pose, goal, v, traj, costmap)
         reach = c.v_max * c.horizon + c.robot_radius + c.static_margin  # m, farthest a rollout point can matter
         static_hit, static = self.static_terms(pose, traj, obstacles, reach)
-        agents = self.agent_terms(traj, times, near_agents(forecast, pose[:2], reach + c.discomfort_distance))
+        near = near_mask(forecast, pose[:2], reach + c.discomfort_distance)
+        margin = None if margins is None else np.asarray(margins, dtype=np.float64)[near]
+        agents = self.agent_terms(traj, times, select_agents(forecast, near), margin)
         feasible = ~static_hit & (agents.risk <= c.max_collision_prob)
 
         terms = {
@@ -277,15 +498,17 @@ class SamplingPlanner:
         static = np.clip(1.0 - sclear / c.static_margin, 0.0, None).mean(axis=1)
         return static_hit, static
 
-    def agent_terms(self, traj, times, forecast: AgentForecast) -> AgentTerms:
-        """Intrusion, contact risk and clearance of each rollout against the agents' predicted modes."""
+    def agent_terms(self, traj, times, forecast: AgentForecast, margins: np.ndarray | None = None) -> AgentTerms:
+        """Intrusion, contact risk and clearance of each rollout against the agents' predicted modes; ``margins``
+        (M,): each agent's discomfort distance (default ``config.discomfort_distance``)."""
         c = self.config
         S = len(traj)
         if not len(forecast):
             return AgentTerms(np.zeros(S), np.zeros(S), np.full(S, np.inf))
         clear = agent_clearance(traj[..., :2], forecast, times, c.robot_radius)  # (S, M, K, T + 1)
         weights = c.time_discount**times * c.rollout_dt
-        intrusion = intrusion_cost(clear, forecast.scores, weights, c.discomfort_distance)
+        discomfort = c.discomfort_distance if margins is None else margins[:, None, None]  # (M, 1, 1) broadcasts
+        intrusion = intrusion_cost(clear, forecast.scores, weights, discomfort)
         contact = np.einsum("smkt,mk->smt", (clear <= 0.0).astype(np.float64), forecast.scores)  # (S, M, T + 1)
         hard = times <= c.hard_horizon
         risk = contact[..., hard].max(axis=(1, 2), initial=0.0)

@@ -29,9 +29,10 @@ METRICS: tuple[tuple[str, bool, str], ...] = (
     (r"pred\.(samples|horizon_s)", False, "prediction samples, horizon (s)"),
     (r"nav\.(success|reached_goal|min_separation)", False, "success, goal reached (0/1), min separation (m)"),
     (
-        r"nav\.(collisions|time_to_goal|path_length|discomfort_time|duration|infeasible_plans)",
+        r"nav\.(collisions|time_to_goal|path_length|discomfort_time|duration|infeasible_plans|stalls|stalled_time|"
+        r"recoveries|deadlock)",
         True,
-        "collisions, times (s), path length (m), infeasible plans",
+        "collisions, times (s), path length (m), infeasible plans, stalls, recoveries, deadlock (0/1)",
     ),
     (r"lat\.loop_fps", False, "closed-loop frames per second"),
     (r"lat\.\w+_ms", True, "latencies (median, p90), ms"),

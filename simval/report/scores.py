@@ -35,7 +35,7 @@ from perception.core.classes import CLASS_NAMES
 from perception.core.types import Tracks, Truth
 from simval.loop import LoopResult, seen_truth
 from simval.metrics.detection import DetectionSet, RangeFilter, evaluate_detection
-from simval.metrics.navigation import NavigationConfig, navigation_metrics
+from simval.metrics.navigation import NavigationConfig, Stall, is_deadlock, navigation_metrics, stalls
 from simval.metrics.tracking import FrameMatchInput, MotCounts, clear_mot, frames_from_boxes, hota
 from simval.report import switches
 from simval.report.clearance import footprint_clearances
@@ -248,6 +248,65 @@ def navigation_scores(result: LoopResult, scores: RunScores) -> None:
         "duration": nav.duration,
         "infeasible_plans": int(sum(not r.plan.feasible for r in result.records)),
     }
+    scores.navigation.update(stall_scores(result, nav.reached_goal, clearance))
+
+
+STALL_RADIUS = 0.3  # m: a stall is a stretch within this radius of one place
+STALL_TIME = 5.0  # s: the shortest stretch that counts as a stall
+DEADLOCK_TIME = 10.0  # s: a missed goal whose last stall lasted this long to the end is a deadlock
+AHEAD = 2.5  # m of footprint clearance within which an agent in front of the robot is named as the blocker
+
+
+def stall_scores(result: LoopResult, reached_goal: bool, clearance: np.ndarray) -> dict:
+    """Stalls of the robot, whichever planner drives (``simval.metrics.navigation.stalls``): their count and total
+    time, the recovery manoeuvres the planner reported (``Plan.mode`` onsets of rotate / reverse), and whether the
+    episode ended in deadlock, with the reason (``deadlock_reason``, a string: kept in report.json, not a gate)."""
+    robot = result.world.robot_history
+    found = stalls(robot[:, 0], robot[:, 1:3], STALL_RADIUS, STALL_TIME)
+    modes = [getattr(r.plan, "mode", "track") for r in result.records]
+    onsets = sum(m in ("rotate", "reverse") and (i == 0 or modes[i - 1] != m) for i, m in enumerate(modes))
+    last = found[-1] if found else None
+    dead = is_deadlock(last, float(robot[-1, 0]), reached_goal, DEADLOCK_TIME)
+    out = {
+        "stalls": len(found),
+        "stalled_time": float(sum(s.duration for s in found)),
+        "recoveries": int(onsets),
+        "deadlock": float(dead),
+    }
+    if dead:
+        out["deadlock_reason"] = deadlock_reason(result, last, clearance)
+    return out
+
+
+def deadlock_reason(result: LoopResult, stall: Stall, clearance: np.ndarray) -> str:
+    """Why the robot stood still: the nearest agent ahead of it when the stall began (class, id, clearance, whether
+    it stood), else the planner's feasibility over the stall."""
+    world = result.world
+    robot = world.robot_history
+    k = int(np.searchsorted(robot[:, 0], stall.start - 1e-9))
+    x, y, yaw = robot[k, 1:4]
+    hist = world.history
+    best = None
+    for a, info in enumerate(world.agents):
+        h = hist[info.track_id]
+        dx, dy = h[k, 1] - x, h[k, 2] - y
+        gap = clearance[k, a]
+        if not np.isfinite(gap) or gap > AHEAD or dx * np.cos(yaw) + dy * np.sin(yaw) <= 0:
+            continue
+        if best is None or gap < best[0]:
+            j = min(k + 10, len(h) - 1)
+            speed = float(np.hypot(*(h[j, 1:3] - h[k, 1:3])) / max(h[j, 0] - h[k, 0], 1e-9)) if j > k else 0.0
+            best = (float(gap), info, speed)
+    span = f"from t = {stall.start:.1f} s to the end ({stall.duration:.1f} s) at ({x:.1f}, {y:.1f})"
+    recs = [r for r in result.records if stall.start - 1e-9 <= r.time]
+    infeasible = sum(not r.plan.feasible for r in recs)
+    plans = f"{infeasible} of its {len(recs)} plans found no feasible motion"
+    if best is None:
+        return f"deadlock {span}: no agent within {AHEAD} m ahead; {plans}"
+    gap, info, speed = best
+    what = "standing" if speed < 0.3 else f"moving at {speed:.1f} m/s"
+    name = info.cls.name.capitalize() if hasattr(info.cls, "name") else str(info.cls)
+    return f"deadlock {span}: {name} {info.track_id} {gap:.1f} m ahead, {what}; {plans}"
 
 
 def latency_scores(result: LoopResult, scores: RunScores) -> None:

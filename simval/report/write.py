@@ -66,6 +66,12 @@ def separation_caveats(scores: RunScores) -> list[str]:
     ]
 
 
+def deadlock_notes(scores: RunScores) -> list[str]:
+    """The reason of a deadlock (``nav.deadlock``), else none."""
+    reason = scores.navigation.get("deadlock_reason")
+    return [reason] if reason else []
+
+
 def fired_events(result: LoopResult) -> list:
     """The scenario's scripted events that fired during the run (``simval.world.events.FiredEvent``), in order."""
     return list(getattr(result.world, "fired_events", ()))
@@ -86,7 +92,7 @@ def report_payload(result: LoopResult, scores: RunScores, gates: list[str] | Non
             },
             "perception": result.config.perception.mode.value,
             "events": [dataclasses.asdict(e) for e in fired_events(result)],
-            "notes": result.notes + separation_caveats(scores),
+            "notes": result.notes + separation_caveats(scores) + deadlock_notes(scores),
             "scores": scores.as_dict(),
             "metrics": scores.flat(),
             "gates_failed": gates or [],
@@ -120,9 +126,10 @@ def write_markdown(path: Path, result: LoopResult, scores: RunScores, gates: lis
     lines += [f"- {n}" for n in result.notes] + [""]
     if gates:
         lines += ["**Gates failed:**", ""] + [f"- {g}" for g in gates] + [""]
-    lines += _table("Navigation", scores.navigation)
+    lines += _table("Navigation", {k: v for k, v in scores.navigation.items() if not isinstance(v, str)})
     lines += [separation_definition(result), ""]
     lines += [f"**Note:** {n}.\n" for n in separation_caveats(scores)]
+    lines += [f"**Deadlock:** {n}.\n" for n in deadlock_notes(scores)]
     if fired_events(result):
         lines += ["### Scripted events", "", "| time [s] | event | action | agents |", "|---|---|---|---|"]
         lines += [
