@@ -80,8 +80,7 @@ class PredictionObservation:
         pred, tracks = state.output.predictions, state.output.tracks
         if len(pred) == 0:
             return out
-        x, y = state.robot[:2]
-        order = np.argsort(np.hypot(tracks.boxes[:, 0] - x, tracks.boxes[:, 1] - y), kind="stable")[:M]
+        order = nearest(tracks.boxes[:, :2], state.robot[:2], M)
         n, k, t = len(order), min(K, pred.trajs.shape[1]), min(T, pred.trajs.shape[2])
         xy = to_robot_frame(pred.trajs[order, :k, :t], state.robot[:3])  # (n, k, t, 2)
         out["trajs"][:n, :k, :t] = np.clip(xy, -RELATIVE_LIMIT, RELATIVE_LIMIT)
@@ -89,6 +88,42 @@ class PredictionObservation:
         out["classes"][np.arange(n), pred.labels[order]] = 1
         out["mask"][:n] = 1
         return out
+
+
+SPEED_LIMIT = 30.0  # m/s, |vx| and |vy| of a tracked agent (a car at 108 km/h)
+
+
+class TrackObservation:
+    """``agents`` (M, 4) [x m, y m, vx m/s, vy m/s] of the ``max_agents`` tracked agents nearest the robot, nearest
+    first (the slots of ``PredictionObservation``), position and velocity in the robot frame; empty slots are zeros
+    (``mask``). What an agent observes of the others without their predicted futures."""
+
+    def __init__(self, max_agents: int):
+        self.M = max_agents
+        r, s = RELATIVE_LIMIT, SPEED_LIMIT
+        self.box = _box(np.tile([-r, -r, -s, -s], (max_agents, 1)), np.tile([r, r, s, s], (max_agents, 1)))
+
+    def space(self) -> dict[str, spaces.Space]:
+        return {"agents": self.box}
+
+    def observe(self, state: EnvState) -> dict[str, np.ndarray]:
+        out = np.zeros((self.M, 4), np.float32)
+        tracks = state.output.tracks
+        if len(tracks) == 0:
+            return {"agents": out}
+        order = nearest(tracks.boxes[:, :2], state.robot[:2], self.M)
+        yaw = state.robot[2]
+        c, s = math.cos(yaw), math.sin(yaw)
+        v = tracks.velocities[order, :2]
+        out[: len(order), :2] = to_robot_frame(tracks.boxes[order, :2], state.robot[:3])
+        out[: len(order), 2] = c * v[:, 0] + s * v[:, 1]
+        out[: len(order), 3] = -s * v[:, 0] + c * v[:, 1]
+        return {"agents": _clip(out, self.box)}
+
+
+def nearest(xy: np.ndarray, robot_xy: np.ndarray, m: int) -> np.ndarray:
+    """Indices of the (at most) ``m`` rows of ``xy`` (N, 2) nearest ``robot_xy``, nearest first (stable on ties)."""
+    return np.argsort(np.hypot(xy[:, 0] - robot_xy[0], xy[:, 1] - robot_xy[1]), kind="stable")[:m]
 
 
 class LidarObservation:

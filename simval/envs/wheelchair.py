@@ -26,11 +26,19 @@ import numpy as np
 from gymnasium import spaces
 
 from perception.pipeline import PerceptionMode, Pipeline, PipelineConfig
-from simval.envs.observations import CameraObservation, LidarObservation, PredictionObservation, RobotObservation
+from simval.envs.actions import command_from_action
+from simval.envs.observations import (
+    CameraObservation,
+    LidarObservation,
+    PredictionObservation,
+    RobotObservation,
+    TrackObservation,
+)
 from simval.envs.render import bev_image
 from simval.envs.state import EnvState
 from simval.loop import ClosedLoop, LoopConfig, build_pipeline
 from simval.planner import PlannerConfig, forecast_from
+from simval.planner.costmap import UNREACHABLE
 from simval.planner.obstacles import rect_distance
 from simval.planner.sampling import agent_clearance, intrusion_cost, near_agents
 from simval.world import WheelchairConfig, load_scenario
@@ -85,13 +93,6 @@ class EpisodeStats:
     discomfort_time: float  # s with a true clearance below RewardConfig.discomfort_distance
 
 
-def command_from_action(action: np.ndarray, wc: WheelchairConfig) -> tuple[float, float]:
-    """Normalised (2,) action in [-1, 1] -> (v m/s, omega rad/s); speed scaled separately forward and backward."""
-    a = np.clip(action, -1.0, 1.0)
-    v = a[0] * (wc.max_speed if a[0] >= 0 else wc.max_reverse)
-    return float(v), float(a[1] * wc.max_omega)
-
-
 class WheelchairEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
@@ -119,6 +120,7 @@ class WheelchairEnv(gym.Env):
         self.obs_types = [
             RobotObservation(wc.max_speed, wc.max_reverse, wc.max_omega),
             PredictionObservation(cfg.max_agents, cfg.perception.top_k, self.pipeline.pred_len),
+            TrackObservation(cfg.max_agents),
         ]
         if cfg.lidar_points:
             from simval.sensors.rig import SensorRigConfig
@@ -150,6 +152,7 @@ class WheelchairEnv(gym.Env):
         self._return = self._path = self._discomfort_time = 0.0
         self.frame, self.truth, _, self.output, _ = self.loop.perceive()
         self._min_clearance = self._true_clearance()
+        self._togo = None  # a new episode: no value to keep yet
         self._togo = self._cost_to_go()
         self._ended = False
         return self._observe(), self._info({}, 0.0, (0.0, 0.0), reached=False)
@@ -263,8 +266,14 @@ class WheelchairEnv(gym.Env):
         return info
 
     def _cost_to_go(self) -> float:
+        """m to the goal around the static obstacles. Inside a cell the map blocks (within the robot's radius of an
+        obstacle, where a wall-hugging robot can be) the last finite value is kept, so ``progress`` is 0 there
+        instead of a jump of ``UNREACHABLE`` (1e6 m) into and out of it."""
         r = self.loop.world.robot
-        return float(self.loop.costmap(np.array([r.x, r.y])))
+        togo = float(self.loop.costmap(np.array([r.x, r.y])))
+        if togo >= UNREACHABLE and self._togo is not None:
+            return self._togo
+        return togo
 
     def _true_clearance(self) -> float:
         """m between the robot's circle and the nearest true agent box."""

@@ -3,6 +3,7 @@
 The name is an import path (as gymnasium's ``entry_point``), not a key in a registry: ``simval.planner:SamplingPlanner``
 is the built-in planner, ``my_pkg.nav:Orca`` a planner of an installed package, ``planners/orca.py:Orca`` a file.
 The class is built with no arguments and must have ``reset(scenario, seed)`` and ``plan(observation)``.
+``agent:PATH.zip`` is a trained policy (``simval.planner.agent.AgentPlanner``, ``scripts/train_agent.py``).
 """
 
 from __future__ import annotations
@@ -44,7 +45,14 @@ def _module_from_file(path: Path, spec: str):
 
 
 def planner_class(spec: str) -> type:
-    """The class named by ``spec`` (imported, checked for the protocol's methods; not instantiated)."""
+    """The class named by ``spec`` (imported, checked for the protocol's methods; not instantiated). For
+    ``agent:PATH`` the policy file must exist."""
+    if spec.startswith("agent:"):
+        from simval.planner.agent import AgentPlanner
+
+        if not Path(spec[len("agent:") :]).is_file():
+            raise ValueError(f"planner {spec!r}: policy file {spec[len('agent:') :]} not found")
+        return AgentPlanner
     where, name = _split(spec)
     if where.endswith(".py") or "/" in where or "\\" in where:
         module = _module_from_file(Path(where), spec)
@@ -63,7 +71,11 @@ def planner_class(spec: str) -> type:
 
 
 def load_planner(spec: str = DEFAULT_PLANNER) -> Planner:
-    """A new planner built from ``spec`` with no arguments."""
+    """A new planner built from ``spec`` with no arguments (``agent:PATH``: the policy at PATH)."""
+    if spec.startswith("agent:"):
+        from simval.planner.agent import AgentPlanner
+
+        return AgentPlanner(spec[len("agent:") :])
     cls = planner_class(spec)
     try:
         return cls()

@@ -178,3 +178,20 @@ def test_async_vector_env_with_spawn():
     obs, reward, *_ = envs.step(np.array([[0.3, 0.0], [0.3, 0.1]], np.float32))
     assert obs["trajs"].shape == (2, 8, 5, 12, 2) and reward.shape == (2,)
     envs.close()
+
+
+def test_progress_stays_finite_when_the_robot_grazes_an_obstacle():
+    """Inside a cell the cost-to-go blocks (within the robot radius of an obstacle) progress is 0, not -1e6."""
+    import simval  # noqa: F401
+
+    env = gym.make("simval/WheelchairPlaza-v0")
+    env.reset(seed=3)
+    inner = env.unwrapped
+    inner._togo = 12.0
+    world = inner.loop.world
+    ob = world.static_obstacles
+    x, y = (ob.boxes[0, :2] if len(ob.boxes) else ob.circles[0, :2]) + 0.0
+    assert inner.loop.costmap(np.array([x, y])) >= 1e6  # an obstacle's centre is blocked
+    world.robot.x, world.robot.y = float(x), float(y)
+    assert inner._cost_to_go() == 12.0
+    env.close()

@@ -17,6 +17,7 @@ from simval.envs.observations import (
     LidarObservation,
     PredictionObservation,
     RobotObservation,
+    TrackObservation,
 )
 from simval.envs.state import EnvState
 from simval.envs.wheelchair import EnvConfig, WheelchairEnv
@@ -81,6 +82,21 @@ def test_predictions_are_nearest_first_clipped_with_one_hot_classes():
     np.testing.assert_array_equal(obs["mask"], [1, 1, 1])
     empty = obs_type.observe(_state())
     assert empty in box and not empty["mask"].any() and not empty["classes"].any()
+
+
+def test_tracked_agents_are_in_the_robot_frame_in_the_prediction_slots():
+    boxes = np.zeros((3, 7))
+    boxes[:, :2] = [[1.0, 4.0], [1.0, 1.0], [-9.0, 1.0]]  # nearest the robot at (1, 0) first: 1, 0, 2
+    out = _output(boxes, [0, 0, 0], np.broadcast_to(boxes[:, None, None, :2], (3, 1, 2, 2)).copy())
+    out.tracks.velocities[:] = [[0.0, 1.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    state = _state(robot=(1.0, 0.0, math.pi / 2, 0.0, 0.0), output=out)  # facing +y: world +y is forward
+    obs = TrackObservation(max_agents=2).observe(state)
+    assert obs in spaces.Dict(TrackObservation(2).space())
+    # slot 0: the agent at (1, 1) is 1 m ahead, moving at 2 m/s along world +x = the robot's right (-y)
+    np.testing.assert_allclose(obs["agents"], [[1.0, 0.0, 0.0, -2.0], [4.0, 0.0, 1.0, 0.0]], atol=1e-6)
+    preds = PredictionObservation(max_agents=2, num_modes=1, pred_len=2).observe(state)
+    np.testing.assert_allclose(preds["trajs"][:, 0, 0], obs["agents"][:, :2], atol=1e-6)  # the same slots
+    assert not TrackObservation(2).observe(_state())["agents"].any()
 
 
 def test_lidar_points_are_sampled_deterministically_and_bounded():
