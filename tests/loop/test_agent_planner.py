@@ -77,3 +77,17 @@ def test_bad_policy_files_are_refused_with_their_names(tmp_path):
     path.with_suffix(".json").write_text(json.dumps({**card, "variant": "prediction"}))  # keys that do not fit
     with pytest.raises(ValueError, match=r"policy.npz: mean has shape"):
         AgentPlanner(path)
+
+
+def test_the_shipped_policy_drives_the_loop_from_its_card():
+    from simval.loop import ClosedLoop, LoopConfig
+    from simval.paths import WEIGHTS_DIR
+    from simval.world import load_scenario
+
+    path = WEIGHTS_DIR / "agent" / "crowd_ppo.zip"
+    planner = load_planner(f"agent:{path}")
+    card = json.loads(path.with_suffix(".json").read_text())
+    assert planner.card.variant == card["variant"] and card["timesteps"] > 0 and "evaluation" in card
+    with ClosedLoop(load_scenario("crowd"), LoopConfig(sensors=False, frames=10), seed=1, planner=planner) as loop:
+        result = loop.run()
+    assert len(result.records) == 10
