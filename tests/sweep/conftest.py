@@ -10,7 +10,7 @@ map = "campus"
 duration = 1.0
 [robot]
 start = [-16.0, 1.0, 0.0]
-goal = [-14.0, 1.0]
+goal = [-15.0, 1.0]  # 1 m: reachable within the 1 s duration at 1.2 m/s (check_reachable)
 [[agents]]
 class = "pedestrian"
 behaviour = "stand"
