@@ -152,8 +152,7 @@ class WheelchairEnv(gym.Env):
         self._return = self._path = self._discomfort_time = 0.0
         self.frame, self.truth, _, self.output, _ = self.loop.perceive()
         self._min_clearance = self._true_clearance()
-        self._togo = None  # a new episode: no value to keep yet
-        self._togo = self._cost_to_go()
+        self._togo = self._cost_to_go(None)
         self._ended = False
         return self._observe(), self._info({}, 0.0, (0.0, 0.0), reached=False)
 
@@ -173,7 +172,7 @@ class WheelchairEnv(gym.Env):
         self.frame, self.truth, _, self.output, _ = self.loop.perceive()
         self.steps += 1
         rc = self.config.reward
-        togo = self._cost_to_go()
+        togo = self._cost_to_go(self._togo)
         new_collisions = len(world.collisions) - self._collisions_seen
         self._collisions_seen = len(world.collisions)
         reached = self.loop.at_goal()
@@ -265,15 +264,13 @@ class WheelchairEnv(gym.Env):
             info["episode_stats"] = asdict(stats)
         return info
 
-    def _cost_to_go(self) -> float:
+    def _cost_to_go(self, last: float | None) -> float:
         """m to the goal around the static obstacles. Inside a cell the map blocks (within the robot's radius of an
-        obstacle, where a wall-hugging robot can be) the last finite value is kept, so ``progress`` is 0 there
+        obstacle, where a wall-hugging robot can be) ``last`` is kept (when given), so ``progress`` is 0 there
         instead of a jump of ``UNREACHABLE`` (1e6 m) into and out of it."""
         r = self.loop.world.robot
         togo = float(self.loop.costmap(np.array([r.x, r.y])))
-        if togo >= UNREACHABLE and self._togo is not None:
-            return self._togo
-        return togo
+        return last if togo >= UNREACHABLE and last is not None else togo
 
     def _true_clearance(self) -> float:
         """m between the robot's circle and the nearest true agent box."""

@@ -9,12 +9,13 @@ from simval.planner.costmap import CostToGo
 from simval.planner.forecast import AgentForecast, forecast_from
 from simval.planner.load import DEFAULT_PLANNER, load_planner, planner_class
 from simval.planner.obstacles import obstacle_distance
-from simval.planner.orca import OrcaConfig, OrcaPlanner, UnicycleLimits
+from simval.planner.orca import GoalApproach, OrcaConfig, OrcaPlanner, UnicycleLimits
 from simval.planner.sampling import Plan, PlannerConfig, RecoveryConfig, SamplingPlanner
 from simval.planner.social_force_robot import SocialForceRobot, SocialForceRobotConfig
 
 __all__ = [
     "DEFAULT_PLANNER",
+    "GoalApproach",
     "AgentForecast",
     "Command",
     "ConstantVelocityPlanner",

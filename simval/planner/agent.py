@@ -18,9 +18,8 @@ from pathlib import Path
 import numpy as np
 from gymnasium import spaces
 
-from simval.planner.api import Command, Observation
+from simval.planner.api import AGENT_PREFIX, Command, Observation
 
-AGENT_PREFIX = "agent:"
 # the observation keys of each variant: the same, plus the predicted futures
 VARIANTS = {
     "no_prediction": ("robot", "goal", "agents", "classes", "mask"),

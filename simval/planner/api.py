@@ -29,6 +29,9 @@ if TYPE_CHECKING:
     from simval.world.scenario import Scenario
 
 
+AGENT_PREFIX = "agent:"  # a planner named agent:PATH.zip is a trained policy (``simval.planner.agent``)
+
+
 @dataclass(frozen=True)
 class RobotState:
     """The wheelchair at the frame's time, world frame."""

@@ -135,14 +135,20 @@ def escape_field(dist: np.ndarray, open_cells: np.ndarray, resolution: float) ->
     return out
 
 
+def standing_mask(tracks, standing_speed: float = 0.3) -> np.ndarray:
+    """(M,) bool: the tracks (``perception.core.types.Tracks``) slower than ``standing_speed`` m/s."""
+    if not len(tracks):
+        return np.zeros(0, bool)
+    return np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1]) < standing_speed
+
+
 def standing_blockers(tracks, xy, standing_speed: float = 0.3, window: float = 6.0) -> Obstacles:
     """The tracked agents (``perception.core.types.Tracks``, world frame) slower than ``standing_speed`` m/s whose
     centre lies within ``window`` + 2 m of ``xy`` (per axis), as box obstacles [x, y, half_l, half_w, yaw]."""
     if not len(tracks):
         return Obstacles.empty()
-    speed = np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1])
     near = np.max(np.abs(tracks.boxes[:, :2] - np.asarray(xy)), axis=1) <= window + 2.0
-    b = tracks.boxes[(speed < standing_speed) & near]
+    b = tracks.boxes[standing_mask(tracks, standing_speed) & near]
     return Obstacles(np.stack([b[:, 0], b[:, 1], b[:, 3] / 2, b[:, 4] / 2, b[:, 6]], axis=1), np.zeros((0, 3)))
 
 

@@ -14,9 +14,14 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from simval.planner.api import Planner
+from simval.planner.api import AGENT_PREFIX, Planner
 
 DEFAULT_PLANNER = "simval.planner:SamplingPlanner"
+
+
+def _agent_path(spec: str) -> Path | None:
+    """PATH of an ``agent:PATH`` spec, else None."""
+    return Path(spec[len(AGENT_PREFIX) :]) if spec.startswith(AGENT_PREFIX) else None
 
 
 def _split(spec: str) -> tuple[str, str]:
@@ -47,11 +52,12 @@ def _module_from_file(path: Path, spec: str):
 def planner_class(spec: str) -> type:
     """The class named by ``spec`` (imported, checked for the protocol's methods; not instantiated). For
     ``agent:PATH`` the policy file must exist."""
-    if spec.startswith("agent:"):
+    agent = _agent_path(spec)
+    if agent is not None:
         from simval.planner.agent import AgentPlanner
 
-        if not Path(spec[len("agent:") :]).is_file():
-            raise ValueError(f"planner {spec!r}: policy file {spec[len('agent:') :]} not found")
+        if not agent.is_file():
+            raise ValueError(f"planner {spec!r}: policy file {agent} not found")
         return AgentPlanner
     where, name = _split(spec)
     if where.endswith(".py") or "/" in where or "\\" in where:
@@ -72,10 +78,11 @@ def planner_class(spec: str) -> type:
 
 def load_planner(spec: str = DEFAULT_PLANNER) -> Planner:
     """A new planner built from ``spec`` with no arguments (``agent:PATH``: the policy at PATH)."""
-    if spec.startswith("agent:"):
+    agent = _agent_path(spec)
+    if agent is not None:
         from simval.planner.agent import AgentPlanner
 
-        return AgentPlanner(spec[len("agent:") :])
+        return AgentPlanner(agent)
     cls = planner_class(spec)
     try:
         return cls()

@@ -153,30 +153,37 @@ def planar_velocities(velocities, n: int) -> np.ndarray:
     return np.asarray(velocities, dtype=np.float64).reshape(n, -1)[:, :2]
 
 
+@dataclass(frozen=True)
+class GoalApproach:
+    """How a baseline heads for its goal (``preferred_velocity``; ORCA and the social-force robot share it)."""
+
+    slow_down_distance: float = 1.5  # m, the preferred speed falls in proportion to the goal distance inside this
+    approach_distance: float = 2.0  # m, within this the preferred velocity points straight at the goal
+    lookahead: float = 8.0  # m of the cost-to-go's descent the robot aims along (0: the map's 8-way heading)
+
+
 def preferred_velocity(
     observation: Observation,
     v_max: float,
-    slow_down_distance: float = 1.5,
-    approach_distance: float = 2.0,
-    lookahead: float = 8.0,
+    approach: GoalApproach | None = None,
     standing_speed: float = 0.3,
 ) -> np.ndarray:
     """(2,) m/s: ``v_max`` along the cost-to-go's descent at the robot (``descent_direction``, seeing past neither the
     map's obstacles nor the standing tracks by the robot's radius; straight at the goal within
-    ``approach_distance``), scaled by ``min(1, distance / slow_down_distance)`` near the goal."""
-    o = observation
+    ``approach.approach_distance``), scaled by ``min(1, distance / approach.slow_down_distance)`` near the goal."""
+    o, a = observation, approach or GoalApproach()
     p = np.array([o.robot.x, o.robot.y])
     to_goal = np.asarray(o.goal, dtype=np.float64) - p
     dist = float(np.hypot(*to_goal))
     if dist <= 1e-9:
         return np.zeros(2)
-    if dist < approach_distance:
+    if dist < a.approach_distance:
         e = to_goal / dist
     else:
         standing = standing_blockers(o.tracks, p, standing_speed, window=math.inf)
         blockers = Obstacles(np.concatenate([o.obstacles.boxes, standing.boxes]), o.obstacles.circles)
-        e = descent_direction(o.cost_to_go, p, lookahead, blockers, o.robot_radius)
-    return v_max * min(1.0, dist / slow_down_distance) * e
+        e = descent_direction(o.cost_to_go, p, a.lookahead, blockers, o.robot_radius)
+    return v_max * min(1.0, dist / a.slow_down_distance) * e
 
 
 # --- the neighbours -------------------------------------------------------------------------------------------------
@@ -429,9 +436,7 @@ class OrcaConfig:
     responsibility_walking: float = 0.5  # share of the avoidance the robot takes from a walking pedestrian
     responsibility_vehicle: float = 1.0  # from cars, cyclists and anything standing
     standing_speed: float = 0.3  # m/s, tracks slower than this count as standing
-    slow_down_distance: float = 1.5  # m, the preferred speed falls in proportion to the goal distance inside this
-    approach_distance: float = 2.0  # m, within this the preferred velocity points straight at the goal
-    lookahead: float = 8.0  # m of the cost-to-go's descent the robot aims along (0: the map's 8-way heading)
+    approach: GoalApproach = field(default_factory=GoalApproach)  # the preferred velocity towards the goal
     unicycle: UnicycleLimits = field(default_factory=UnicycleLimits)  # limits of the (v, omega) command
 
     @property
@@ -523,9 +528,7 @@ class OrcaPlanner:
         c, o = self.config, observation
         r = o.robot
         velocity = r.v * np.array([math.cos(r.yaw), math.sin(r.yaw)])
-        preferred = preferred_velocity(
-            o, c.v_max, c.slow_down_distance, c.approach_distance, c.lookahead, c.standing_speed
-        )
+        preferred = preferred_velocity(o, c.v_max, c.approach, c.standing_speed)
         discs = track_discs(o.tracks, o.obstacles)
         self.last = orca_velocity(
             (r.x, r.y),

@@ -31,7 +31,7 @@ import numpy as np
 
 from perception.core.boxes import wrap_angle
 from simval.planner.api import Observation
-from simval.planner.costmap import CostToGo, standing_blockers
+from simval.planner.costmap import CostToGo, standing_blockers, standing_mask
 from simval.planner.forecast import AgentForecast
 from simval.planner.obstacles import obstacle_distance, rect_distance
 from simval.world.social_force import Obstacles
@@ -119,15 +119,6 @@ class Plan:
     min_clearance: float  # m, smallest predicted clearance (agents, score-weighted best mode) along the chosen rollout
     candidates: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0, 3)))  # (S, T + 1, 3)
     mode: str = "track"  # one of ``MODES``: the cost's choice, a recovery manoeuvre, or a stall marked deadlock
-
-
-def standing(tracks, standing_speed: float) -> np.ndarray:
-    """(M,) bool: the tracks slower than ``standing_speed`` m/s (the rows of ``forecast_from(tracks, ...)``)."""
-    return (
-        np.hypot(tracks.velocities[:, 0], tracks.velocities[:, 1]) < standing_speed
-        if len(tracks)
-        else np.zeros(0, bool)
-    )
 
 
 def rollout(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -272,14 +263,14 @@ class SamplingPlanner:
             r = self.config.recovery
             if r.enabled and self._stalled_for(o.time) >= r.replan_time:
                 route = self.tight_route(o)
-                still = standing(o.tracks, r.standing_speed)
+                still = standing_mask(o.tracks, r.standing_speed)  # the rows of forecast_from(tracks, ...)
                 if route is not o.cost_to_go and len(still) == len(o.forecast):  # tracks and forecast rows agree
                     # the tight route, and the tight margin from standing agents (moving ones keep theirs)
                     margins = np.where(still, r.tight_margin, self.config.discomfort_distance)
             plan = self.plan_motion(
                 o.robot.pose, o.robot.velocity, o.goal, o.forecast, o.obstacles, route, margins=margins
             )
-            if not self.config.recovery.enabled:
+            if not r.enabled:
                 return plan
             # progress is measured on the observation's own map, whichever route the plan followed
             plan = self.recover(
@@ -320,9 +311,10 @@ class SamplingPlanner:
         spread = max(np.hypot(x - pose[0], y - pose[1]) for _, x, y in st.trail)
         at_goal = float(np.hypot(*(goal - pose[:2]))) <= c.goal_tolerance
         togo = float(costmap(pose[None, :2])[0]) if costmap is not None else float(np.hypot(*(goal - pose[:2])))
+        still_here = span >= r.stuck_time - 1e-9 and spread <= r.stuck_radius  # within the radius for stuck_time
         if at_goal or (st.stuck_since is not None and togo < st.togo_at_stall - r.progress):
             st.stuck_since, st.tried = None, set()  # the stall is over: the goal, or real progress towards it
-        if st.stuck_since is None and not at_goal and span >= r.stuck_time - 1e-9 and spread <= r.stuck_radius:
+        if st.stuck_since is None and not at_goal and still_here:
             st.stuck_since, st.togo_at_stall = st.trail[0][0], togo
         route = (
             float(costmap.heading(pose[None, :2])[0])
@@ -346,8 +338,7 @@ class SamplingPlanner:
             if self._reverse_clear(pose, forecast, obstacles):
                 st.mode, st.mode_since, st.start_xy = "reverse", float(t), (float(pose[0]), float(pose[1]))
                 return self._continue(plan, st, t, pose, velocity, error, forecast, obstacles)
-        standing = span >= r.stuck_time - 1e-9 and spread <= r.stuck_radius
-        if t - st.stuck_since >= r.deadlock_time - 1e-9 and standing:
+        if t - st.stuck_since >= r.deadlock_time - 1e-9 and still_here:
             return replace(plan, mode="deadlock")
         return plan
 

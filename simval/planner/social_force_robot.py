@@ -29,7 +29,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from simval.planner.api import Command, Observation
-from simval.planner.orca import UnicycleLimits, preferred_velocity, track_discs, unicycle_command
+from simval.planner.orca import GoalApproach, UnicycleLimits, preferred_velocity, track_discs, unicycle_command
 from simval.world.social_force import Obstacles, SocialForceConfig, desired_force, obstacle_force, social_force
 
 
@@ -42,9 +42,7 @@ class SocialForceRobotConfig:
     obstacle_factor: float = 10.0  # m/s^2, strength of the obstacle force at contact
     obstacle_sigma: float = 0.2  # m, decay length of the obstacle force
     obstacle_threshold: float = 3.0  # m beyond the robot's radius, obstacles farther exert nothing
-    slow_down_distance: float = 1.5  # m, the preferred speed falls in proportion to the goal distance inside this
-    approach_distance: float = 2.0  # m, within this the desired direction points straight at the goal
-    lookahead: float = 8.0  # m of the cost-to-go's descent the robot aims along (0: the map's 8-way heading)
+    approach: GoalApproach = field(default_factory=GoalApproach)  # the desired velocity towards the goal
     unicycle: UnicycleLimits = field(default_factory=UnicycleLimits)  # limits of the (v, omega) command
 
     @property
@@ -122,7 +120,7 @@ class SocialForceRobot:
         c, o = self.config, observation
         r = o.robot
         velocity = r.v * np.array([math.cos(r.yaw), math.sin(r.yaw)])
-        preferred = preferred_velocity(o, c.v_max, c.slow_down_distance, c.approach_distance, c.lookahead)
+        preferred = preferred_velocity(o, c.v_max, c.approach)
         discs = track_discs(o.tracks, o.obstacles)
         self.last = social_force_velocity(
             (r.x, r.y), velocity, preferred, discs.centres, discs.velocities, o.obstacles, c

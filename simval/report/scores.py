@@ -305,8 +305,7 @@ def deadlock_reason(result: LoopResult, stall: Stall, clearance: np.ndarray) -> 
         return f"deadlock {span}: no agent within {AHEAD} m ahead; {plans}"
     gap, info, speed = best
     what = "standing" if speed < 0.3 else f"moving at {speed:.1f} m/s"
-    name = info.cls.name.capitalize() if hasattr(info.cls, "name") else str(info.cls)
-    return f"deadlock {span}: {name} {info.track_id} {gap:.1f} m ahead, {what}; {plans}"
+    return f"deadlock {span}: {CLASS_NAMES[int(info.cls)]} {info.track_id} {gap:.1f} m ahead, {what}; {plans}"
 
 
 def latency_scores(result: LoopResult, scores: RunScores) -> None:

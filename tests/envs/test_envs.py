@@ -187,11 +187,10 @@ def test_progress_stays_finite_when_the_robot_grazes_an_obstacle():
     env = gym.make("simval/WheelchairPlaza-v0")
     env.reset(seed=3)
     inner = env.unwrapped
-    inner._togo = 12.0
     world = inner.loop.world
     ob = world.static_obstacles
     x, y = (ob.boxes[0, :2] if len(ob.boxes) else ob.circles[0, :2]) + 0.0
     assert inner.loop.costmap(np.array([x, y])) >= 1e6  # an obstacle's centre is blocked
     world.robot.x, world.robot.y = float(x), float(y)
-    assert inner._cost_to_go() == 12.0
+    assert inner._cost_to_go(12.0) == 12.0
     env.close()
