@@ -94,7 +94,7 @@ class PipelineConfig:
     # the others get the tracker's constant velocity (the model's cost grows with the number of agents)
 
 
-@dataclass
+@dataclass(slots=True)
 class StageTimes:
     """Wall time of each stage of one frame, ms."""
 
@@ -110,7 +110,7 @@ class StageTimes:
         return {"detect": self.detect, "track": self.track, "predict": self.predict, "total": self.total}
 
 
-@dataclass
+@dataclass(slots=True)
 class PipelineOutput:
     detections: Detections
     tracks: Tracks  # world frame

@@ -22,9 +22,12 @@ radius and goal tolerance, which the loop and the scores use whichever planner d
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -66,6 +69,7 @@ class LoopConfig:
     costmap_resolution: float = 0.25  # m per cell of the planner's cost-to-go map
     keep_points_every: int = 10  # keep the LiDAR points of every n-th frame in the records (for the report)
     keep_frames: int = 16  # sensor frames the records keep at most (the stride doubles when more would be kept)
+    trim_every: int = 100  # frames between returns of the heap's free pages to the system (``release_free_memory``)
     standing_speed: float = 0.3  # m/s, tracked agents slower than this are routed around in the cost-to-go
     local_window: float = 6.0  # m, half size of the window around the robot where they are
 
@@ -76,11 +80,13 @@ class LoopConfig:
             raise ValueError(f"LoopConfig.camera_every must be >= 0, got {self.camera_every}")
         if self.keep_frames < 1:
             raise ValueError(f"LoopConfig.keep_frames must be >= 1, got {self.keep_frames}")
+        if self.trim_every < 0:
+            raise ValueError(f"LoopConfig.trim_every must be >= 0 (0: never), got {self.trim_every}")
         if self.perception.mode is PerceptionMode.FULL and not self.sensors:
             raise ValueError("LoopConfig: perception mode 'full' needs the sensors (sensors=True)")
 
 
-@dataclass
+@dataclass(slots=True)  # a 10,000-frame run keeps 10,000 of them: no __dict__ each
 class FrameRecord:
     index: int
     time: float  # s
@@ -158,6 +164,7 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 # what the records hold in place of what they let go: one shared empty value each, not one per record
 NO_CANDIDATES = _frozen(np.zeros((0, 0, 3)))
 NO_ROLLOUT = _frozen(np.zeros((0, 3)))
+NO_COSTS: Mapping[str, float] = MappingProxyType({})
 NO_TRUTH = Truth(**{k: _frozen(v) if isinstance(v, np.ndarray) else v for k, v in vars(Truth()).items()})
 NO_DETECTIONS = Detections(*(_frozen(v) for v in vars(Detections()).values()))
 NO_TRACKS = Tracks(**{k: _frozen(v) if isinstance(v, np.ndarray) else v for k, v in vars(Tracks()).items()})
@@ -202,7 +209,27 @@ def let_go(rec: FrameRecord) -> None:
     )
     plan = rec.plan
     if isinstance(plan, Plan):
-        rec.plan = replace(plan, costs={}, rollout=NO_ROLLOUT, candidates=NO_CANDIDATES)
+        rec.plan = replace(plan, costs=NO_COSTS, rollout=NO_ROLLOUT, candidates=NO_CANDIDATES)
+
+
+@functools.cache
+def _malloc_trim() -> Callable[[int], int] | None:
+    try:
+        return ctypes.CDLL(None).malloc_trim  # glibc
+    except (OSError, AttributeError):
+        return None  # another C library: nothing to call
+
+
+def release_free_memory() -> None:
+    """Return the C heap's free pages to the system (glibc's ``malloc_trim(0)``; a no-op elsewhere).
+
+    A long run frees many mid-sized buffers (scored records' arrays, the recorder's sent columns, kept frames let go)
+    between buffers that stay; glibc keeps the freed pages resident inside its heaps, so the RSS grew by ~25 MB over a
+    run's first 3,000 frames with nothing held (``simval bench memory``). Trimming every ``LoopConfig.trim_every``
+    frames releases them; it takes a few milliseconds."""
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
 
 
 def costmap_for(world: World, goal, resolution: float, inflation: float) -> CostToGo:
@@ -445,6 +472,8 @@ class ClosedLoop:
         if keep:
             self._keep_frame(i)
         self._score_records()
+        if cfg.trim_every and (i + 1) % cfg.trim_every == 0:
+            release_free_memory()
         return rec
 
     def _score_records(self) -> None:

@@ -109,7 +109,7 @@ MODES = ("track", "rotate", "reverse", "replan", "deadlock")
 COST_TERMS = ("progress", "heading", "speed", "static", "intrusion")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Plan:
     v: float  # m/s, command
     omega: float  # rad/s, command

@@ -20,6 +20,30 @@ from simval.world.scenario import Behaviour
 from simval.world.scene import agent_prefix
 
 
+class _Rows:
+    """Rows of a fixed shape appended to one array whose capacity doubles: a sample costs its values, not an array
+    object of its own (a 10,000-frame run keeps 10,000 of them: ``simval bench memory``)."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self._data = np.empty((16, *shape))
+        self._n = 0
+
+    def append(self, row) -> None:
+        if self._n == len(self._data):
+            grown = np.empty((2 * len(self._data), *self._data.shape[1:]))
+            grown[: self._n] = self._data
+            self._data = grown
+        self._data[self._n] = row
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def view(self, lo: int = 0, hi: int | None = None) -> np.ndarray:
+        """Rows ``lo:hi`` (a view: valid until the next append)."""
+        return self._data[: self._n][lo:hi]
+
+
 @dataclass(frozen=True)
 class AgentInfo:
     track_id: int
@@ -48,10 +72,10 @@ class GroundTruth:
 
     def __init__(self, state: AgentState, boxes: BoxGeometry):
         self.state, self.boxes = state, boxes
-        self._hist_t: list[float] = []
-        self._hist: list[np.ndarray] = []  # per sample, (N, 3) x, y, yaw of the box centres
+        self._hist_t: list[float] = []  # sample times (a list: bisected by ``futures``)
+        self._hist = _Rows((len(state.track_id), 3))  # per sample, (N, 3) x, y, yaw of the box centres
         self._hist_cache: dict[int, np.ndarray] | None = None
-        self._robot_hist: list[tuple[float, float, float, float]] = []
+        self._robot_hist = _Rows((4,))  # per sample, time, x, y, yaw of the base
 
     def boxes_world(self) -> np.ndarray:
         """(N, 7) boxes in the world frame."""
@@ -89,7 +113,7 @@ class GroundTruth:
         """Append the box centres and the robot's (x, y, yaw) at ``time`` to the history."""
         boxes = self.boxes_world()
         self._hist_t.append(time)
-        self._hist.append(np.stack([boxes[:, 0], boxes[:, 1], boxes[:, 6]], axis=1))
+        self._hist.append(boxes[:, [0, 1, 6]])
         self._robot_hist.append((time, *robot_pose))
         self._hist_cache = None
 
@@ -97,7 +121,7 @@ class GroundTruth:
         """Per track id, (T, 4) arrays of (time, x, y, yaw) of the box centre at every sample."""
         if self._hist_cache is None:
             t = np.asarray(self._hist_t)[:, None]  # (T, 1)
-            h = np.stack(self._hist)  # (T, N, 3)
+            h = self._hist.view()  # (T, N, 3)
             self._hist_cache = {
                 int(tid): np.concatenate([t, h[:, a]], axis=1) for a, tid in enumerate(self.state.track_id)
             }
@@ -121,7 +145,7 @@ class GroundTruth:
         lo = max(bisect.bisect_right(self._hist_t, t0 + dt) - 1, 0)  # the sample at or before the first time
         hi = min(bisect.bisect_left(self._hist_t, want[-1]) + 1, len(self._hist_t))  # ... at or after the last
         t = np.asarray(self._hist_t[lo:hi])
-        h = np.stack(self._hist[lo:hi])  # (S, N, 3)
+        h = self._hist.view(lo, hi)  # (S, N, 3)
         column = {int(tid): a for a, tid in enumerate(self.state.track_id)}
         ok = want <= self._hist_t[-1] + 1e-6
         for n, tid in enumerate(ids.tolist()):
@@ -133,4 +157,4 @@ class GroundTruth:
 
     def robot_history(self) -> np.ndarray:
         """(T, 4) (time, x, y, yaw) of the wheelchair base at every sample."""
-        return np.array(self._robot_hist)
+        return self._robot_hist.view().copy()

@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from simval.loop import NO_DETECTIONS, NO_TRACKS, NO_TRUTH, TRUTH_MARGIN, ClosedLoop, LoopConfig
 from simval.record import RecordConfig, Recorder
@@ -165,3 +166,33 @@ def whole_hota(full, max_range):
         mode="3d",
     )
     return hota(hota_in)
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) / 1024.0 for line in fh if line.startswith("VmRSS:"))
+
+
+def test_release_free_memory_returns_freed_heap_pages(tmp_path):
+    """Freed mid-sized buffers between kept ones stay resident in glibc's heap until ``release_free_memory`` (what
+    the loop calls every ``trim_every`` frames) hands their pages back: here ~90 of 100 MB."""
+    import platform
+
+    from simval.loop import _malloc_trim, release_free_memory
+
+    release_free_memory()
+    if _malloc_trim() is None:  # another C library: the trim is a no-op (CI runs on glibc)
+        assert platform.libc_ver()[0] != "glibc"
+        return
+    blocks = [np.ones(8192, dtype=np.float64) for _ in range(1600)]  # 64 kB each: heap, not mmap
+    kept = blocks[::10]
+    before = _rss_mb()
+    del blocks
+    freed = _rss_mb()
+    release_free_memory()
+    after = _rss_mb()
+    assert len(kept) == 160
+    assert freed > before - 20  # freeing alone leaves the pages resident
+    assert after < freed - 60
+    with pytest.raises(ValueError, match="trim_every"):
+        LoopConfig(trim_every=-1)

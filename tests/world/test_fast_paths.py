@@ -191,3 +191,27 @@ def test_windowed_futures_equal_interpolating_the_whole_history():
     assert not gt.futures(ids, 3.9, 3, 0.1)[1].all() and gt.futures(ids, 1.0, 12, 0.1)[1].all()
     assert gt.futures(ids[:1], 1.0, 12, 0.1)[0].shape == (1, 12, 2)
     assert gt.futures(np.zeros(0, np.int64), 1.0, 12, 0.1)[0].shape == (0, 12, 2)
+
+
+def test_history_rows_equal_the_boxes_and_pose_of_every_sample():
+    """The history keeps its samples in one growing array per series (``_Rows``, capacity doubling from 16): over
+    40 samples, past two growths, every row equals the boxes and robot pose at its sample."""
+    from simval.world import World, load_scenario
+
+    world = World(load_scenario("default"))
+    period = world.scenario.frame_period
+    want_boxes, want_robot = [world.ground_truth.boxes_world()], [(world.time, world.robot.x, world.robot.y)]
+    for _ in range(39):
+        world.step(period)
+        want_boxes.append(world.ground_truth.boxes_world())
+        want_robot.append((world.time, world.robot.x, world.robot.y))
+    hist, robot = world.history, world.robot_history
+    assert robot.shape == (40, 4)
+    np.testing.assert_array_equal(robot[:, :3], np.array(want_robot))
+    boxes = np.stack(want_boxes)  # (40, N, 7)
+    for a, tid in enumerate(world.ground_truth.state.track_id):
+        h = hist[int(tid)]
+        np.testing.assert_array_equal(h[:, 1:], boxes[:, a][:, [0, 1, 6]])
+        np.testing.assert_allclose(h[:, 0], robot[:, 0])
+    robot[0, 1] = 1e9  # a copy: the history stays
+    assert world.robot_history[0, 1] != 1e9
