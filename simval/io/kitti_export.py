@@ -227,6 +227,30 @@ def box_truncation(boxes: np.ndarray, box2cam: np.ndarray, intrinsics: np.ndarra
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
     T = np.asarray(box2cam, dtype=np.float64)
     corners = corners_3d(boxes) @ T[:3, :3].T + T[:3, 3]  # (N, 8, 3) camera frame
+    out = np.full(len(boxes), np.nan)
+    # the two answers that need no polygon (~80 % of a frame's boxes): a solid box with every corner in front and
+    # projected inside the image is not truncated (its silhouette is inside: 1 - area / area = 0), and one behind
+    # the near plane or wholly beyond one image border is (no silhouette, or none of it inside: 1)
+    z = corners[..., 2]
+    front = (z >= MIN_DEPTH).all(axis=1)
+    uvw = corners @ np.asarray(intrinsics, dtype=np.float64).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, v = uvw[..., 0] / uvw[..., 2], uvw[..., 1] / uvw[..., 2]
+    solid = (boxes[:, 3:6] > 0).all(axis=1)
+    within = ((u >= 0) & (u <= width - 1.0) & (v >= 0) & (v <= height - 1.0)).all(axis=1)
+    beyond = (u < 0).all(axis=1) | (u > width - 1.0).all(axis=1) | (v < 0).all(axis=1) | (v > height - 1.0).all(axis=1)
+    out[front & solid & within] = 0.0
+    out[(z < MIN_DEPTH).all(axis=1) | (front & solid & beyond)] = 1.0
+    for i in np.flatnonzero(np.isnan(out)):
+        out[i] = silhouette_cut(corners[i], intrinsics, width, height)[2]
+    return out
+
+
+def box_truncation_reference(boxes: np.ndarray, box2cam: np.ndarray, intrinsics: np.ndarray, width: int, height: int):
+    """``box_truncation`` with every box through ``silhouette_cut`` (the reference of its shortcuts)."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    T = np.asarray(box2cam, dtype=np.float64)
+    corners = corners_3d(boxes) @ T[:3, :3].T + T[:3, 3]
     return np.array([silhouette_cut(c, intrinsics, width, height)[2] for c in corners], dtype=np.float64)
 
 

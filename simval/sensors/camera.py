@@ -142,6 +142,23 @@ def pixel_extents(pix: np.ndarray, geoms: np.ndarray, width: int, ngeom: int) ->
     return out
 
 
+def decode_segids(rgb: np.ndarray) -> np.ndarray:
+    """(..., 3) uint8 ID colours of a segmentation render -> (...) int32 raw segmentation ids (segid + 1, 0 none)."""
+    ids = rgb[..., 0].astype(np.int32)
+    ids |= rgb[..., 1].astype(np.int32) << 8
+    ids |= rgb[..., 2].astype(np.int32) << 16
+    return ids
+
+
+def _pixel_bounds(rect, width: int, height: int) -> tuple[int, int, int, int] | None:
+    """[u0, v0, u1, v1] pixel rectangle (inclusive, fractional) -> (u0, v0, w, h) integer region covering it inside
+    the image; None when nothing of it is inside."""
+    u0, v0, u1, v1 = (float(x) for x in rect)
+    a, b = max(int(np.floor(u0)), 0), min(int(np.ceil(u1)), width - 1)
+    c, d = max(int(np.floor(v0)), 0), min(int(np.ceil(v1)), height - 1)
+    return (a, c, b - a + 1, d - c + 1) if b >= a and d >= c else None
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     intrinsics: Intrinsics = D435I_640
@@ -406,6 +423,10 @@ class Camera:
 
         Renders the ID colours in RGB mode and decodes them, which skips ``mujoco.Renderer``'s per-pixel remapping
         (``render_geom_ids_reference`` is that path). Needs ``msaa_samples = 0``: multisampling blends ID colours."""
+        return decode_segids(self.render_segids_rgb(depth_out)[0])
+
+    def render_segids_rgb(self, depth_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """``render_segids``' render: the (H, W, 3) uint8 ID colours and ``depth_out`` (filled, if given)."""
         r = self.renderer
         self._segmentation(False)
         flags = r.scene.flags
@@ -416,10 +437,7 @@ class Camera:
             rgb = self._render_pixels(depth_out)
         finally:
             flags[seg], flags[idc] = saved
-        ids = rgb[..., 0].astype(np.int32)
-        ids |= rgb[..., 1].astype(np.int32) << 8
-        ids |= rgb[..., 2].astype(np.int32) << 16
-        return ids
+        return rgb, depth_out
 
     def segid_geoms(self) -> np.ndarray:
         """(ngeom + 2,) geom id of each raw segmentation id of the current scene (-1: background, not a geom)."""
@@ -468,11 +486,23 @@ class Camera:
             for g, t in hidden:
                 g.type = t
 
-    def geom_pixel_counts_in_front(self, keep_geoms: np.ndarray, scene_depth: np.ndarray) -> tuple:
+    def geom_pixel_counts_in_front(
+        self,
+        keep_geoms: np.ndarray,
+        scene_depth: np.ndarray,
+        rects: np.ndarray | None = None,
+        rect_geoms: list[np.ndarray] | None = None,
+    ) -> tuple:
         """Isolation render of ``keep_geoms`` (bool (ngeom,)) -> ((ngeom,) int64 pixels of each kept geom, (ngeom,)
         int64 of those pixels where the geom is also the front surface of the full scene whose depth buffer is
         ``scene_depth`` (``render_rgb``'s): where its depth equals the scene's there, (ngeom, 4) float64 extent
         [u0, v0, u1, v1] of those front pixels (``geom_pixel_extents``)).
+
+        ``rects`` ((K, 4) [u0, v0, u1, v1] pixels, e.g. ``screen_rects`` of the kept agents) with ``rect_geoms`` (K
+        arrays of geom ids: whose pixels each rectangle counts): only these regions are read back and scanned, each
+        counting its own geoms' pixels (so neighbours' pixels are never counted twice). Exact when each geom's pixels
+        lie inside its rectangle (conservative screen rectangles); it saves reading and scanning the whole image for
+        a few small agents. None: the whole image (the reference).
 
         Equal depth means the same surface: the scene and the isolation render rasterise the geom with the same
         transforms, so its fragments get bit-identical depths, and any other surface in front has another depth."""
@@ -486,23 +516,63 @@ class Camera:
         hidden = self._hide_others(keep_geoms)
         try:
             lut = self.segid_geoms()
-            segids = self.render_segids(self._depth_iso)
+            if rects is None:
+                regions = [(0, 0, *self._depth_iso.shape[::-1], *self.render_segids_rgb(self._depth_iso), None)]
+            else:
+                if rect_geoms is None or len(rect_geoms) != len(rects):
+                    raise ValueError("Camera.geom_pixel_counts_in_front: rects need one rect_geoms entry each")
+                self._render_segids_only()
+                regions = []
+                for rect, geoms in zip(rects, rect_geoms, strict=True):
+                    bounds = _pixel_bounds(rect, *self._depth_iso.shape[::-1])
+                    if bounds is not None:
+                        regions.append((*self._read_segids(*bounds), np.isin(lut, geoms)))
         finally:
             for g, t in hidden:
                 g.type = t
-        ids = np.where(segids < len(lut), segids, 0).ravel()
-        front = (self._depth_iso == scene_depth).ravel()
         counts = np.zeros((2, self.model.ngeom), dtype=np.int64)
+        extents = np.full((self.model.ngeom, 4), np.nan)
         is_geom = lut >= 0
-        for row, per_segid in enumerate(
-            (np.bincount(ids, minlength=len(lut)), np.bincount(ids[front], minlength=len(lut)))
-        ):
-            np.add.at(counts[row], lut[is_geom], per_segid[: len(lut)][is_geom])
-        pix = np.flatnonzero(front & (ids > 0))
-        geoms = lut[ids[pix]]
-        on_geom = geoms >= 0
-        extents = pixel_extents(pix[on_geom], geoms[on_geom], segids.shape[1], self.model.ngeom)
+        for u0, v0, w, h, rgb, depth, own in regions:
+            ids = decode_segids(rgb).ravel()
+            ids = np.where(ids < len(lut), ids, 0)
+            if own is not None:  # this region counts its own geoms only
+                ids = np.where(own[ids], ids, 0)
+            front = (depth == scene_depth[v0 : v0 + h, u0 : u0 + w]).ravel()
+            for row, per_segid in enumerate(
+                (np.bincount(ids, minlength=len(lut)), np.bincount(ids[front], minlength=len(lut)))
+            ):
+                np.add.at(counts[row], lut[is_geom], per_segid[: len(lut)][is_geom])
+            pix = np.flatnonzero(front & (ids > 0))
+            geoms = lut[ids[pix]]
+            on_geom = geoms >= 0
+            ext = pixel_extents(pix[on_geom], geoms[on_geom], w, self.model.ngeom) + np.array([u0, v0, u0, v0])
+            extents = np.c_[np.fmin(extents[:, :2], ext[:, :2]), np.fmax(extents[:, 2:], ext[:, 2:])]
         return counts[0], counts[1], extents
+
+    def _render_segids_only(self) -> None:
+        """Render the current scene's ID colours (``render_segids``' render) without reading anything back."""
+        r = self.renderer
+        self._segmentation(False)
+        flags = r.scene.flags
+        seg, idc = mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR
+        saved = (flags[seg], flags[idc])
+        flags[seg], flags[idc] = 1, 1
+        try:
+            if r._gl_context:
+                r._gl_context.make_current()
+            mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
+        finally:
+            flags[seg], flags[idc] = saved
+
+    def _read_segids(self, u0: int, v0: int, w: int, h: int) -> tuple:
+        """Read the pixels [u0, u0 + w) x [v0, v0 + h) (image rows top down) of the last render: (u0, v0, w, h,
+        (h, w, 3) uint8 ID colours, (h, w) float32 raw depth), rows top down."""
+        rgb = np.empty((h, w, 3), dtype=np.uint8)
+        depth = np.empty((h, w), dtype=np.float32)
+        bottom = self._depth_iso.shape[0] - (v0 + h)  # OpenGL rows run bottom up
+        mujoco.mjr_readPixels(rgb, depth, mujoco.MjrRect(u0, bottom, w, h), self.renderer._mjr_context)
+        return u0, v0, w, h, rgb[::-1], depth[::-1]
 
     def geom_pixel_counts(self, keep_geoms: np.ndarray | None = None) -> np.ndarray:
         """(ngeom,) int64 pixels of each model geom in the current scene (only ``keep_geoms`` drawn, if given)."""

@@ -89,7 +89,45 @@ def screen_rects(
     camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
 ) -> np.ndarray:
     """(N, 4) [u0, v0, u1, v1] conservative pixel rectangle of each agent (the corners of its geoms' bounding boxes),
-    clipped to the image; rows of agents entirely behind the camera or off the image are all -1."""
+    clipped to the image; rows of agents entirely behind the camera or off the image are all -1. Every agent's geoms
+    at once (``screen_rects_reference`` is the loop over agents)."""
+    intr = camera.config.intrinsics
+    track_ids = np.asarray(track_ids)
+    rects = np.full((len(track_ids), 4), -1.0)
+    geoms = [np.flatnonzero(geom_agent_ids == tid) for tid in track_ids]
+    agents = np.array([i for i, g in enumerate(geoms) if len(g)], dtype=np.int64)
+    if not len(agents):
+        return rects
+    flat = np.concatenate([geoms[i] for i in agents])
+    starts = np.r_[0, np.cumsum([len(geoms[i]) for i in agents])[:-1]] * 8  # 8 corners per geom
+    opt = np.linalg.inv(camera_pose_optical(mount_pose))  # optical-from-world
+    aabb = camera.model.geom_aabb[flat]  # (G, 6) centre and half sizes in the geom frame
+    local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]  # (G, 8, 3)
+    world = np.einsum("gij,gkj->gki", data.geom_xmat[flat].reshape(-1, 3, 3), local) + data.geom_xpos[flat, None]
+    pc = world.reshape(-1, 3) @ opt[:3, :3].T + opt[:3, 3]
+    z = pc[:, 2]
+    ahead = z > 1e-3
+    n_ahead = np.add.reduceat(ahead.astype(np.int64), starts)
+    n_corners = np.diff(np.r_[starts, len(z)])
+    zs = np.where(ahead, z, 1.0)  # corners at or behind the camera plane: their agents are handled below
+    u = intr.fx * pc[:, 0] / zs + intr.cx
+    v = intr.fy * pc[:, 1] / zs + intr.cy
+    u0 = np.maximum(np.minimum.reduceat(u, starts) - 1.0, 0.0)  # 1 px margin: rasterisation
+    u1 = np.minimum(np.maximum.reduceat(u, starts) + 1.0, intr.width - 1.0)
+    v0 = np.maximum(np.minimum.reduceat(v, starts) - 1.0, 0.0)
+    v1 = np.minimum(np.maximum.reduceat(v, starts) + 1.0, intr.height - 1.0)
+    box = np.c_[u0, v0, u1, v1]
+    straddle = (n_ahead > 0) & (n_ahead < n_corners)  # across the camera plane: anywhere on screen
+    box[straddle] = (0.0, 0.0, intr.width - 1.0, intr.height - 1.0)
+    on = (n_ahead > 0) & (straddle | ((u0 <= u1) & (v0 <= v1)))
+    rects[agents[on]] = box[on]
+    return rects
+
+
+def screen_rects_reference(
+    camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
+) -> np.ndarray:
+    """``screen_rects`` agent by agent (the reference)."""
     intr = camera.config.intrinsics
     m = camera.model
     opt = np.linalg.inv(camera_pose_optical(mount_pose))  # optical-from-world
@@ -160,9 +198,11 @@ def camera_visibility(
     visible = np.zeros(len(track_ids), dtype=np.int64)
     unoccluded = np.zeros(len(track_ids), dtype=np.int64)
     boxes = np.full((len(track_ids), 4), np.nan)
-    for grp in group_disjoint(screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)):
+    rects = screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)
+    for grp in group_disjoint(rects):
         keep = np.isin(geom_agent_ids, track_ids[grp])
-        drawn, in_front, extents = camera.geom_pixel_counts_in_front(keep, scene_depth)
+        own = [np.flatnonzero(geom_agent_ids == track_ids[j]) for j in grp]  # each agent's pixels lie in its rect
+        drawn, in_front, extents = camera.geom_pixel_counts_in_front(keep, scene_depth, rects[grp], own)
         unoccluded[grp] = track_sums(drawn, geom_agent_ids, track_ids[grp])
         visible[grp] = track_sums(in_front, geom_agent_ids, track_ids[grp])
         boxes[grp] = track_extents(extents, geom_agent_ids, track_ids[grp])
@@ -269,31 +309,68 @@ def lidar_visibility(
     n = len(track_ids)
     hits, rays = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
     geoms = [np.flatnonzero(geom_agent_ids == t) for t in track_ids]
-    has = np.array([len(g) > 0 for g in geoms], dtype=bool)
-    if n == 0 or not has.any():
+    agents = np.array([j for j in range(n) if len(geoms[j])], dtype=np.int64)  # those with geoms
+    if n == 0 or not len(agents):
         return hits, rays, np.zeros(n)
+    flat = np.concatenate([geoms[j] for j in agents])  # their geoms, agent by agent
+    count = np.array([len(geoms[j]) for j in agents])
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    rbound = caster.model.geom_rbound[flat]
     bounds = slice_bounds_of(lidar, len(slices.poses))
-    rbound = model.geom_rbound
     for k, (T, frame) in enumerate(zip(slices.poses, slices.frames, strict=True)):
         a, b = int(bounds[k]), int(bounds[k + 1])
         if a == b:
             continue
         origin = np.asarray(T[:3, 3], dtype=np.float64)
+        # each agent's bounding sphere at this slice: its geoms' centroid, and the farthest geom bound from it
+        p = frame.geom_xpos[flat]  # (G, 3)
+        centre = np.add.reduceat(p, starts, axis=0) / count[:, None]  # (A, 3)
+        reach = np.sqrt(((p - np.repeat(centre, count, axis=0)) ** 2).sum(axis=1)) + rbound
+        radius = np.maximum.reduceat(reach, starts) * (1 + 1e-9) + 1e-9  # (A,)
+        v = centre - origin  # (A, 3)
+        in_range = np.sqrt((v * v).sum(axis=1)) - radius <= cfg.max_range
+        if not in_range.any():
+            continue
+        sel, v, radius = agents[in_range], v[in_range], radius[in_range]
         dirs = lidar.dirs[a:b] @ np.asarray(T[:3, :3]).T  # (R_k, 3) world
-        centre = np.zeros((n, 3))
-        radius = np.full(n, -1.0)
-        for j in np.flatnonzero(has):
-            p = frame.geom_xpos[geoms[j]]
-            centre[j] = p.mean(axis=0)
-            radius[j] = np.max(np.linalg.norm(p - centre[j], axis=1) + rbound[geoms[j]]) * (1 + 1e-9) + 1e-9
-        v = centre - origin  # (N, 3)
-        along = dirs @ v.T  # (R_k, N) distance along each ray to the closest approach
-        perp2 = np.einsum("ni,ni->n", v, v)[None, :] - along * along
-        near = (perp2 <= radius * radius) & (along >= -radius) & (along - radius <= cfg.max_range) & (radius > 0)
-        for j in np.flatnonzero(near.any(axis=0)):
-            cand = np.flatnonzero(near[:, j])
+        along = dirs @ v.T  # (R_k, A) distance along each ray to the closest approach
+        perp2 = (v * v).sum(axis=1)[None, :] - along * along
+        # (along - radius <= max_range holds for every ray: along <= |v| and |v| - radius <= max_range above)
+        near = (perp2 <= radius * radius) & (along >= -radius)
+        for i in np.flatnonzero(near.any(axis=0)):
+            j = sel[i]
+            cand = np.flatnonzero(near[:, i])
             dist, geom, _ = caster._cast_slots(model, frame, geoms[j], origin, dirs[cand], cfg.max_range)
             alone = cand[(geom >= 0) & (dist >= cfg.min_range)] + a  # rays through the agent
             rays[j] += len(alone)
             hits[j] += int(np.count_nonzero(ray_agent[alone] == track_ids[j]))
+    return hits, rays, np.where(rays > 0, hits / np.maximum(rays, 1), 0.0)
+
+
+def lidar_visibility_reference(
+    caster: SplitCaster,
+    lidar: Lidar,
+    slices: SweepSlices,
+    ray_agent: np.ndarray,
+    geom_agent_ids: np.ndarray,
+    track_ids: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``lidar_visibility`` without candidate rays: every ray of every slice cast against each agent alone (slow;
+    the reference of the bounding-sphere candidates)."""
+    geom_agent_ids = np.asarray(geom_agent_ids, dtype=np.int64)
+    track_ids, ray_agent = np.asarray(track_ids, dtype=np.int64), np.asarray(ray_agent, dtype=np.int64)
+    cfg, n = lidar.config, len(track_ids)
+    hits, rays = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    bounds = slice_bounds_of(lidar, len(slices.poses))
+    for k, (T, frame) in enumerate(zip(slices.poses, slices.frames, strict=True)):
+        a, b = int(bounds[k]), int(bounds[k + 1])
+        dirs = lidar.dirs[a:b] @ np.asarray(T[:3, :3]).T
+        for j, tid in enumerate(track_ids):
+            geoms = np.flatnonzero(geom_agent_ids == tid)
+            if a == b or not len(geoms):
+                continue
+            dist, geom, _ = caster._cast_slots(caster.model, frame, geoms, T[:3, 3], dirs, cfg.max_range)
+            alone = np.flatnonzero((geom >= 0) & (dist >= cfg.min_range)) + a
+            rays[j] += len(alone)
+            hits[j] += int(np.count_nonzero(ray_agent[alone] == tid))
     return hits, rays, np.where(rays > 0, hits / np.maximum(rays, 1), 0.0)

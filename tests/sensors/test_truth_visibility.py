@@ -101,6 +101,25 @@ def test_truncation_inside_half_outside_and_behind():
     assert t[1] == pytest.approx(0.5, abs=1e-4)  # 1e-4: the 1 mm depth makes the front face 1e-4 wider
 
 
+def test_truncation_shortcuts_equal_the_polygon_path():
+    """``box_truncation`` answers boxes inside the image (0) and behind the camera or beyond a border (1) without
+    polygons; 2,000 random boxes around the camera (inside, straddling borders and the near plane, behind, flat)
+    give the reference's values exactly."""
+    from simval.io.kitti_export import box_truncation_reference
+
+    rng = np.random.default_rng(5)
+    n = 2000
+    boxes = np.c_[
+        rng.uniform(-15, 15, n), rng.uniform(-4, 4, n), rng.uniform(-3, 30, n),
+        rng.uniform(0.1, 5, (n, 3)), rng.uniform(-np.pi, np.pi, n),
+    ]  # fmt: skip
+    boxes[:50, 5] = 0.0  # flat boxes: no area
+    fast = box_truncation(boxes, np.eye(4), K, W, H)
+    ref = box_truncation_reference(boxes, np.eye(4), K, W, H)
+    np.testing.assert_array_equal(fast, ref)
+    assert (ref == 0).sum() > 100 and (ref == 1).sum() > 100 and ((ref > 0) & (ref < 1)).sum() > 100
+
+
 def test_kitti_export_takes_the_truth_truncation():
     calib = CameraCalib(intrinsics=K, lidar2cam=np.eye(4), width=W, height=H)
     x_edge = (W - 1 - K[0, 2]) * 10.0 / K[0, 0]

@@ -17,6 +17,7 @@ from simval.sensors.visibility import (
 )
 
 TRACKS = np.array([1, 2, 3, 4])
+D435I_W, D435I_H = 640, 480  # the default camera (CameraConfig().intrinsics)
 
 
 def test_visibility_truth_of_a_crowd(crowd_world):
@@ -141,3 +142,100 @@ def test_depth_visibility_bad_input_and_msaa_fallback(crowd_world):
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_array_equal(a, b)
     assert got[2][0] > 0.9 and got[2][2] == 0.0  # a1 in view, a3 hidden behind the wall
+
+
+def test_region_readback_equals_the_whole_image(crowd_world):
+    """``camera_visibility`` reads back and scans only each agent's screen rectangle of an isolation render; the
+    whole image scanned (``rects=None``) gives the same pixel counts and extents, bit for bit, on the test scene and
+    campus frames (where neighbours' integer regions touch: each region counts its own agent only)."""
+    checked = touching = 0
+    with Camera(crowd_world.model) as cam_crowd:
+        cam_crowd.render_rgb(crowd_world.data, pose((0, 0, 1)))
+        _compare_regions(cam_crowd, crowd_world, pose((0, 0, 1)), TRACKS)
+        from simval.world import World, load_scenario
+
+        world = World(load_scenario("default"), seed=0)
+        with Camera(world.model) as cam:
+            for _ in range(6):
+                world.step(0.5)
+                mount = world.site_pose("robot/camera")
+                tracks = world.truth(world.site_pose("robot/lidar")).track_ids
+                cam.render_rgb(world.data, mount)
+                c, t = _compare_regions(cam, world, mount, tracks)
+                checked, touching = checked + c, touching + t
+    assert checked >= 20 and touching >= 1
+
+
+def _compare_regions(cam, w, mount, tracks) -> tuple[int, int]:
+    gids = np.asarray(w.geom_agent_ids)
+    rects = screen_rects(cam, w.data, mount, gids, tracks)
+    checked = touching = 0
+    for grp in group_disjoint(rects):
+        keep = np.isin(gids, tracks[grp])
+        own = [np.flatnonzero(gids == tracks[j]) for j in grp]
+        whole = cam.geom_pixel_counts_in_front(keep, cam.scene_depth)
+        parts = cam.geom_pixel_counts_in_front(keep, cam.scene_depth, rects[grp], own)
+        for a, b in zip(whole, parts, strict=True):
+            np.testing.assert_array_equal(a, b)
+        checked += int((whole[0][keep] > 0).sum())
+        r = rects[grp]  # integer regions (floor / ceil) of two rectangles of the group that overlap
+        lo, hi = np.floor(r[:, :2]), np.ceil(r[:, 2:])
+        for i in range(len(r)):
+            for j in range(i + 1, len(r)):
+                touching += bool(np.all(np.maximum(lo[i], lo[j]) <= np.minimum(hi[i], hi[j])))
+    with pytest.raises(ValueError, match="rect_geoms"):
+        cam.geom_pixel_counts_in_front(np.ones(cam.model.ngeom, bool), cam.scene_depth, rects[:1], None)
+    return checked, touching
+
+
+def test_lidar_visibility_candidates_equal_casting_every_ray():
+    """The LiDAR-visible counts cast only the rays passing an agent's bounding sphere at each slice of a motion-
+    distorted sweep; casting every ray of every slice against each agent alone gives the same counts."""
+    from simval.sensors.rig import SensorRig, SensorRigConfig
+    from simval.sensors.visibility import lidar_visibility, lidar_visibility_reference, point_rays
+    from simval.world import World, load_scenario
+
+    world = World(load_scenario("default"), seed=0)
+    world.step(1.0)
+    with SensorRig(world, SensorRigConfig(camera=None)) as rig:
+        sweep = rig.sweep(world, np.random.default_rng(0))
+        truth = world.truth(sweep.ref_pose)
+        _, slices = rig._last_slices
+        assert len(slices.poses) > 1  # the sweep is cast in slices while the world moves
+        near = np.argsort(np.hypot(truth.boxes[:, 0], truth.boxes[:, 1]))[:8]
+        tracks = truth.track_ids[near]
+        ray_agent = np.full(rig.lidar.num_rays, -1, dtype=np.int64)
+        ray_agent[point_rays(rig.lidar, sweep.rings, sweep.points[:, 4])] = sweep.agent_ids
+        args = (rig.caster, rig.lidar, slices, ray_agent, world.geom_agent_ids)
+        fast = lidar_visibility(*args, tracks)
+        ref = lidar_visibility_reference(*args, tracks)
+    for a, b in zip(fast, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert (ref[1] > 0).sum() >= 4 and (ref[0] < ref[1]).any()  # rays reach most; some are partly hidden
+
+
+def test_screen_rects_of_all_agents_at_once_equal_the_loop(crowd_world):
+    """``screen_rects`` projects every agent's geom corners at once; the per-agent loop is its reference: in view,
+    straddling the camera plane (full image), behind the camera and off-screen (-1), on campus frames too."""
+    from simval.sensors.visibility import screen_rects_reference
+    from simval.world import World, load_scenario
+
+    world = World(load_scenario("default"), seed=0)
+    cases = []
+    with Camera(crowd_world.model) as cam:
+        for mount in (pose((0, 0, 1.0)), pose((0, 0, 1.0), yaw=np.pi), pose((4.0, 3.0, 1.0), yaw=np.pi / 2)):
+            cases.append(
+                (screen_rects(cam, crowd_world.data, mount, crowd_world.geom_agent_ids, TRACKS),
+                 screen_rects_reference(cam, crowd_world.data, mount, crowd_world.geom_agent_ids, TRACKS))
+            )  # fmt: skip
+    with Camera(world.model) as cam:
+        for _ in range(3):
+            world.step(0.5)
+            mount, tracks = world.site_pose("robot/camera"), world.truth(world.site_pose("robot/lidar")).track_ids
+            args = (cam, world.data, mount, world.geom_agent_ids, np.r_[tracks, 10**6])  # an id without geoms
+            cases.append((screen_rects(*args), screen_rects_reference(*args)))
+    for fast, ref in cases:
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9)
+    every = np.concatenate([ref for _, ref in cases])
+    assert (every[:, 0] == -1).any() and (every[:, 0] >= 0).any()
+    assert ((every[:, 2] - every[:, 0] == D435I_W - 1) & (every[:, 3] - every[:, 1] == D435I_H - 1)).any()
