@@ -167,6 +167,11 @@ class CameraConfig:
     calibration_error: CalibrationError = field(default_factory=CalibrationError)
     shadows: bool = False  # shadows cost ~2.5x render time on software GL (95-125 ms vs 37-47 ms at 640x480)
     msaa_samples: int = 0  # multisample anti-aliasing; 4 (MuJoCo's default) doubles the render time on llvmpipe
+    # Tessellation of the round primitives (spheres, capsules, cylinders: the agents' limbs and heads, poles): slices
+    # around and stacks along. MuJoCo's 28 x 16 costs a third of a campus render on llvmpipe (38 vs 26 ms CPU at 16 x
+    # 8) for 0.25 % of the pixels changed by more than 8 levels, on the silhouettes of round parts.
+    num_slices: int = 16
+    num_stacks: int = 8
     max_geom: int | None = None  # capacity of the render scene; None: the model's geoms + 500. Keep it small: the
     # segmentation readout walks every slot (mujoco.Renderer's default of 10000 makes it ~0.5 s per render)
     effects: ImageEffects = field(default_factory=ImageEffects)  # distortion, blur, shutter, noise, AE, JPEG: all off
@@ -216,12 +221,17 @@ class Camera:
         self.model = model
         if cfg.msaa_samples < 0:
             raise ValueError(f"CameraConfig.msaa_samples must be >= 0, got {cfg.msaa_samples}")
+        if cfg.num_slices < 3 or cfg.num_stacks < 2:
+            raise ValueError(
+                f"CameraConfig.num_slices / num_stacks must be >= 3 / >= 2, got {cfg.num_slices} / {cfg.num_stacks}"
+            )
         intr = cfg.intrinsics
-        # The context reads the off-screen buffer size and sample count from the model when it is created.
+        # The context reads the off-screen buffer size, sample count and tessellation from the model when it is
+        # created (its primitives are built then).
         glob, quality = model.vis.global_, model.vis.quality
-        saved = (glob.offwidth, glob.offheight, quality.offsamples)
+        saved = (glob.offwidth, glob.offheight, quality.offsamples, quality.numslices, quality.numstacks)
         glob.offwidth, glob.offheight = max(glob.offwidth, intr.width), max(glob.offheight, intr.height)
-        quality.offsamples = cfg.msaa_samples
+        quality.offsamples, quality.numslices, quality.numstacks = cfg.msaa_samples, cfg.num_slices, cfg.num_stacks
         try:
             max_geom = cfg.max_geom if cfg.max_geom is not None else model.ngeom + 500  # + decor (sites, frames)
             self._renderer = mujoco.Renderer(model, intr.height, intr.width, max_geom=max_geom)
@@ -232,7 +242,7 @@ class Camera:
         except (AttributeError, ImportError, RuntimeError) as exc:  # backend libraries missing or failing to load
             raise GLBackendError(f"{_gl_help()} ({type(exc).__name__}: {exc})") from exc
         finally:
-            glob.offwidth, glob.offheight, quality.offsamples = saved
+            glob.offwidth, glob.offheight, quality.offsamples, quality.numslices, quality.numstacks = saved
         self.scene_option = mujoco.MjvOption()  # what update_scene draws: every geom group (CAMERA_GEOMGROUP)
         self.scene_option.geomgroup[:] = CAMERA_GEOMGROUP
         self._seg_enabled = False
