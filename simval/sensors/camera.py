@@ -15,6 +15,7 @@ OpenCV's (x right, y down, z forward). ``CameraCalib.lidar2cam`` maps LiDAR-fram
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass, field
 
@@ -437,17 +438,22 @@ class Camera:
 
     def render_segids_rgb(self, depth_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """``render_segids``' render: the (H, W, 3) uint8 ID colours and ``depth_out`` (filled, if given)."""
-        r = self.renderer
+        with self._id_colours():
+            rgb = self._render_pixels(depth_out)
+        return rgb, depth_out
+
+    @contextlib.contextmanager
+    def _id_colours(self):
+        """Render ID colours (segmentation ids in RGB) inside the block, the scene's flags restored after."""
         self._segmentation(False)
-        flags = r.scene.flags
+        flags = self.renderer.scene.flags
         seg, idc = mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR
         saved = (flags[seg], flags[idc])
         flags[seg], flags[idc] = 1, 1
         try:
-            rgb = self._render_pixels(depth_out)
+            yield
         finally:
             flags[seg], flags[idc] = saved
-        return rgb, depth_out
 
     def segid_geoms(self) -> np.ndarray:
         """(ngeom + 2,) geom id of each raw segmentation id of the current scene (-1: background, not a geom)."""
@@ -563,17 +569,10 @@ class Camera:
     def _render_segids_only(self) -> None:
         """Render the current scene's ID colours (``render_segids``' render) without reading anything back."""
         r = self.renderer
-        self._segmentation(False)
-        flags = r.scene.flags
-        seg, idc = mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR
-        saved = (flags[seg], flags[idc])
-        flags[seg], flags[idc] = 1, 1
-        try:
+        with self._id_colours():
             if r._gl_context:
                 r._gl_context.make_current()
             mujoco.mjr_render(r._rect, r.scene, r._mjr_context)
-        finally:
-            flags[seg], flags[idc] = saved
 
     def _read_segids(self, u0: int, v0: int, w: int, h: int) -> tuple:
         """Read the pixels [u0, u0 + w) x [v0, v0 + h) (image rows top down) of the last render: (u0, v0, w, h,
