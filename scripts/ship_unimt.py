@@ -35,6 +35,21 @@ def lineage(run: Path) -> list[Path]:
         runs.insert(0, parent)
 
 
+def training_lines(chain: list[Path], previous: dict | None) -> list[str]:
+    """The ``scripts/train_unimt.sh`` lines of ``chain``; when its first run warm-started from a weights file with no
+    run folder beside it (the weights shipped before, copied out), the previous card's training lines come first, so
+    that the card keeps the whole lineage."""
+    lines = [train_command(r) for r in chain]
+    source = json.loads((chain[0] / "summary.json").read_text()).get("init_weights")
+    if source is None or previous is None or (ROOT / Path(source["file"]).parent / "summary.json").exists():
+        return lines
+    earlier = [
+        x for x in previous.get("produced_by", []) if not x.startswith(("scripts/ship_unimt.py", "scripts/make_"))
+    ]
+    lines[0] += f"   # {source['file']}: the weights shipped at {str(previous.get('commit', '?'))[:7]} (warm_start)"
+    return [*earlier, *lines]
+
+
 def train_command(run: Path) -> str:
     """The ``scripts/train_unimt.sh`` line that trained ``run`` (from its summary.json)."""
     s = json.loads((run / "summary.json").read_text())
@@ -164,7 +179,7 @@ def main() -> int:
         "commit": commit,
         "produced_by": [
             "scripts/make_detection_data.sh",
-            *(train_command(r) for r in chain),
+            *training_lines(chain, previous),
             "scripts/ship_unimt.py --fusion "
             + " ".join(map(str, args.fusion))
             + (" --lidar " + " ".join(map(str, args.lidar)) if args.lidar else ""),

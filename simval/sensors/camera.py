@@ -230,9 +230,16 @@ class Camera:
         # The context reads the off-screen buffer size, sample count and tessellation from the model when it is
         # created (its primitives are built then).
         glob, quality = model.vis.global_, model.vis.quality
-        saved = (glob.offwidth, glob.offheight, quality.offsamples, quality.numslices, quality.numstacks)
-        glob.offwidth, glob.offheight = max(glob.offwidth, intr.width), max(glob.offheight, intr.height)
-        quality.offsamples, quality.numslices, quality.numstacks = cfg.msaa_samples, cfg.num_slices, cfg.num_stacks
+        settings = [
+            (glob, "offwidth", max(glob.offwidth, intr.width)),
+            (glob, "offheight", max(glob.offheight, intr.height)),
+            (quality, "offsamples", cfg.msaa_samples),
+            (quality, "numslices", cfg.num_slices),
+            (quality, "numstacks", cfg.num_stacks),
+        ]
+        saved = [(obj, name, getattr(obj, name)) for obj, name, _ in settings]
+        for obj, name, value in settings:
+            setattr(obj, name, value)
         try:
             max_geom = cfg.max_geom if cfg.max_geom is not None else model.ngeom + 500  # + decor (sites, frames)
             self._renderer = mujoco.Renderer(model, intr.height, intr.width, max_geom=max_geom)
@@ -243,7 +250,8 @@ class Camera:
         except (AttributeError, ImportError, RuntimeError) as exc:  # backend libraries missing or failing to load
             raise GLBackendError(f"{_gl_help()} ({type(exc).__name__}: {exc})") from exc
         finally:
-            glob.offwidth, glob.offheight, quality.offsamples, quality.numslices, quality.numstacks = saved
+            for obj, name, value in saved:
+                setattr(obj, name, value)
         self.scene_option = mujoco.MjvOption()  # what update_scene draws: every geom group (CAMERA_GEOMGROUP)
         self.scene_option.geomgroup[:] = CAMERA_GEOMGROUP
         self._seg_enabled = False

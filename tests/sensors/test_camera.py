@@ -191,3 +191,26 @@ def test_rgb_with_depth_equals_the_renderer_image(crowd_world):
     np.testing.assert_array_equal(ids, again)
     np.testing.assert_array_equal(seg_depth, depth)
     assert np.unique(depth[ids > 0]).size > 100 and np.all((depth >= 0) & (depth <= 1))
+
+
+def test_tessellation_is_the_cameras_and_the_model_is_left_as_it_was():
+    """The camera's context is built with its own tessellation (CameraConfig.num_slices / num_stacks) and
+    off-screen size; the model's visual settings are restored after; MuJoCo's own 28 x 16 changes only the silhouettes
+    of round parts; bad values are refused."""
+    from simval.world import World, load_scenario
+
+    world = World(load_scenario("default"), seed=0)
+    q = world.model.vis.quality
+    before = (q.numslices, q.numstacks, q.offsamples, world.model.vis.global_.offwidth)
+    mount = world.site_pose("robot/camera")
+    with (
+        Camera(world.model) as fast,
+        Camera(world.model, CameraConfig(num_slices=28, num_stacks=16)) as fine,
+    ):
+        a, b = fast.render_rgb(world.data, mount).astype(int), fine.render_rgb(world.data, mount).astype(int)
+    assert (q.numslices, q.numstacks, q.offsamples, world.model.vis.global_.offwidth) == before
+    changed = np.abs(a - b).max(axis=2) > 8
+    assert 0 < changed.mean() < 0.01
+    for bad in ({"num_slices": 2}, {"num_stacks": 1}):
+        with pytest.raises(ValueError, match="num_slices / num_stacks"):
+            Camera(world.model, CameraConfig(**bad))
