@@ -220,13 +220,19 @@ def silhouette_cut(
     return hull, inside, truncation
 
 
+def _corners_cam(boxes: np.ndarray, box2cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 7) boxes, (4, 4) camera-optical-from-box-frame -> the boxes as (N, 7) float64 and their (N, 8, 3)
+    corners in the camera frame."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    T = np.asarray(box2cam, dtype=np.float64)
+    return boxes, corners_3d(boxes) @ T[:3, :3].T + T[:3, 3]
+
+
 def box_truncation(boxes: np.ndarray, box2cam: np.ndarray, intrinsics: np.ndarray, width: int, height: int):
     """(N, 7) boxes, (4, 4) camera-optical-from-box-frame -> (N,) KITTI truncation in [0, 1] (``silhouette_cut``).
 
     The one definition of ``Truth.truncation`` (filled by the sensor rig) and of the KITTI labels' truncation."""
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
-    T = np.asarray(box2cam, dtype=np.float64)
-    corners = corners_3d(boxes) @ T[:3, :3].T + T[:3, 3]  # (N, 8, 3) camera frame
+    boxes, corners = _corners_cam(boxes, box2cam)
     out = np.full(len(boxes), np.nan)
     # the two answers that need no polygon (~80 % of a frame's boxes): a solid box with every corner in front and
     # projected inside the image is not truncated (its silhouette is inside: 1 - area / area = 0), and one behind
@@ -248,9 +254,7 @@ def box_truncation(boxes: np.ndarray, box2cam: np.ndarray, intrinsics: np.ndarra
 
 def box_truncation_reference(boxes: np.ndarray, box2cam: np.ndarray, intrinsics: np.ndarray, width: int, height: int):
     """``box_truncation`` with every box through ``silhouette_cut`` (the reference of its shortcuts)."""
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
-    T = np.asarray(box2cam, dtype=np.float64)
-    corners = corners_3d(boxes) @ T[:3, :3].T + T[:3, 3]
+    _, corners = _corners_cam(boxes, box2cam)
     return np.array([silhouette_cut(c, intrinsics, width, height)[2] for c in corners], dtype=np.float64)
 
 
@@ -300,7 +304,7 @@ def camera_objects(truth: Truth, calib: CameraCalib, config: KittiExportConfig |
     num_points = _truth_column(truth, "num_points", n, None)
     cam = lidar_to_cam_boxes(boxes, kitti_calib(calib))  # (N, 7)
     lidar2cam = np.asarray(calib.lidar2cam, dtype=np.float64)
-    corners = corners_3d(boxes) @ lidar2cam[:3, :3].T + lidar2cam[:3, 3]  # (N, 8, 3) camera frame
+    _, corners = _corners_cam(boxes, lidar2cam)  # (N, 8, 3) camera frame
     centre_depth = boxes[:, :3] @ lidar2cam[2, :3] + lidar2cam[2, 3]
     x1, y1 = calib.width - 1.0, calib.height - 1.0
     known = np.asarray(truth.truncation, dtype=np.float64)  # the truth's own (the rig's), where it has them

@@ -442,13 +442,12 @@ class Camera:
 
         Renders the ID colours in RGB mode and decodes them, which skips ``mujoco.Renderer``'s per-pixel remapping
         (``render_geom_ids_reference`` is that path). Needs ``msaa_samples = 0``: multisampling blends ID colours."""
-        return decode_segids(self.render_segids_rgb(depth_out)[0])
+        return decode_segids(self.render_segids_rgb(depth_out))
 
-    def render_segids_rgb(self, depth_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-        """``render_segids``' render: the (H, W, 3) uint8 ID colours and ``depth_out`` (filled, if given)."""
+    def render_segids_rgb(self, depth_out: np.ndarray | None = None) -> np.ndarray:
+        """``render_segids``' render: the (H, W, 3) uint8 ID colours (and the raw depth into ``depth_out``)."""
         with self._id_colours():
-            rgb = self._render_pixels(depth_out)
-        return rgb, depth_out
+            return self._render_pixels(depth_out)
 
     @contextlib.contextmanager
     def _id_colours(self):
@@ -541,7 +540,8 @@ class Camera:
         try:
             lut = self.segid_geoms()
             if rects is None:
-                regions = [(0, 0, *self._depth_iso.shape[::-1], *self.render_segids_rgb(self._depth_iso), None)]
+                rgb = self.render_segids_rgb(self._depth_iso)
+                regions = [(0, 0, *self._depth_iso.shape[::-1], rgb, self._depth_iso, None)]
             else:
                 if rect_geoms is None or len(rect_geoms) != len(rects):
                     raise ValueError("Camera.geom_pixel_counts_in_front: rects need one rect_geoms entry each")

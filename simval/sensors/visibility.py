@@ -85,6 +85,26 @@ class CameraVisibility(NamedTuple):
 _SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T  # (8, 3)
 
 
+class AgentGeoms(NamedTuple):
+    """The geoms of each agent, and of those that have any, concatenated agent by agent."""
+
+    per_agent: list[np.ndarray]  # per track id, its geom ids
+    agents: np.ndarray  # (A,) indices of the agents with geoms
+    flat: np.ndarray  # (G,) their geom ids, agent after agent
+    count: np.ndarray  # (A,) geoms of each
+    starts: np.ndarray  # (A,) where each agent's geoms start in ``flat``
+
+
+def agent_geoms(geom_agent_ids: np.ndarray, track_ids: np.ndarray) -> AgentGeoms:
+    """Each agent's geoms (``geom_agent_ids`` (ngeom,): the agent id of each geom, -1 none) and those of the agents
+    with geoms concatenated, for work on every agent at once."""
+    per_agent = [np.flatnonzero(np.asarray(geom_agent_ids) == t) for t in np.asarray(track_ids)]
+    agents = np.array([j for j, g in enumerate(per_agent) if len(g)], dtype=np.int64)
+    flat = np.concatenate([per_agent[j] for j in agents]) if len(agents) else np.zeros(0, dtype=np.int64)
+    count = np.array([len(per_agent[j]) for j in agents], dtype=np.int64)
+    return AgentGeoms(per_agent, agents, flat, count, np.r_[0, np.cumsum(count)[:-1]].astype(np.int64))
+
+
 def screen_rects(
     camera: Camera, data: mujoco.MjData, mount_pose: np.ndarray, geom_agent_ids: np.ndarray, track_ids: np.ndarray
 ) -> np.ndarray:
@@ -94,12 +114,11 @@ def screen_rects(
     intr = camera.config.intrinsics
     track_ids = np.asarray(track_ids)
     rects = np.full((len(track_ids), 4), -1.0)
-    geoms = [np.flatnonzero(geom_agent_ids == tid) for tid in track_ids]
-    agents = np.array([i for i, g in enumerate(geoms) if len(g)], dtype=np.int64)
+    ag = agent_geoms(geom_agent_ids, track_ids)
+    agents, flat = ag.agents, ag.flat
     if not len(agents):
         return rects
-    flat = np.concatenate([geoms[i] for i in agents])
-    starts = np.r_[0, np.cumsum([len(geoms[i]) for i in agents])[:-1]] * 8  # 8 corners per geom
+    starts = ag.starts * 8  # 8 corners per geom
     opt = np.linalg.inv(camera_pose_optical(mount_pose))  # optical-from-world
     aabb = camera.model.geom_aabb[flat]  # (G, 6) centre and half sizes in the geom frame
     local = aabb[:, None, :3] + aabb[:, None, 3:] * _SIGNS[None]  # (G, 8, 3)
@@ -199,9 +218,10 @@ def camera_visibility(
     unoccluded = np.zeros(len(track_ids), dtype=np.int64)
     boxes = np.full((len(track_ids), 4), np.nan)
     rects = screen_rects(camera, data, mount_pose, geom_agent_ids, track_ids)
+    geoms = agent_geoms(geom_agent_ids, track_ids).per_agent
     for grp in group_disjoint(rects):
         keep = np.isin(geom_agent_ids, track_ids[grp])
-        own = [np.flatnonzero(geom_agent_ids == track_ids[j]) for j in grp]  # each agent's pixels lie in its rect
+        own = [geoms[j] for j in grp]  # each agent's pixels lie in its rect
         drawn, in_front, extents = camera.geom_pixel_counts_in_front(keep, scene_depth, rects[grp], own)
         unoccluded[grp] = track_sums(drawn, geom_agent_ids, track_ids[grp])
         visible[grp] = track_sums(in_front, geom_agent_ids, track_ids[grp])
@@ -308,13 +328,9 @@ def lidar_visibility(
     ray_agent = np.asarray(ray_agent, dtype=np.int64)
     n = len(track_ids)
     hits, rays = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-    geoms = [np.flatnonzero(geom_agent_ids == t) for t in track_ids]
-    agents = np.array([j for j in range(n) if len(geoms[j])], dtype=np.int64)  # those with geoms
+    geoms, agents, flat, count, starts = agent_geoms(geom_agent_ids, track_ids)
     if n == 0 or not len(agents):
         return hits, rays, np.zeros(n)
-    flat = np.concatenate([geoms[j] for j in agents])  # their geoms, agent by agent
-    count = np.array([len(geoms[j]) for j in agents])
-    starts = np.r_[0, np.cumsum(count)[:-1]]
     rbound = caster.model.geom_rbound[flat]
     bounds = slice_bounds_of(lidar, len(slices.poses))
     for k, (T, frame) in enumerate(zip(slices.poses, slices.frames, strict=True)):

@@ -36,9 +36,6 @@ class _Rows:
         self._data[self._n] = row
         self._n += 1
 
-    def __len__(self) -> int:
-        return self._n
-
     def view(self, lo: int = 0, hi: int | None = None) -> np.ndarray:
         """Rows ``lo:hi`` (a view: valid until the next append)."""
         return self._data[: self._n][lo:hi]
